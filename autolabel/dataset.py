@@ -19,6 +19,7 @@ import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -162,6 +163,26 @@ def iter_samples(path: str | Path) -> Iterator[TrainSample]:
         yield from load_shard(p)
 
 
+def select_channels(samples: Sequence[TrainSample], channels: Sequence[int]) -> list[TrainSample]:
+    """The samples with only these input channels, in this order (e.g. the LiDAR or the
+    camera part of a fused cache: `model_input.channel_indices`)."""
+    idx = list(channels)
+    out = []
+    for s in samples:
+        if idx and not (min(idx) >= 0 and max(idx) < s.bev.shape[0]):
+            raise ValueError(f"sample {s.token} has {s.bev.shape[0]} channels, asked for {idx}")
+        out.append(
+            TrainSample(
+                token=s.token,
+                bev=np.ascontiguousarray(s.bev[idx]),
+                masks=s.masks,
+                class_ids=s.class_ids,
+                elements=s.elements,
+            )
+        )
+    return out
+
+
 # ----------------------------------------------------------------------------- augmentation
 
 
@@ -173,9 +194,11 @@ class Augmentation:
     flip_y_prob: float = 0.5
     max_rotation_deg: float = 5.0
     intensity_scale: tuple[float, float] = (0.8, 1.25)
-    # Channel indices in autolabel.bev.BEV_CHANNELS order: intensity_mean, intensity_max, observed.
+    # Channel indices; the defaults are autolabel.bev.BEV_CHANNELS' intensity_mean,
+    # intensity_max and observed. `for_channels` derives them for any input setting.
     intensity_channels: tuple[int, ...] = (0, 1)
-    observed_channel: int | None = 7
+    brightness_channels: tuple[int, ...] = ()  # camera luminance: its own gain draw
+    observed_channels: tuple[int, ...] = (7,)  # never dropped alone
     channel_dropout_prob: float = 0.1
     cell_dropout_prob: float = 0.2
     max_cell_dropout: float = 0.3
@@ -193,6 +216,23 @@ class Augmentation:
         lo, hi = self.intensity_scale
         if not 0 < lo <= hi:
             raise ValueError(f"intensity_scale must be 0 < lo <= hi, got {self.intensity_scale}")
+
+    @classmethod
+    def for_channels(cls, channels: Sequence[str], **overrides: Any) -> Augmentation:
+        """The augmentation for samples with these channel names (LiDAR, camera or fused
+        input): LiDAR intensity and camera luminance each get their own gain, observed
+        flags are never dropped on their own."""
+        names = list(channels)
+
+        def where(*wanted: str) -> tuple[int, ...]:
+            return tuple(i for i, n in enumerate(names) if n in wanted)
+
+        fields = {
+            "intensity_channels": where("intensity_mean", "intensity_max"),
+            "brightness_channels": where("cam_grey_mean", "cam_grey_max"),
+            "observed_channels": where("observed", "cam_observed"),
+        }
+        return cls(**(fields | overrides))
 
 
 def augment_sample(
@@ -218,8 +258,15 @@ def augment_sample(
         # (shared/data/README.md): scale the intensity channels only, not heights.
         scale = float(np.exp(rng.uniform(*np.log(aug.intensity_scale))))
         bev[list(aug.intensity_channels)] *= scale
+    if aug.brightness_channels:
+        # Camera luminance: exposure is normalised per image (camera_bev), the contrast of
+        # paint against asphalt is not (wear, sun, camera response).
+        scale = float(np.exp(rng.uniform(*np.log(aug.intensity_scale))))
+        bev[list(aug.brightness_channels)] = np.minimum(
+            bev[list(aug.brightness_channels)] * scale, 1.0
+        )
     if rng.random() < aug.channel_dropout_prob:
-        choices = [c for c in range(len(bev)) if c != aug.observed_channel]
+        choices = [c for c in range(len(bev)) if c not in aug.observed_channels]
         bev[int(rng.choice(choices))] = 0.0
     if rng.random() < aug.cell_dropout_prob:
         # Stands in for dropping sweeps: cells lose all their points, observed flag included.
@@ -305,11 +352,14 @@ class SampleDataset(Dataset):
         augmentation: Augmentation | None = None,
         seed: int = 0,
         divider_width_px: int = 1,
+        channels: Sequence[int] | None = None,
     ) -> None:
         if divider_width_px < 1 or divider_width_px % 2 == 0:
             raise ValueError(f"divider_width_px must be odd and >= 1, got {divider_width_px}")
         self.divider_width_px = divider_width_px
         self.samples = list(iter_samples(path))
+        if channels is not None:
+            self.samples = select_channels(self.samples, channels)
         self.grid = grid or BevGrid()
         self.augmentation = augmentation
         self.seed = seed

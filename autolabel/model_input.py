@@ -56,6 +56,18 @@ def input_kind_of_channels(channels: Sequence[str]) -> InputKind:
     )
 
 
+def channel_indices(have: Sequence[str], kind: InputKind) -> list[int]:
+    """Where the channels of setting `kind` sit in data with channels `have` (a fused cache
+    holds the LiDAR and the camera settings too); ValueError names the missing ones."""
+    if kind not in INPUT_CHANNELS:
+        raise ValueError(f"input must be one of {INPUT_KINDS}, got {kind!r}")
+    names = list(have)
+    missing = [n for n in INPUT_CHANNELS[kind] if n not in names]
+    if missing:
+        raise ValueError(f"{kind} input needs channels {missing}; the data has {names}")
+    return [names.index(n) for n in INPUT_CHANNELS[kind]]
+
+
 def model_input_kind(in_channels: int, meta: Mapping[str, Any] | None = None) -> InputKind:
     """The setting a model was trained on: its checkpoint meta's `channels` when recorded
     (checked against `in_channels`), else the only setting with `in_channels` channels."""

@@ -26,11 +26,25 @@ from typing import Any
 import numpy as np
 import torch
 
-from autolabel.dataset import Augmentation, SampleDataset, TrainSample, collate, iter_samples
+from autolabel.dataset import (
+    Augmentation,
+    SampleDataset,
+    TrainSample,
+    collate,
+    iter_samples,
+    select_channels,
+)
 from autolabel.grid import CLASSES, BevGrid
 from autolabel.model.checkpoint import read_checkpoint, save_checkpoint
 from autolabel.model.criterion import build_criterion
 from autolabel.model.polymap import ModelConfig, PolyMapModel, build_model
+from autolabel.model_input import (
+    INPUT_CHANNELS,
+    INPUT_KINDS,
+    InputKind,
+    channel_indices,
+    input_kind_of_channels,
+)
 from autolabel.predict import TileInstances, predict_instances
 
 log = logging.getLogger(__name__)
@@ -58,6 +72,9 @@ class TrainConfig:
     divider_width_px: int = 3  # training targets only (dataset.widen_dividers); 1 = Algorithm 1
     semantic_weight: float = 5.0  # the auxiliary dense loss, when the model has the head
     val_score_threshold: float = 0.5
+    input: InputKind | None = (
+        None  # lidar | camera | fused: that part of the cache; None = all of it
+    )
     model: ModelConfig | None = None  # None: the default sizes with the data's channel count
     grid: BevGrid = field(default_factory=BevGrid)
 
@@ -78,6 +95,8 @@ class TrainConfig:
             raise ValueError(f"lr must be positive, got {self.lr}")
         if self.divider_width_px < 1 or self.divider_width_px % 2 == 0:
             raise ValueError(f"divider_width_px must be odd and >= 1, got {self.divider_width_px}")
+        if self.input is not None and self.input not in INPUT_KINDS:
+            raise ValueError(f"input must be one of {INPUT_KINDS}, got {self.input!r}")
         if not self.semantic_weight >= 0:
             raise ValueError(f"semantic_weight must be >= 0, got {self.semantic_weight}")
 
@@ -125,22 +144,32 @@ def train(
     t0 = time.perf_counter()
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
+    from autolabel.datagen import cache_channels
+
+    # the channels stored in every checkpoint: labeling builds these
+    cache = cache_channels(cfg.data)
+    kind = cfg.input or input_kind_of_channels(cache)
+    channels = INPUT_CHANNELS[kind]
+    take = None if channels == cache else channel_indices(cache, kind)
     dataset = SampleDataset(
         cfg.data,
         grid=cfg.grid,
-        augmentation=Augmentation() if cfg.augment else None,
+        augmentation=Augmentation.for_channels(channels) if cfg.augment else None,
         seed=cfg.seed,
         divider_width_px=cfg.divider_width_px,
+        channels=take,
     )
-    from autolabel.datagen import cache_channels
-
-    channels = cache_channels(cfg.data)  # stored in every checkpoint: labeling builds these
     model_cfg = cfg.model or ModelConfig(in_channels=dataset.in_channels)
     if model_cfg.in_channels != dataset.in_channels:
         raise ValueError(
             f"model in_channels {model_cfg.in_channels} != data channels {dataset.in_channels}"
         )
-    val_samples = list(iter_samples(cfg.val)) if cfg.val is not None else []
+    val_samples = []
+    if cfg.val is not None:
+        val_samples = list(iter_samples(cfg.val))
+        val_cache = cache_channels(cfg.val)
+        if val_cache != channels:
+            val_samples = select_channels(val_samples, channel_indices(val_cache, kind))
 
     torch.manual_seed(cfg.seed)
     model = build_model(model_cfg)

@@ -58,6 +58,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="weight of the auxiliary dense per-class loss (0 = off)",
     )
     parser.add_argument(
+        "--input",
+        choices=("lidar", "camera", "fused"),
+        help="train on this part of the cache (a fused cache holds all three; default: all of it)",
+    )
+    parser.add_argument(
         "--model-config", type=Path, help="JSON of ModelConfig fields (default: the ~5M model)"
     )
     parser.add_argument("--threads", type=int, help="torch CPU threads (default: torch's choice)")
@@ -93,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
         dilation_px=args.dilation,
         divider_width_px=args.divider_width,
         semantic_weight=args.semantic_weight,
+        input=args.input,
         model=model_cfg,
     )
     bar = tqdm(desc="train", unit="step", disable=args.no_progress)

@@ -99,7 +99,7 @@ def test_flip_mirrors_input_and_masks_together():
         flip_y_prob=1.0,
         max_rotation_deg=0,
         intensity_channels=(),
-        observed_channel=2,
+        observed_channels=(2,),
         channel_dropout_prob=0,
         cell_dropout_prob=0,
     )
@@ -119,7 +119,7 @@ def test_rotation_keeps_input_and_masks_aligned():
         flip_y_prob=0,
         max_rotation_deg=8,
         intensity_channels=(),
-        observed_channel=2,
+        observed_channels=(2,),
         channel_dropout_prob=0,
         cell_dropout_prob=0,
     )
@@ -146,7 +146,7 @@ def test_intensity_scale_and_dropout_and_determinism(tmp_path):
         max_rotation_deg=0,
         intensity_scale=(2.0, 2.0),
         intensity_channels=(0,),
-        observed_channel=2,
+        observed_channels=(2,),
         channel_dropout_prob=0,
         cell_dropout_prob=0,
     )
@@ -169,7 +169,7 @@ def test_intensity_scale_and_dropout_and_determinism(tmp_path):
         flip_y_prob=0,
         max_rotation_deg=0,
         intensity_channels=(),
-        observed_channel=2,
+        observed_channels=(2,),
         channel_dropout_prob=1.0,
         cell_dropout_prob=1.0,
         max_cell_dropout=0.5,
@@ -189,7 +189,7 @@ def test_default_channels_match_bev_features():
 
     aug = Augmentation()
     assert [BEV_CHANNELS[c] for c in aug.intensity_channels] == ["intensity_mean", "intensity_max"]
-    assert BEV_CHANNELS[aug.observed_channel] == "observed"
+    assert [BEV_CHANNELS[c] for c in aug.observed_channels] == ["observed"]
 
 
 def test_widen_dividers_only_touches_dividers(tmp_path):
@@ -211,3 +211,39 @@ def test_widen_dividers_only_touches_dividers(tmp_path):
     assert int(item["masks"][0].sum()) == 3 * h
     with pytest.raises(ValueError, match="divider_width_px"):
         SampleDataset(tmp_path, grid=GRID, divider_width_px=0)
+
+
+def test_augmentation_for_each_input_setting_finds_its_channels():
+    from autolabel.model_input import INPUT_CHANNELS
+
+    assert Augmentation.for_channels(INPUT_CHANNELS["lidar"]) == Augmentation()
+    cam = Augmentation.for_channels(INPUT_CHANNELS["camera"])
+    assert (cam.intensity_channels, cam.brightness_channels, cam.observed_channels) == (
+        (),
+        (0, 1),
+        (4,),
+    )
+    fused = Augmentation.for_channels(INPUT_CHANNELS["fused"], channel_dropout_prob=0.0)
+    assert fused.intensity_channels == (0, 1) and fused.brightness_channels == (8, 9)
+    assert fused.observed_channels == (7, 12) and fused.channel_dropout_prob == 0.0
+
+
+def test_camera_brightness_gain_is_its_own_draw_and_stays_in_range():
+    from autolabel.model_input import INPUT_CHANNELS
+
+    h, w = GRID.shape
+    bev = np.full((13, h, w), 0.7, np.float32)
+    s = TrainSample(token="f", bev=bev, masks=np.zeros((0, h, w), bool), class_ids=[])
+    aug = Augmentation.for_channels(
+        INPUT_CHANNELS["fused"],
+        flip_y_prob=0,
+        max_rotation_deg=0,
+        intensity_scale=(1.5, 2.0),
+        channel_dropout_prob=0,
+        cell_dropout_prob=0,
+    )
+    out = augment_sample(s, aug, GRID, np.random.default_rng(0))
+    lidar_gain, cam = out.bev[0, 0, 0] / 0.7, out.bev[8:10]
+    assert 1.5 - 1e-6 <= lidar_gain <= 2.0 + 1e-6
+    assert np.all(cam == 1.0)  # 0.7 x >= 1.5, clipped to the luminance range
+    np.testing.assert_array_equal(out.bev[[2, 3, 4, 5, 6, 7, 10, 11, 12]], np.float32(0.7))

@@ -184,3 +184,63 @@ def test_cli_train(cache, capsys):
     assert load_checkpoint(out / "model.pt").version == summary["model_version"]
     rc = main(["train", "--data", str(cache / "absent"), "--out", str(out), "--no-progress"])
     assert rc == 2
+
+
+def _fused_cache(root, n: int, seed: int):
+    """A 13-channel (LiDAR + camera) cache whose channel c holds the value c everywhere, so a
+    sliced sample shows which channels it got."""
+    import json as _json
+
+    from autolabel.model_input import INPUT_CHANNELS
+
+    out = []
+    for s in _samples(n, seed):
+        bev = np.broadcast_to(np.arange(13, dtype=np.float32)[:, None, None], (13, *GRID.shape))
+        out.append(
+            TrainSample(
+                token=s.token,
+                bev=bev.copy(),
+                masks=s.masks,
+                class_ids=s.class_ids,
+                elements=s.elements,
+            )
+        )
+    save_shard(root / "a", out)
+    (root / "channels.json").write_text(_json.dumps({"channels": list(INPUT_CHANNELS["fused"])}))
+    return root
+
+
+@pytest.mark.parametrize(
+    ("kind", "first", "n"), [("lidar", 0, 8), ("camera", 8, 5), ("fused", 0, 13), (None, 0, 13)]
+)
+def test_train_takes_one_input_setting_of_a_fused_cache(tmp_path, kind, first, n):
+    from autolabel.dataset import SampleDataset, select_channels
+    from autolabel.model_input import INPUT_CHANNELS, channel_indices
+
+    data = _fused_cache(tmp_path / "train", 3, 0)
+    val = _fused_cache(tmp_path / "val", 2, 1)
+    cfg = _cfg(
+        tmp_path,
+        tmp_path / "run",
+        data=data,
+        val=val,
+        input=kind,
+        epochs=1,
+        model=tiny_config(in_channels=n),
+    )
+    res = train(cfg)
+    loaded = load_checkpoint(res.model_path)
+    assert loaded.channels == INPUT_CHANNELS[kind or "fused"]
+    assert res.val is not None and res.val["num_samples"] == 2
+    take = channel_indices(INPUT_CHANNELS["fused"], kind or "fused")
+    assert take == list(range(first, first + n))
+    ds = SampleDataset(data, grid=GRID, channels=take)
+    assert ds.in_channels == n and float(ds[0]["bev"][0, 0, 0]) == first
+    assert select_channels(ds.samples, [n - 1])[0].bev.shape == (1, *GRID.shape)
+
+
+def test_train_refuses_a_setting_the_cache_lacks(cache, tmp_path):
+    with pytest.raises(ValueError, match="camera input needs channels .'cam_grey_mean'"):
+        train(_cfg(cache, tmp_path / "run", input="camera", model=tiny_config(in_channels=5)))
+    with pytest.raises(ValueError, match="input must be one of"):
+        _cfg(cache, tmp_path / "run", input="radar")
