@@ -2,7 +2,12 @@
 geometry (simulated LiDAR along the real trajectories; never trained on), the oracle ceiling
 on the same frames, the model / oracle ratio, and the model on the real AV2 LiDAR log.
 
-    .venv/bin/python bench/accuracy.py [--model CKPT] [--val data/cache/val_av2] [--real-av2 LOGDIR]
+    .venv/bin/python bench/accuracy.py [--model CKPT ...] [--val data/cache/val_av2] [--real-av2 LOGDIR]
+
+Each model gets the channels it was trained on out of the validation cache (a fused cache from
+`datagen --cameras` serves LiDAR, camera and fused models alike); with several --model flags a
+summary table of all of them follows. The real AV2 log has no cameras: only LiDAR models run
+on it.
 
 The validation cache is made by
     autolabel datagen --map av2:LOGDIR ... --lidar av2 --seconds 30 --seed 900 -o data/cache/val_av2
@@ -33,7 +38,7 @@ def _table(title: str, ap: dict) -> None:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--model", type=Path, default=ROOT / "autolabel" / "assets" / "polymap_default.pt")
+    ap.add_argument("--model", type=Path, action="append", help="checkpoint (repeatable; default: the shipped model)")
     ap.add_argument("--val", type=Path, default=ROOT / "data" / "cache" / "val_av2")
     ap.add_argument("--real-av2", type=Path, default=ROOT.parent / "shared" / "data" / "av2" / "7fab2350-7eaf-3b7e-a39d-6937a4c1bede")
     ap.add_argument("--threads", type=int, default=1)
@@ -45,33 +50,54 @@ def main() -> int:
     from autolabel.dataset import iter_samples
     from autolabel.grid import BevGrid
     from autolabel.metrics import chamfer_ap
-    from autolabel.predict import load_checkpoint
     from autolabel.tracing.vectorize import vectorize_instances
-    from autolabel.train import evaluate
 
     torch.set_num_threads(args.threads)
     grid = BevGrid()
     samples = list(iter_samples(args.val))
-    loaded = load_checkpoint(args.model)
-    print(f"model {args.model.name} version {loaded.version}; {len(samples)} validation keyframes from {args.val}")
-
-    t0 = time.perf_counter()
-    res = evaluate(loaded.model, samples, grid)
-    dt = time.perf_counter() - t0
     oracle = chamfer_ap(
         {s.token: vectorize_instances(s.masks, s.class_ids, np.ones(len(s.class_ids)), grid) for s in samples},
         {s.token: list(s.elements) for s in samples},
     ).to_dict()
-    _table("model, per frame (AV2 validation geometry, simulated LiDAR)", res["chamfer_ap"])
+    models = args.model or [ROOT / "autolabel" / "assets" / "polymap_default.pt"]
+    results = [_one_model(path, samples, oracle, grid, args) for path in models]
+    if len(results) > 1:
+        print(f"\nsummary ({len(samples)} keyframes of {args.val})")
+        print(f"{'model':<28}{'input':<8}" + "".join(f"{'mAP@{' + s + '}':>20}" for s in SETS) + f"{'ms/kf':>8}")
+        for r in results:
+            print(f"{r['name']:<28}{r['input']:<8}" + "".join(f"{r['model']['chamfer_ap']['mAP'][s]:>20.3f}" for s in SETS) + f"{r['ms_per_keyframe']:>8.0f}")
+    if args.json:
+        args.json.write_text(json.dumps(results if len(results) > 1 else results[0], indent=2))
+    return 0
+
+
+def _one_model(path: Path, samples: list, oracle: dict, grid, args: argparse.Namespace) -> dict:
+    from autolabel.datagen import cache_channels
+    from autolabel.dataset import select_channels
+    from autolabel.model_input import channel_indices, model_input_kind
+    from autolabel.predict import load_checkpoint
+    from autolabel.train import evaluate
+
+    loaded = load_checkpoint(path)
+    kind = model_input_kind(loaded.config.in_channels, loaded.meta)
+    samples = select_channels(samples, channel_indices(cache_channels(args.val), kind))
+    print(f"\nmodel {path} version {loaded.version} ({kind} input); {len(samples)} validation keyframes from {args.val}")
+    t0 = time.perf_counter()
+    res = evaluate(loaded.model, samples, grid)
+    dt = time.perf_counter() - t0
+    _table("model, per frame (AV2 validation geometry, simulated sensors)", res["chamfer_ap"])
     print("mask IoU: " + ", ".join(f"{k} {v:.3f}" for k, v in res["iou"].items() if v is not None))
     _table("oracle ceiling (GT masks -> vectorization), same frames", oracle)
     ratio = {s: res["chamfer_ap"]["mAP"][s] / oracle["mAP"][s] for s in SETS}
     print("\nmodel / oracle mAP: " + ", ".join(f"{{{s}}} {r:.3f}" for s, r in ratio.items()))
     print(f"evaluation time {dt:.1f} s ({1000 * dt / len(samples):.0f} ms per keyframe incl. vectorization)")
 
-    out = {"model_version": loaded.version, "val": str(args.val), "num_frames": len(samples),
-           "model": res, "oracle": oracle, "ratio": ratio}
-    if args.real_av2.is_dir():
+    out = {"name": path.parent.name if path.name == "model.pt" else path.name, "input": kind,
+           "model_version": loaded.version, "val": str(args.val), "num_frames": len(samples),
+           "model": res, "oracle": oracle, "ratio": ratio, "ms_per_keyframe": 1000 * dt / len(samples)}
+    if kind != "lidar":
+        print("real AV2 log: skipped (it has no camera images)")
+    elif args.real_av2.is_dir():
         from autolabel.io.av2_import import import_av2
         from autolabel.pipeline import LabelConfig, label_scene
 
@@ -84,9 +110,7 @@ def main() -> int:
         if "per_frame" in s:
             _table("model on the real AV2 sweeps, per frame", s["per_frame"])
         out["real_av2"] = {k: s[k] for k in ("keyframes", "counts", "per_frame") if k in s}
-    if args.json:
-        args.json.write_text(json.dumps(out, indent=2))
-    return 0
+    return out
 
 
 if __name__ == "__main__":

@@ -2,8 +2,10 @@
 
 1. Submit -> GeoJSON for one scene through `autolabel serve` (embedded PostgreSQL, one worker
    process, HTTP on loopback) vs `label_scene` called directly on the same scene, both warm
-   (the worker has labeled one scene before; the direct call runs twice and the second counts).
-   Ratio = service / direct (aim <= 1.2).
+   (the worker has labeled one scene before; the direct call runs twice and the second counts),
+   and vs `autolabel label` run as a user runs it (a fresh process: the issue's baseline).
+   Ratio = service / autolabel label (aim <= 1.2), and service / warm direct call (stricter),
+   with the warm service run broken down (read, upload, queue, label, store, seen, GET).
 2. GET /scenes/{id}/map.geojson latency p50 / p99 under 50 concurrent clients (aim p99 <= 50 ms),
    then the same with the body's ETag in If-None-Match (304s: what polling clients cost).
 3. Review -> changed body: after each of 20 reviews through the API, fresh-connection GETs with
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import datetime as dt
 import os
 import shutil
 import subprocess
@@ -66,25 +69,68 @@ def _direct_s(log: Path, work: Path) -> float:
     return time.perf_counter() - t0
 
 
-def _submit_to_geojson_s(client: httpx.Client, log: Path) -> tuple[float, int]:
+def _cli_label_s(log: Path, work: Path) -> float:
+    """`autolabel label` on the scene (oracle, recording written): the issue's baseline, a
+    fresh process each time as a user runs it."""
+    exe = str(Path(sys.executable).parent / "autolabel")
     t0 = time.perf_counter()
+    subprocess.run(
+        [exe, "label", str(log), "--oracle", "-o", str(work / "cli"), "--quiet"],
+        check=True,
+        stdout=subprocess.DEVNULL,
+    )
+    return time.perf_counter() - t0
+
+
+def _submit_to_geojson_s(client: httpx.Client, log: Path) -> tuple[float, int, dict[str, float]]:
+    """Submit -> GeoJSON through the API: (seconds, scene id, where the seconds went).
+
+    The parts, on one clock (the server's timestamps are PostgreSQL's now(), the time its
+    transaction began, on this machine): read = reading the log to send; post = the upload
+    until the 202 (HTTP, sha256, disk, MCAP check, enqueue); queue = job created -> a worker
+    marks it running; label = label_scene inside the worker (its summary's total_s); store =
+    the rest of the run until the results transaction begins (finished_at); seen = that
+    transaction (version, elements, commit) + this client's next poll (every 20 ms);
+    geojson = the GET."""
+    t0 = time.time()
+    body = log.read_bytes()
+    t_read = time.time()
     resp = client.post(
         "/scenes",
-        content=log.read_bytes(),
+        content=body,
         params={"name": log.stem},
         headers={"content-type": "application/octet-stream"},
     )
     resp.raise_for_status()
+    t_post = time.time()
     job_id, scene_id = resp.json()["job"]["id"], resp.json()["scene"]["id"]
     while True:
         job = client.get(f"/jobs/{job_id}").json()
         if job["status"] in ("succeeded", "failed", "cancelled"):
             break
         time.sleep(0.02)
+    t_seen = time.time()
     if job["status"] != "succeeded":
         raise RuntimeError(f"job {job_id} {job['status']}: {job['error']}")
     client.get(f"/scenes/{scene_id}/map.geojson").raise_for_status()
-    return time.perf_counter() - t0, scene_id
+    t_end = time.time()
+    version = client.get(f"/scenes/{scene_id}/versions").json()["versions"][-1]
+
+    def ts(key: str) -> float:
+        return dt.datetime.fromisoformat(job[key]).timestamp()
+
+    label = float(version["summary"].get("total_s", version["timings"].get("total_s", 0.0)))
+    created, started, finished = ts("created_at"), ts("started_at"), ts("finished_at")
+    parts = {
+        "read": t_read - t0,
+        "post": t_post - t_read,
+        "queue": started - created,
+        "label": label,
+        "store": finished - started - label,
+        "seen": t_seen - finished,
+        "geojson": t_end - t_seen,
+    }
+    return t_end - t0, scene_id, parts
 
 
 async def _load(
@@ -186,6 +232,8 @@ def main() -> int:
     if not args.geojson_only:
         direct = _direct_s(logs[1], work)
         print(f"direct label_scene (oracle, warm): {direct:.2f} s")
+        cli = _cli_label_s(logs[1], work)
+        print(f"autolabel label --oracle (a fresh process): {cli:.2f} s")
 
     sp = start_serve(
         work / "data",
@@ -207,14 +255,22 @@ def main() -> int:
         with httpx.Client(
             base_url=base, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=120
         ) as c:
-            warm, scene_id = _submit_to_geojson_s(c, logs[0])  # the first job loads kernels
+            warm, scene_id, _ = _submit_to_geojson_s(c, logs[0])  # the first job loads kernels
             if not args.geojson_only:
-                service, scene_id = _submit_to_geojson_s(c, logs[1])
+                service, scene_id, parts = _submit_to_geojson_s(c, logs[1])
         if not args.geojson_only:
             print(
                 f"service submit -> GeoJSON: first (cold worker) {warm:.2f} s, warm {service:.2f} s"
             )
-            print(f"overhead ratio service / direct: {service / direct:.2f} (aim <= 1.2)")
+            print(
+                f"overhead ratio service / autolabel label: {service / cli:.2f} (the issue's "
+                f"measure, aim <= 1.2); service / warm label_scene call: {service / direct:.2f}"
+            )
+            print(
+                "  where the warm run's seconds went: "
+                + ", ".join(f"{k} {v:.3f}" for k, v in parts.items())
+                + f" (created_at -> post's reply overlaps: sum {sum(parts.values()):.2f} s)"
+            )
 
         path = f"/scenes/{scene_id}/map.geojson"
         n_features = len(httpx.get(base + path, timeout=10).json()["features"])
