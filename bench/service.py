@@ -82,7 +82,9 @@ def _cli_label_s(log: Path, work: Path) -> float:
     return time.perf_counter() - t0
 
 
-def _submit_to_geojson_s(client: httpx.Client, log: Path) -> tuple[float, int, dict[str, float]]:
+def _submit_to_geojson_s(
+    client: httpx.Client, log: Path, *, by_uri: bool = False
+) -> tuple[float, int, dict[str, float]]:
     """Submit -> GeoJSON through the API: (seconds, scene id, where the seconds went).
 
     The parts, on one clock (the server's timestamps are PostgreSQL's now(), the time its
@@ -93,14 +95,18 @@ def _submit_to_geojson_s(client: httpx.Client, log: Path) -> tuple[float, int, d
     transaction (version, elements, commit) + this client's next poll (every 20 ms);
     geojson = the GET."""
     t0 = time.time()
-    body = log.read_bytes()
-    t_read = time.time()
-    resp = client.post(
-        "/scenes",
-        content=body,
-        params={"name": log.stem},
-        headers={"content-type": "application/octet-stream"},
-    )
+    if by_uri:
+        t_read = time.time()
+        resp = client.post("/scenes", json={"uri": str(log), "name": log.stem})
+    else:
+        body = log.read_bytes()
+        t_read = time.time()
+        resp = client.post(
+            "/scenes",
+            content=body,
+            params={"name": log.stem},
+            headers={"content-type": "application/octet-stream"},
+        )
     resp.raise_for_status()
     t_post = time.time()
     job_id, scene_id = resp.json()["job"]["id"], resp.json()["scene"]["id"]
@@ -243,6 +249,8 @@ def main() -> int:
             *(["--api-workers", str(args.api_workers)] if args.api_workers > 1 else []),
             "--token",
             f"{TOKEN}=submit,review",
+            "--allowed-root",
+            str(work),
         ],
         env=service_env(keep_settings=False),
         stdout=subprocess.DEVNULL,
@@ -258,6 +266,7 @@ def main() -> int:
             warm, scene_id, _ = _submit_to_geojson_s(c, logs[0])  # the first job loads kernels
             if not args.geojson_only:
                 service, scene_id, parts = _submit_to_geojson_s(c, logs[1])
+                by_uri, _, uri_parts = _submit_to_geojson_s(c, logs[1], by_uri=True)
         if not args.geojson_only:
             print(
                 f"service submit -> GeoJSON: first (cold worker) {warm:.2f} s, warm {service:.2f} s"
@@ -270,6 +279,11 @@ def main() -> int:
                 "  where the warm run's seconds went: "
                 + ", ".join(f"{k} {v:.3f}" for k, v in parts.items())
                 + f" (created_at -> post's reply overlaps: sum {sum(parts.values()):.2f} s)"
+            )
+            print(
+                f"the same scene submitted by {{'uri'}} (no upload): {by_uri:.2f} s, ratio "
+                f"{by_uri / cli:.2f} / {by_uri / direct:.2f}; "
+                + ", ".join(f"{k} {v:.3f}" for k, v in uri_parts.items())
             )
 
         path = f"/scenes/{scene_id}/map.geojson"
