@@ -8,6 +8,7 @@ upload on that host removes every temp file whose process is gone
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import os
 import socket
@@ -64,14 +65,39 @@ async def save_upload(
     tmp = upload_dir / _partial_name()
     digest = hashlib.sha256()
     size = 0
+    # Hashing and writing run in a thread, CHUNK bytes at a time, while the event loop receives
+    # the next CHUNK (hashlib and file writes release the GIL): the loop keeps serving other
+    # requests during a large upload, and receiving overlaps the hashing.
+    pending: asyncio.Future[None] | None = None
+    batch: list[bytes] = []
+    batched = 0
     try:
         with open(tmp, "wb") as f:
-            async for chunk in chunks:
-                size += len(chunk)
-                if size > max_bytes:
-                    raise TooLarge(f"upload exceeds the limit of {max_bytes} bytes")
-                digest.update(chunk)
-                f.write(chunk)
+
+            def sink(data: bytes) -> None:
+                digest.update(data)
+                f.write(data)
+
+            try:
+                async for chunk in chunks:
+                    size += len(chunk)
+                    if size > max_bytes:
+                        raise TooLarge(f"upload exceeds the limit of {max_bytes} bytes")
+                    batch.append(chunk)
+                    batched += len(chunk)
+                    if batched >= CHUNK:
+                        if pending is not None:
+                            await pending
+                        pending = asyncio.ensure_future(asyncio.to_thread(sink, b"".join(batch)))
+                        batch, batched = [], 0
+                if pending is not None:
+                    await pending
+                    pending = None
+                if batch:
+                    sink(b"".join(batch))
+            finally:
+                if pending is not None:  # an error mid-upload: let the thread finish first
+                    await asyncio.gather(pending, return_exceptions=True)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
