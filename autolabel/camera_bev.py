@@ -57,12 +57,19 @@ class CameraBevConfig:
     border_px: float = 1.0  # stay this far inside the image (bilinear support)
     max_min_weight: float = 0.3  # samples counted in cam_grey_max (0.3 = within ~23 m)
     exposure_target: float = 0.3  # per-image median ground luminance is scaled to this (0: off)
+    # Occlusion (only with an obstacle map, e.g. from the LiDAR BEV: `obstacles=`): a sample is
+    # dropped when something stands on its cell or on the way from the camera to it.
+    occlusion_samples: int = 24  # points tested along each camera -> cell segment
+    occlusion_margin_m: float = 0.1  # an obstacle must rise this far above the ray
+    min_obstacle_m: float = 0.3  # lower things (curbs: 0.15 m) hide nothing
 
     def __post_init__(self) -> None:
         if self.window_s < 0:
             raise ValueError(f"window_s must be >= 0, got {self.window_s}")
         if not (self.falloff_m > 0 and self.max_range_m > 0 and self.near_m > 0):
             raise ValueError("near_m, falloff_m and max_range_m must be positive")
+        if self.occlusion_samples < 1:
+            raise ValueError(f"occlusion_samples must be >= 1, got {self.occlusion_samples}")
 
 
 def project_to_image(points_cam: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -185,8 +192,13 @@ class CameraBevProjector:
         name: str,
         rel: Pose | None = None,
         plane: np.ndarray | None = None,
+        obstacles: np.ndarray | None = None,
     ) -> None:
-        """Add one BGR uint8 image [h, w, 3] of camera `name` into `sums` (in place)."""
+        """Add one BGR uint8 image [h, w, 3] of camera `name` into `sums` (in place).
+
+        `obstacles` [H, W]: the height in metres of what stands on each cell of the keyframe's
+        grid (0 or NaN = nothing, the ground is open); cells hidden from this camera by them
+        (`occluded`) get no sample."""
         cam = self.cameras[name]
         if pixels.shape[:2] != (cam.height, cam.width) or pixels.ndim != 3:
             raise ValueError(
@@ -195,6 +207,8 @@ class CameraBevProjector:
             )
         map_x, map_y, weight = self.tables(name, rel, plane)
         idx = np.flatnonzero(weight)
+        if obstacles is not None and len(idx):
+            idx = idx[~self.occluded(name, idx, obstacles, rel, plane)]
         if len(idx) == 0:
             return
         # remap the whole grid (a fraction of a ms), then work on the seen cells only
@@ -220,6 +234,52 @@ class CameraBevProjector:
         js = idx[strong]
         s[4, js] = np.maximum(s[4, js], grey[strong])
         s[5, js] += wt[strong]
+
+    def occluded(
+        self,
+        name: str,
+        cells: np.ndarray,
+        obstacles: np.ndarray,
+        rel: Pose | None = None,
+        plane: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """bool [len(cells)]: is the ground of each cell (flat indices into the grid) hidden
+        from camera `name` by `obstacles` (height above the ground per cell [H, W], metres)?
+
+        Obstacles lower than `min_obstacle_m` are ignored (a curb hides nothing). A cell is
+        hidden when an obstacle stands on it, or when, at one of
+        `occlusion_samples` points along the segment from the camera centre to the cell's
+        ground point, the obstacle under that point rises `occlusion_margin_m` above the
+        segment. Obstacle heights count from the same ground as the cells (z = 0, or `plane`).
+        Points outside the grid are taken as open."""
+        cfg = self.cfg
+        top = np.nan_to_num(np.asarray(obstacles, dtype=np.float64), nan=0.0)
+        if top.shape != self.grid.shape:
+            raise ValueError(f"obstacles must be {self.grid.shape}, got {top.shape}")
+        top = top.reshape(-1)
+        cells = np.asarray(cells, dtype=np.int64)
+        cam = self.cameras[name]
+        centre = cam.camera_to_ego.translation  # in the ego frame at the image's time
+        if rel is not None:
+            centre = rel.inverse().apply(centre[None, :])[0]  # into the keyframe's frame
+        cx, cy, cz = (float(v) for v in centre)
+        px, py = self._cells_x[cells], self._cells_y[cells]
+        ground = np.zeros(len(cells)) if plane is None else self._ground_z(plane)[cells]
+        top = np.where(top > cfg.min_obstacle_m, top, 0.0)
+        hidden = top[cells] > 0
+        g = self.grid
+        h, w = g.shape
+        n = cfg.occlusion_samples
+        for f in (np.arange(n) + 0.5) / n:  # the cell's own obstacle is tested above
+            qx, qy = cx + f * (px - cx), cy + f * (py - cy)
+            ray_z = cz + f * (ground - cz)
+            col = np.floor((g.y_max_m - qy) / g.resolution_m).astype(np.int64)
+            row = np.floor((g.x_max_m - qx) / g.resolution_m).astype(np.int64)
+            inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+            q = np.where(inside, row * w + col, 0)
+            q_ground = 0.0 if plane is None else self._ground_z(plane)[q]
+            hidden |= inside & (q_ground + top[q] > ray_z + cfg.occlusion_margin_m) & (top[q] > 0)
+        return hidden
 
     @staticmethod
     def features(sums: np.ndarray) -> np.ndarray:
@@ -275,14 +335,20 @@ class ImageWindow:
             self._buf.popleft()
 
     def features_at(
-        self, timestamp_ns: int, ego_pose: Pose, *, plane: np.ndarray | None = None
+        self,
+        timestamp_ns: int,
+        ego_pose: Pose,
+        *,
+        plane: np.ndarray | None = None,
+        obstacles: np.ndarray | None = None,
     ) -> np.ndarray:
-        """The keyframe's camera BEV [C, H, W] from every image within the window."""
+        """The keyframe's camera BEV [C, H, W] from every image within the window
+        (`obstacles`: see CameraBevProjector.accumulate)."""
         proj = self.projector
         sums = proj.new_sums()
         for t, name, pose, pixels in self._buf:
             if abs(t - timestamp_ns) <= self.window_ns:
-                proj.accumulate(sums, pixels, name, relative_pose(ego_pose, pose), plane)
+                proj.accumulate(sums, pixels, name, relative_pose(ego_pose, pose), plane, obstacles)
         return proj.features(sums)
 
 
@@ -293,10 +359,14 @@ def stream_camera_features(
     projector: CameraBevProjector,
     *,
     planes: Sequence[np.ndarray | None] | None = None,
+    obstacles: Callable[[int], np.ndarray | None] | None = None,
 ) -> Iterator[tuple[int, int, Pose, np.ndarray]]:
     """Streaming: decoded images in time order (SceneLogReader.iter_images) -> (keyframe index,
     timestamp_ns, ego pose, camera BEV [C, H, W]) per keyframe, in time order. `pose_at` gives
-    the ego pose at an image's time; `planes[i]` the road plane of keyframe i (None: z = 0)."""
+    the ego pose at an image's time; `planes[i]` the road plane of keyframe i (None: z = 0);
+    `obstacles(i)` the obstacle heights of keyframe i [H, W] (or None), asked for when
+    keyframe i's features are computed, so it may come from a stream running alongside (the
+    LiDAR BEV of the same keyframe: `model_input`)."""
     if planes is not None and len(planes) != len(keyframes):
         raise ValueError(f"{len(planes)} planes for {len(keyframes)} keyframes")
     window = ImageWindow(projector)
@@ -305,7 +375,8 @@ def stream_camera_features(
 
     def emit(i: int, kt: int, kpose: Pose) -> tuple[int, int, Pose, np.ndarray]:
         plane = None if planes is None else planes[i]
-        return i, kt, kpose, window.features_at(kt, kpose, plane=plane)
+        occ = None if obstacles is None else obstacles(i)
+        return i, kt, kpose, window.features_at(kt, kpose, plane=plane, obstacles=occ)
 
     for img in images:
         t = int(img.timestamp_ns)

@@ -158,6 +158,7 @@ def stream_keyframe_inputs(
     pose_at: Any = None,
     bev_cfg: BevConfig | None = None,
     projector: CameraBevProjector | None = None,
+    occlusion: bool = False,
 ) -> Iterator[tuple[int, int, Pose, np.ndarray]]:
     """(keyframe index, timestamp_ns, ego pose, input [C, H, W] float32) per keyframe, in
     time order, C = len(INPUT_CHANNELS[kind]).
@@ -165,7 +166,9 @@ def stream_keyframe_inputs(
     `sweeps`: (timestamp_ns, ego pose, points in that ego frame) in time order (lidar, fused);
     `images`: decoded images in time order, `pose_at(t_ns)` the ego pose at an image's time and
     `projector` the cameras (camera, fused). Both streams are consumed lazily side by side, so
-    memory stays bounded by the two windows, not the log.
+    memory stays bounded by the two windows, not the log. With `occlusion` (fused only), each
+    keyframe's camera samples hidden behind what its LiDAR BEV shows standing on the road
+    (`lidar_obstacles`) are dropped.
     """
     need_lidar, need_cam = kind in ("lidar", "fused"), kind in ("camera", "fused")
     if need_lidar and sweeps is None:
@@ -177,8 +180,17 @@ def stream_keyframe_inputs(
         if need_lidar
         else None
     )
+    if occlusion and kind != "fused":
+        raise ValueError(f"camera occlusion needs the LiDAR of fused input, not {kind} input")
+    lidar_of: dict[int, np.ndarray] = {}  # keyframe -> its LiDAR BEV, set before its camera BEV
     cam = (
-        stream_camera_features(images, keyframes, pose_at, projector)  # type: ignore[arg-type]
+        stream_camera_features(
+            images,  # type: ignore[arg-type]
+            keyframes,
+            pose_at,
+            projector,  # type: ignore[arg-type]
+            obstacles=(lambda i: lidar_obstacles(lidar_of.pop(i))) if occlusion else None,
+        )
         if need_cam
         else None
     )
@@ -189,7 +201,23 @@ def stream_keyframe_inputs(
     if lidar is None:
         yield from cam
         return
-    # both streams emit every keyframe once, in the same (time) order
-    for (i, t, pose, x_lidar), (j, _, _, x_cam) in zip(lidar, cam, strict=True):
+    # both streams emit every keyframe once, in the same (time) order; the camera stream
+    # computes keyframe i when asked for it, after the LiDAR stream gave keyframe i
+    for i, t, pose, x_lidar in lidar:
+        if occlusion:
+            lidar_of[i] = x_lidar
+        j, _, _, x_cam = next(cam)
         assert i == j, (i, j)
         yield i, t, pose, np.concatenate([x_lidar, x_cam])
+    if next(cam, None) is not None:
+        raise AssertionError("the camera stream has more keyframes than the LiDAR stream")
+
+
+def lidar_obstacles(x_lidar: np.ndarray) -> np.ndarray:
+    """What stands on each cell, from a LiDAR BEV [8, H, W]: the highest point above the road
+    surface in metres where the cell was observed, else 0 (for the camera occlusion test)."""
+    from autolabel.bev import HEIGHT_SCALE_M
+
+    hmax = x_lidar[BEV_CHANNELS.index("height_max")] * HEIGHT_SCALE_M
+    seen = x_lidar[BEV_CHANNELS.index("observed")] > 0
+    return np.where(seen, hmax, 0.0).astype(np.float32)

@@ -188,3 +188,64 @@ def test_window_bounds_and_bad_input():
     assert seen.any() and not seen.all()
     np.testing.assert_allclose(f[0][seen], f[0][seen].mean(), atol=1e-5)
     assert (f[:, ~seen] == 0).all()
+
+
+def test_an_obstacle_hides_the_ground_behind_it_from_the_camera_not_before_it():
+    grid = BevGrid()
+    proj = CameraBevProjector(grid, {"CAM_F": FRONT.calibration()})
+    top = np.zeros(grid.shape)
+    rows, cols, _ = grid.cell_of(np.array([[10.0, -1.0], [11.0, 1.0]]))
+    car = (slice(int(rows.min()), int(rows.max()) + 1), slice(int(cols.min()), int(cols.max()) + 1))
+    top[car] = 1.5  # a car 10-11 m ahead, 1.5 m tall, as tall as the camera
+    curb = np.zeros(grid.shape)
+    curb[car] = 0.15  # lower than min_obstacle_m: hides nothing
+
+    def hidden(xy, obstacles, name="CAM_F", rel=None):
+        r, c, _ = grid.cell_of(np.asarray(xy, float))
+        cells = r.astype(np.int64) * grid.shape[1] + c
+        return proj.occluded(name, cells, obstacles, rel).tolist()
+
+    # before it, on it, in its shadow (the ray from 1.5 m reaches 1.5 m only at the camera, so
+    # everything straight behind is hidden), beside it
+    assert hidden([[6.0, 0.0], [10.5, 0.0], [14.0, 0.0], [25.0, 0.0], [14.0, 6.0]], top) == [
+        False,
+        True,
+        True,
+        True,
+        False,
+    ]
+    assert hidden([[6.0, 0.0], [10.5, 0.0], [14.0, 0.0]], curb) == [False, False, False]
+    # from an image taken 12 m later (rel maps keyframe -> image-time frame) the camera is at
+    # 13.7 m, past the car: the ground at 20 m is open again, at 14 m from the keyframe not
+    later = Pose(np.eye(3), np.array([-12.0, 0.0, 0.0]))
+    assert hidden([[20.0, 0.0]], top, rel=later) == [False]
+    assert hidden([[20.0, 0.0]], top) == [True]
+    with pytest.raises(ValueError, match="obstacles must be"):
+        proj.occluded("CAM_F", np.array([0]), np.zeros((3, 3)))
+
+
+def test_occlusion_drops_the_hidden_samples_and_needs_fused_input():
+    from autolabel.model_input import lidar_obstacles, stream_keyframe_inputs
+
+    grid = BevGrid()
+    proj = CameraBevProjector(grid, {"CAM_F": FRONT.calibration()})
+    img = np.full((270, 480, 3), 120, np.uint8)
+    top = np.zeros(grid.shape)
+    rows, cols, _ = grid.cell_of(np.array([[10.0, -1.0], [11.0, 1.0]]))
+    top[int(rows.min()) : int(rows.max()) + 1, int(cols.min()) : int(cols.max()) + 1] = 1.5
+    open_, occ = proj.new_sums(), proj.new_sums()
+    proj.accumulate(open_, img, "CAM_F")
+    proj.accumulate(occ, img, "CAM_F", obstacles=top)
+    seen_open, seen_occ = open_[0] > 0, occ[0] > 0
+    assert (seen_occ <= seen_open).all() and 0 < (seen_open & ~seen_occ).sum() < seen_open.sum()
+    # a LiDAR BEV's obstacles: height_max in metres where observed
+    x = np.zeros((8, *grid.shape), np.float32)
+    x[4, 0, 0], x[7, 0, 0], x[4, 0, 1] = 3.0, 1.0, 3.0  # (0, 1) not observed
+    obst = lidar_obstacles(x)
+    assert obst[0, 0] == pytest.approx(1.5) and obst[0, 1] == 0.0
+    with pytest.raises(ValueError, match="occlusion needs the LiDAR of fused input"):
+        next(
+            stream_keyframe_inputs(
+                "camera", [], grid=grid, images=[], pose_at=lambda t: None, projector=proj, occlusion=True
+            )
+        )
