@@ -57,6 +57,9 @@ class CameraBevConfig:
     border_px: float = 1.0  # stay this far inside the image (bilinear support)
     max_min_weight: float = 0.3  # samples counted in cam_grey_max (0.3 = within ~23 m)
     exposure_target: float = 0.3  # per-image median ground luminance is scaled to this (0: off)
+    # n x n samples per cell, averaged (1 = the cell centre only: a 0.15 m line in a 0.3 m cell
+    # is hit or missed by that one sample; with more it covers its share of the cell)
+    supersample: int = 1
     # Occlusion (only with an obstacle map, e.g. from the LiDAR BEV: `obstacles=`): a sample is
     # dropped when something stands on its cell or on the way from the camera to it.
     occlusion_samples: int = 24  # points tested along each camera -> cell segment
@@ -68,6 +71,8 @@ class CameraBevConfig:
             raise ValueError(f"window_s must be >= 0, got {self.window_s}")
         if not (self.falloff_m > 0 and self.max_range_m > 0 and self.near_m > 0):
             raise ValueError("near_m, falloff_m and max_range_m must be positive")
+        if self.supersample < 1:
+            raise ValueError(f"supersample must be >= 1, got {self.supersample}")
         if self.occlusion_samples < 1:
             raise ValueError(f"occlusion_samples must be >= 1, got {self.occlusion_samples}")
 
@@ -121,6 +126,16 @@ class CameraBevProjector:
         cc, rr = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
         cells = grid.to_m(np.stack([cc.ravel(), rr.ravel()], axis=1))  # [H*W, 2]
         self._cells_x, self._cells_y = cells[:, 0].copy(), cells[:, 1].copy()
+        # the points the tables sample: the cell centres, or n x n points per cell (a grid n
+        # times finer over the same patch, row-major [H*n, W*n])
+        n = self.cfg.supersample
+        self._n = n
+        if n == 1:
+            self._sample_x, self._sample_y = self._cells_x, self._cells_y
+        else:
+            fc, fr = np.meshgrid((np.arange(w * n) + 0.5) / n, (np.arange(h * n) + 0.5) / n)
+            fine = grid.to_m(np.stack([fc.ravel(), fr.ravel()], axis=1))
+            self._sample_x, self._sample_y = fine[:, 0].copy(), fine[:, 1].copy()
         self._static = {name: self._tables(cam, None, None) for name, cam in self.cameras.items()}
 
     def tables(
@@ -142,7 +157,7 @@ class CameraBevProjector:
         self, cam: CameraCalibration, rel: Pose | None, plane: np.ndarray | None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         cfg = self.cfg
-        x, y = self._cells_x, self._cells_y
+        x, y = self._sample_x, self._sample_y
         to_cam = cam.camera_to_ego.inverse()
         if rel is not None:
             to_cam = to_cam.compose(rel)
@@ -163,7 +178,7 @@ class CameraBevProjector:
         seen = front & (dist2 < cfg.max_range_m**2)
         seen &= (u >= b) & (u <= cam.width - 1 - b) & (v >= b) & (v <= cam.height - 1 - b)
         weight = np.where(seen, 1.0 / (1.0 + dist2 / cfg.falloff_m**2), 0.0)
-        shape = self.grid.shape
+        shape = (self.grid.shape[0] * self._n, self.grid.shape[1] * self._n)
         map_x = np.where(seen, u, -10.0).astype(np.float32).reshape(shape)
         map_y = np.where(seen, v, -10.0).astype(np.float32).reshape(shape)
         return map_x, map_y, weight.astype(np.float32).reshape(shape)
@@ -172,9 +187,10 @@ class CameraBevProjector:
         """Cell heights [H*W] from plane coefficients (a, b, c) or heights per cell [H, W]."""
         g = np.asarray(ground, dtype=np.float64)
         if g.shape == (3,):
-            return g[0] + g[1] * self._cells_x + g[2] * self._cells_y
+            return g[0] + g[1] * self._sample_x + g[2] * self._sample_y
         if g.shape == self.grid.shape:
-            return g.reshape(-1)
+            n = self._n
+            return (g if n == 1 else np.repeat(np.repeat(g, n, axis=0), n, axis=1)).reshape(-1)
         raise ValueError(
             f"ground must be plane coefficients (3,) or heights per cell {self.grid.shape}, "
             f"got shape {g.shape}"
@@ -206,13 +222,21 @@ class CameraBevProjector:
                 f"{cam.width}x{cam.height}"
             )
         map_x, map_y, weight = self.tables(name, rel, plane)
+        bgr = cv2.remap(pixels, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        if self._n > 1:
+            # the cell's colour: the mean of its seen samples; its weight: the samples' mean
+            n, (h, w) = self._n, self.grid.shape
+            ws = weight.reshape(h, n, w, n)
+            seen_n = (ws > 0).sum(axis=(1, 3))
+            colour = (bgr.reshape(h, n, w, n, 3) * (ws > 0)[..., None]).sum(axis=(1, 3))
+            bgr = colour / np.maximum(seen_n, 1)[..., None]
+            weight = ws.mean(axis=(1, 3))
         idx = np.flatnonzero(weight)
         if obstacles is not None and len(idx):
             idx = idx[~self.occluded(name, idx, obstacles, rel, plane)]
         if len(idx) == 0:
             return
-        # remap the whole grid (a fraction of a ms), then work on the seen cells only
-        bgr = cv2.remap(pixels, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        # the whole grid was remapped above (a fraction of a ms); the seen cells only from here
         flat = bgr.reshape(-1, 3)[idx].astype(np.float32) * np.float32(1.0 / 255.0)
         b, g, r = flat[:, 0], flat[:, 1], flat[:, 2]
         grey = 0.114 * b + 0.587 * g + 0.299 * r  # BT.601 luma

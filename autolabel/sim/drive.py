@@ -135,6 +135,36 @@ def _ground_z(world: World, xy: np.ndarray) -> np.ndarray:
     return np.asarray(world.ground_height(xy), dtype=np.float64).reshape(-1)
 
 
+WHEELBASE_M, TRACK_M = 2.8, 1.6  # where the body rests on the ground: wheel contact points
+
+
+def body_rotations(world: World, xy: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """Rotations [N, 3, 3] (base_link -> map) of a car at `xy` [N, 2] heading `yaw` [N] that
+    rests on the ground under its wheels: pitched and rolled with the ground (a car's body
+    follows the road; a level base_link on a 3 % grade would put the road 0.45 m off at 15 m
+    ahead). Flat ground (no `ground_height`): yaw only."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    n = len(xy)
+    rot = np.zeros((n, 3, 3))
+    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
+    if world.ground_height is None or n == 0:
+        return rot
+    fwd = np.stack([c, s], axis=1)
+    left = np.stack([-s, c], axis=1)
+    hl, ht = WHEELBASE_M / 2, TRACK_M / 2
+    dz_fwd = (_ground_z(world, xy + hl * fwd) - _ground_z(world, xy - hl * fwd)) / WHEELBASE_M
+    dz_left = (_ground_z(world, xy + ht * left) - _ground_z(world, xy - ht * left)) / TRACK_M
+    # axes of the body in the map frame: x along the ground ahead, y along it to the left,
+    # z their cross product (the ground normal)
+    x_ax = np.column_stack([fwd, dz_fwd])
+    y_ax = np.column_stack([left, dz_left])
+    x_ax /= np.linalg.norm(x_ax, axis=1, keepdims=True)
+    z_ax = np.cross(x_ax, y_ax)
+    z_ax /= np.linalg.norm(z_ax, axis=1, keepdims=True)
+    y_ax = np.cross(z_ax, x_ax)
+    return np.stack([x_ax, y_ax, z_ax], axis=2)
+
+
 def follow_trajectory(
     trajectory: tuple[Pose, ...], *, seconds: float, rate_hz: float, start_ns: int | None = None
 ) -> list[Pose]:
@@ -211,14 +241,9 @@ def plan_drive(
         yaw = np.interp(s, s_path, heading)
         z = _ground_z(world, xy)
         period_ns = int(round(1e9 / rate_hz))
+        rot = body_rotations(world, xy, yaw)
         poses = [
-            Pose.from_xy_yaw(
-                float(xy[i, 0]),
-                float(xy[i, 1]),
-                float(yaw[i]),
-                float(z[i]),
-                start_ns + i * period_ns,
-            )
+            Pose(rot[i], np.array([xy[i, 0], xy[i, 1], z[i]], float), start_ns + i * period_ns)
             for i in range(n)
         ]
     keyframes = tuple(range(0, len(poses), int(round(ratio))))

@@ -107,3 +107,34 @@ def test_bad_drives_are_named():
         plan_drive(empty)
     with pytest.raises(ValueError, match="whole multiple"):
         plan_drive(straight_road(), rate_hz=10.0, keyframe_hz=3.0)
+
+
+def test_the_car_pitches_and_rolls_with_the_ground_under_it():
+    import dataclasses
+
+    # a plane rising 5 % to the north-east-ish: z = 0.03 x + 0.04 y
+    slope = np.array([0.03, 0.04])
+    world = dataclasses.replace(
+        _l_junction(), ground_height=lambda xy: np.asarray(xy, float).reshape(-1, 2) @ slope
+    )
+    drive = plan_drive(world, seconds=12.0, seed=1)
+    normal = np.array([-0.03, -0.04, 1.0]) / np.linalg.norm([-0.03, -0.04, 1.0])
+    for p in drive.poses:
+        r = p.rotation
+        np.testing.assert_allclose(r.T @ r, np.eye(3), atol=1e-9)
+        assert np.linalg.det(r) > 0
+        np.testing.assert_allclose(r[:, 2], normal, atol=1e-6)  # body z = the ground normal
+        # the ground 15 m ahead and 5 m to the left is on the body's z = 0 plane
+        for ahead, side in ((15.0, 0.0), (0.0, 5.0), (15.0, -5.0)):
+            q = p.translation + r @ np.array([ahead, side, 0.0])
+            assert abs(q[2] - q[:2] @ slope) < 1e-6
+    # any heading: pitch and roll swap roles as the car turns, the body stays on the plane
+    from autolabel.sim.drive import body_rotations
+
+    yaws = np.radians([0.0, 37.0, 90.0, 200.0])
+    for yaw, r in zip(yaws, body_rotations(world, np.zeros((4, 2)), yaws), strict=True):
+        np.testing.assert_allclose(r[:, 2], normal, atol=1e-6)
+        assert abs(np.arctan2(r[1, 0], r[0, 0]) - np.arctan2(np.sin(yaw), np.cos(yaw))) < 1e-9
+    # on flat ground: yaw only, as before
+    flat = plan_drive(_l_junction(), seconds=2.0, seed=1)
+    assert all(p.rotation[2, 2] == 1.0 and p.rotation[0, 2] == 0.0 for p in flat.poses)
