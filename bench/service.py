@@ -37,6 +37,9 @@ import numpy as np
 from autolabel.service_process import service_env, start_serve, stop
 
 TOKEN = "bench-token"
+# GET /jobs/{id} this often while a job runs: at 20 ms the polling (API + PostgreSQL on the
+# same 2 cores) slowed the labeling itself by ~20 %; `autolabel submit --wait` polls at 0.5 s
+POLL_S = 0.1
 
 
 def _simulate(out: Path, seconds: float, seed: int) -> Path:
@@ -92,7 +95,7 @@ def _submit_to_geojson_s(
     until the 202 (HTTP, sha256, disk, MCAP check, enqueue); queue = job created -> a worker
     marks it running; label = label_scene inside the worker (its summary's total_s); store =
     the rest of the run until the results transaction begins (finished_at); seen = that
-    transaction (version, elements, commit) + this client's next poll (every 20 ms);
+    transaction (version, elements, commit) + this client's next poll (every POLL_S);
     geojson = the GET."""
     t0 = time.time()
     if by_uri:
@@ -114,7 +117,7 @@ def _submit_to_geojson_s(
         job = client.get(f"/jobs/{job_id}").json()
         if job["status"] in ("succeeded", "failed", "cancelled"):
             break
-        time.sleep(0.02)
+        time.sleep(POLL_S)
     t_seen = time.time()
     if job["status"] != "succeeded":
         raise RuntimeError(f"job {job_id} {job['status']}: {job['error']}")
