@@ -183,13 +183,16 @@ class CameraBevProjector:
         map_y = np.where(seen, v, -10.0).astype(np.float32).reshape(shape)
         return map_x, map_y, weight.astype(np.float32).reshape(shape)
 
-    def _ground_z(self, ground: np.ndarray) -> np.ndarray:
-        """Cell heights [H*W] from plane coefficients (a, b, c) or heights per cell [H, W]."""
+    def _ground_z(self, ground: np.ndarray, *, per_cell: bool = False) -> np.ndarray:
+        """Ground heights from plane coefficients (a, b, c) or heights per cell [H, W]: at the
+        table's sample points (row-major, `supersample`^2 per cell), or with `per_cell` at
+        the cell centres [H*W]."""
         g = np.asarray(ground, dtype=np.float64)
+        n = 1 if per_cell else self._n
         if g.shape == (3,):
-            return g[0] + g[1] * self._sample_x + g[2] * self._sample_y
+            x, y = (self._cells_x, self._cells_y) if n == 1 else (self._sample_x, self._sample_y)
+            return g[0] + g[1] * x + g[2] * y
         if g.shape == self.grid.shape:
-            n = self._n
             return (g if n == 1 else np.repeat(np.repeat(g, n, axis=0), n, axis=1)).reshape(-1)
         raise ValueError(
             f"ground must be plane coefficients (3,) or heights per cell {self.grid.shape}, "
@@ -288,7 +291,8 @@ class CameraBevProjector:
             centre = rel.inverse().apply(centre[None, :])[0]  # into the keyframe's frame
         cx, cy, cz = (float(v) for v in centre)
         px, py = self._cells_x[cells], self._cells_y[cells]
-        ground = np.zeros(len(cells)) if plane is None else self._ground_z(plane)[cells]
+        cell_z = None if plane is None else self._ground_z(plane, per_cell=True)
+        ground = np.zeros(len(cells)) if cell_z is None else cell_z[cells]
         top = np.where(top > cfg.min_obstacle_m, top, 0.0)
         hidden = top[cells] > 0
         g = self.grid
@@ -301,7 +305,7 @@ class CameraBevProjector:
             row = np.floor((g.x_max_m - qx) / g.resolution_m).astype(np.int64)
             inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
             q = np.where(inside, row * w + col, 0)
-            q_ground = 0.0 if plane is None else self._ground_z(plane)[q]
+            q_ground = 0.0 if cell_z is None else cell_z[q]
             hidden |= inside & (q_ground + top[q] > ray_z + cfg.occlusion_margin_m) & (top[q] > 0)
         return hidden
 

@@ -246,6 +246,38 @@ def test_occlusion_drops_the_hidden_samples_and_needs_fused_input():
     with pytest.raises(ValueError, match="occlusion needs the LiDAR of fused input"):
         next(
             stream_keyframe_inputs(
-                "camera", [], grid=grid, images=[], pose_at=lambda t: None, projector=proj, occlusion=True
+                "camera",
+                [],
+                grid=grid,
+                images=[],
+                pose_at=lambda t: None,
+                projector=proj,
+                occlusion=True,
             )
         )
+
+
+def test_supersampling_averages_the_samples_of_a_cell():
+    grid = BevGrid()
+    cam = {"CAM_F": FRONT.calibration()}
+    one = CameraBevProjector(grid, cam, CameraBevConfig(exposure_target=0))
+    four = CameraBevProjector(grid, cam, CameraBevConfig(exposure_target=0, supersample=2))
+    assert four.tables("CAM_F")[0].shape == (2 * grid.shape[0], 2 * grid.shape[1])
+    # an image white left of u = 250, black right of it: cells straddling the edge get the
+    # share of each that their samples see, the others the same as one sample per cell
+    img = np.zeros((270, 480, 3), np.uint8)
+    img[:, :250] = 255  # the edge: the ground line y = -x / 40, across cells
+    plane = np.array([0.0, 0.0, 0.0])
+    top = np.zeros(grid.shape)
+    feats = {}
+    for name, proj in (("one", one), ("four", four)):
+        sums = proj.new_sums()
+        proj.accumulate(sums, img, "CAM_F", plane=plane, obstacles=top)
+        feats[name] = proj.features(sums)
+    seen = (feats["one"][4] > 0) & (feats["four"][4] > 0)
+    a, b = feats["one"][0][seen], feats["four"][0][seen]
+    assert np.mean(np.abs(a - b) < 1e-3) > 0.9  # away from the edge: the same
+    # at the edge: more cells partly white (their samples fall on both sides)
+    assert ((b > 0.05) & (b < 0.95)).sum() > ((a > 0.05) & (a < 0.95)).sum() > 0
+    with pytest.raises(ValueError, match="supersample must be >= 1"):
+        CameraBevConfig(supersample=0)
