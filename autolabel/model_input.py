@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from autolabel.bev import BEV_CHANNELS, BevConfig, stream_keyframe_features
+from autolabel.bev import BEV_CHANNELS, HEIGHT_SCALE_M, BevConfig, stream_keyframe_features
 from autolabel.camera_bev import (
     CAMERA_BEV_CHANNELS,
     CameraBevConfig,
@@ -216,8 +216,6 @@ def stream_keyframe_inputs(
 def lidar_obstacles(x_lidar: np.ndarray) -> np.ndarray:
     """What stands on each cell, from a LiDAR BEV [8, H, W]: the highest point above the road
     surface in metres where the cell was observed, else 0 (for the camera occlusion test)."""
-    from autolabel.bev import HEIGHT_SCALE_M
-
     hmax = x_lidar[BEV_CHANNELS.index("height_max")] * HEIGHT_SCALE_M
     seen = x_lidar[BEV_CHANNELS.index("observed")] > 0
     return np.where(seen, hmax, 0.0).astype(np.float32)

@@ -72,9 +72,8 @@ class TrainConfig:
     divider_width_px: int = 3  # training targets only (dataset.widen_dividers); 1 = Algorithm 1
     semantic_weight: float = 5.0  # the auxiliary dense loss, when the model has the head
     val_score_threshold: float = 0.5
-    input: InputKind | None = (
-        None  # lidar | camera | fused: that part of the cache; None = all of it
-    )
+    # lidar | camera | fused: train on that part of the cache; None: all of its channels
+    input: InputKind | None = None
     model: ModelConfig | None = None  # None: the default sizes with the data's channel count
     grid: BevGrid = field(default_factory=BevGrid)
 
