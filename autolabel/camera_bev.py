@@ -190,7 +190,7 @@ class CameraBevProjector:
         g = np.asarray(ground, dtype=np.float64)
         n = 1 if per_cell else self._n
         if g.shape == (3,):
-            x, y = (self._cells_x, self._cells_y) if n == 1 else (self._sample_x, self._sample_y)
+            x, y = (self._cells_x, self._cells_y) if per_cell else (self._sample_x, self._sample_y)
             return g[0] + g[1] * x + g[2] * y
         if g.shape == self.grid.shape:
             return (g if n == 1 else np.repeat(np.repeat(g, n, axis=0), n, axis=1)).reshape(-1)
@@ -295,15 +295,12 @@ class CameraBevProjector:
         ground = np.zeros(len(cells)) if cell_z is None else cell_z[cells]
         top = np.where(top > cfg.min_obstacle_m, top, 0.0)
         hidden = top[cells] > 0
-        g = self.grid
-        h, w = g.shape
+        w = self.grid.shape[1]
         n = cfg.occlusion_samples
         for f in (np.arange(n) + 0.5) / n:  # the cell's own obstacle is tested above
-            qx, qy = cx + f * (px - cx), cy + f * (py - cy)
+            qxy = np.column_stack([cx + f * (px - cx), cy + f * (py - cy)])
             ray_z = cz + f * (ground - cz)
-            col = np.floor((g.y_max_m - qy) / g.resolution_m).astype(np.int64)
-            row = np.floor((g.x_max_m - qx) / g.resolution_m).astype(np.int64)
-            inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+            row, col, inside = self.grid.cell_of(qxy)
             q = np.where(inside, row * w + col, 0)
             q_ground = 0.0 if cell_z is None else cell_z[q]
             hidden |= inside & (q_ground + top[q] > ray_z + cfg.occlusion_margin_m) & (top[q] > 0)
