@@ -46,6 +46,7 @@ class DatagenConfig:
     cameras: bool = False  # also the 6-camera rig: fused input, 13 channels
     camera_hz: float = 2.0  # a divisor of the 10 Hz sweep rate
     camera_size_px: tuple[int, int] = (480, 270)  # (width, height)
+    terrain: bool = False  # off-road terrain per scene on maps without a recorded ground
 
     @property
     def channels(self) -> tuple[str, ...]:
@@ -54,7 +55,13 @@ class DatagenConfig:
 
 
 def scene_samples(world: World, *, seed: int, cfg: DatagenConfig) -> Iterator[TrainSample]:
-    """Simulate one drive through `world` and yield a TrainSample per keyframe."""
+    """Simulate one drive through `world` and yield a TrainSample per keyframe. With
+    `cfg.terrain` a world without a recorded trajectory and ground (procedural, Lanelet2) gets
+    off-road terrain drawn from the scene's seed (autolabel/sim/terrain.py)."""
+    if cfg.terrain and world.trajectory is None:
+        from autolabel.sim.terrain import with_terrain
+
+        world = with_terrain(world, seed=seed)
     if cfg.cameras:
         yield from _fused_scene_samples(world, seed=seed, cfg=cfg)
         return

@@ -75,6 +75,9 @@ class TrainConfig:
     # lidar | camera | fused: train on that part of the cache; None: all of its channels
     input: InputKind | None = None
     model: ModelConfig | None = None  # None: the default sizes with the data's channel count
+    # start from these weights (fine-tuning; a --resume from out/last.pt takes precedence):
+    # a checkpoint of the same model config and input channels
+    init: Path | None = None
     grid: BevGrid = field(default_factory=BevGrid)
 
     def __post_init__(self) -> None:
@@ -103,6 +106,7 @@ class TrainConfig:
         d = asdict(self)
         d["data"], d["out"] = str(self.data), str(self.out)
         d["val"] = None if self.val is None else str(self.val)
+        d["init"] = None if self.init is None else str(self.init)
         d["model"] = None if self.model is None else self.model.to_dict()
         return d
 
@@ -136,6 +140,19 @@ def lr_factor(step: int, *, warmup_steps: int, total_steps: int) -> float:
     return (1.0 - frac) ** 0.9
 
 
+def _check_init(
+    path: Path, payload: dict[str, Any], model_cfg: ModelConfig, channels: Sequence[str]
+) -> None:
+    """A fine-tuning start must be the same model reading the same channels."""
+    if ModelConfig.from_dict(payload["config"]) != model_cfg:
+        raise ValueError(f"--init {path} holds a different model config than this run")
+    have = payload.get("meta", {}).get("channels")
+    if have is not None and tuple(have) != tuple(channels):
+        raise ValueError(
+            f"--init {path} reads the channels {tuple(have)}, this run's data gives {tuple(channels)}"
+        )
+
+
 def train(
     cfg: TrainConfig, *, resume: bool = False, on_step: Callable[[StepInfo], None] | None = None
 ) -> TrainResult:
@@ -158,7 +175,11 @@ def train(
         divider_width_px=cfg.divider_width_px,
         channels=take,
     )
-    model_cfg = cfg.model or ModelConfig(in_channels=dataset.in_channels)
+    init = read_checkpoint(cfg.init) if cfg.init is not None else None
+    if init is not None and cfg.model is None:
+        model_cfg = ModelConfig.from_dict(init["config"])
+    else:
+        model_cfg = cfg.model or ModelConfig(in_channels=dataset.in_channels)
     if model_cfg.in_channels != dataset.in_channels:
         raise ValueError(
             f"model in_channels {model_cfg.in_channels} != data channels {dataset.in_channels}"
@@ -189,6 +210,10 @@ def train(
 
     step = 0
     last_path = out / "last.pt"
+    if init is not None:
+        _check_init(cfg.init, init, model_cfg, channels)
+        model.load_state_dict(init["state_dict"])
+        log.info("initialised from %s (version %s)", cfg.init, init.get("model_version"))
     if resume and last_path.is_file():
         payload = read_checkpoint(last_path)
         if ModelConfig.from_dict(payload["config"]) != model_cfg:
@@ -217,6 +242,7 @@ def train(
             "data": str(cfg.data),
             "dilation_px": cfg.dilation_px,
             "divider_width_px": cfg.divider_width_px,
+            "init": None if cfg.init is None else str(cfg.init),
         }
         return save_checkpoint(
             path, model, model_cfg, meta=meta, train_state=state, channels=channels

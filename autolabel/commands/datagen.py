@@ -37,6 +37,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="480x270",
         help="camera image size WIDTHxHEIGHT (with --cameras)",
     )
+    p.add_argument(
+        "--terrain",
+        action="store_true",
+        help="off-road terrain (embankments, slopes) per scene on procedural and Lanelet2 maps",
+    )
     p.add_argument("-o", "--out", type=Path, required=True, help="cache directory")
     p.add_argument("--quiet", action="store_true")
 
@@ -71,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
         cameras=args.cameras,
         camera_hz=args.camera_hz,
         camera_size_px=_size(args.camera_size),
+        terrain=args.terrain,
     )
     paths = build_cache(
         worlds,

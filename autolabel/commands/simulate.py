@@ -29,6 +29,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--camera-hz", type=float, default=2.0, help="camera frame rate, divides 10 (default 2)"
     )
+    p.add_argument(
+        "--terrain",
+        action="store_true",
+        help="off-road terrain (embankments, slopes) per scene on procedural and Lanelet2 maps",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -54,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
     from autolabel.io.simulated_log import write_simulated_log
     from autolabel.maps import load_world
     from autolabel.sim.lidar import LIDAR_PRESETS
+    from autolabel.sim.terrain import with_terrain
 
     if args.scenes < 1:
         raise UserError(f"--scenes must be >= 1, got {args.scenes}")
@@ -76,8 +82,11 @@ def run(args: argparse.Namespace) -> int:
             seed = args.seed + k
             name = scene_file_name(args.map, seed)
             bar.set_description(name)
+            scene_world = world
+            if args.terrain and world.trajectory is None:
+                scene_world = with_terrain(world, seed=seed)
             log = write_simulated_log(
-                world,
+                scene_world,
                 args.out / f"{name}.mcap",
                 lidar_name=args.lidar,
                 seconds=args.seconds,

@@ -38,6 +38,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--val-every", type=int, default=1, metavar="N", help="validate every N epochs"
     )
     parser.add_argument("--resume", action="store_true", help="continue from RUN_DIR/last.pt")
+    parser.add_argument(
+        "--init",
+        type=Path,
+        metavar="CHECKPOINT",
+        help="start from these weights (fine-tuning): same model config and input channels",
+    )
     parser.add_argument("--no-augment", action="store_true", help="train without augmentation")
     parser.add_argument(
         "--dilation",
@@ -100,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
         semantic_weight=args.semantic_weight,
         input=args.input,
         model=model_cfg,
+        init=args.init,
     )
     bar = tqdm(desc="train", unit="step", disable=args.no_progress)
 

@@ -244,3 +244,29 @@ def test_train_refuses_a_setting_the_cache_lacks(cache, tmp_path):
         train(_cfg(cache, tmp_path / "run", input="camera", model=tiny_config(in_channels=5)))
     with pytest.raises(ValueError, match="input must be one of"):
         _cfg(cache, tmp_path / "run", input="radar")
+
+
+def test_init_starts_from_the_given_weights(cache):
+    first = train(_cfg(cache, cache / "a", max_steps=3))
+    # zero steps from --init: the saved model is the init model, weight for weight
+    zero = train(_cfg(cache, cache / "b", max_steps=0, init=first.model_path))
+    assert zero.model_version == first.model_version
+    # a fine-tuning run starts where the init model is: its first loss is far below a fresh run's
+    tuned = train(_cfg(cache, cache / "c", max_steps=1, init=first.model_path, augment=False))
+    fresh = train(_cfg(cache, cache / "d", max_steps=1, augment=False))
+    assert tuned.last_loss < fresh.last_loss
+
+
+def test_init_must_match_model_and_channels(cache):
+    from dataclasses import replace
+
+    first = train(_cfg(cache, cache / "a", max_steps=1))
+    other_model = replace(tiny_config(in_channels=8), num_queries=7)
+    with pytest.raises(ValueError, match="--init .* different model config"):
+        train(_cfg(cache, cache / "b", max_steps=1, init=first.model_path, model=other_model))
+    # same weights shape, other channels: a camera cache is no fine-tuning set for a LiDAR model
+    payload = torch.load(first.model_path, weights_only=True)
+    payload["meta"]["channels"] = [f"c{i}" for i in range(8)]
+    torch.save(payload, cache / "renamed.pt")
+    with pytest.raises(ValueError, match="--init .* reads the channels"):
+        train(_cfg(cache, cache / "c", max_steps=1, init=cache / "renamed.pt"))

@@ -1,0 +1,67 @@
+"""Off-road terrain (autolabel/sim/terrain.py): the road keeps its ground, the rest does not."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from autolabel.bev import points_xyzi
+from autolabel.sim.lidar import build_lidar
+from autolabel.sim.scene_sim import simulate_scene
+from autolabel.sim.terrain import TerrainConfig, with_terrain
+from tests.sim.sim_worlds import straight_road
+
+CFG = TerrainConfig(shoulder_m=(2.0, 2.0), slope=(0.2, 0.3), bump_m=(0.0, 0.0))
+
+
+def _points(x, y):
+    return np.stack([np.full_like(y, x), y], axis=1)
+
+
+def test_the_road_and_its_shoulder_keep_the_ground_and_beyond_it_climbs():
+    world = straight_road()  # road y in [-3.5, 3.5], flat ground
+    hilly = with_terrain(world, seed=1, cfg=CFG)
+    y = np.linspace(-5.0, 5.0, 41)  # the road and 1.5 m either side: within the 2 m shoulder
+    np.testing.assert_allclose(hilly.ground_height(_points(10.0, y)), 0.0, atol=1e-9)
+    far = hilly.ground_height(_points(10.0, np.array([-11.5, 11.5])))  # 8 m past the road
+    # 6 m past the shoulder at a slope of 0.2-0.3 (the 1 m raster costs < 1 m of distance)
+    assert np.all(far > 0.2 * 5) and np.all(far < 0.3 * 7)
+    very_far = hilly.ground_height(_points(10.0, np.array([-40.0, 40.0])))
+    np.testing.assert_allclose(very_far, CFG.max_rise_m)
+    assert hilly.gt is world.gt and hilly.surface is world.surface
+
+
+def test_terrain_is_seeded_bounded_and_adds_to_the_world_ground():
+    world = straight_road()
+    xy = np.random.default_rng(0).uniform([-150, -60], [150, 60], (2000, 2))
+    a = with_terrain(world, seed=4).ground_height(xy)
+    np.testing.assert_array_equal(a, with_terrain(world, seed=4).ground_height(xy))
+    assert not np.allclose(a, with_terrain(world, seed=5).ground_height(xy))
+    assert np.abs(a).max() <= TerrainConfig().max_rise_m + TerrainConfig().bump_m[1] + 1e-9
+    tilted = world.__class__(**{**world.__dict__, "ground_height": lambda p: 0.01 * p[:, 0]})
+    b = with_terrain(tilted, seed=4).ground_height(xy)
+    np.testing.assert_allclose(b - a, 0.01 * xy[:, 0], atol=1e-9)
+
+
+def test_bad_terrain_config_is_refused():
+    with pytest.raises(ValueError, match="slope"):
+        TerrainConfig(slope=(0.3, 0.1))
+    with pytest.raises(ValueError, match="resolution_m"):
+        TerrainConfig(resolution_m=0.0)
+
+
+def test_lidar_returns_off_the_road_lie_on_the_terrain():
+    world = with_terrain(straight_road(parked_car_x_m=None), seed=2, cfg=CFG)
+    lidar = build_lidar("vlp32")
+    ext = lidar.extrinsic()
+    pose, sweep = next(iter(simulate_scene(world, seconds=0.1, lidar=lidar, seed=0)))
+    pts = points_xyzi(sweep.points)[:, :3].astype(np.float64)
+    xyz = pose.apply(ext.apply(pts))
+    far = np.abs(xyz[:, 1]) > 8.0  # past the 2 m shoulder beyond the road: on the slope
+    assert far.sum() > 100
+    ground = world.ground_height(xyz[far, :2])
+    assert np.median(ground) > 1.0  # the embankment is there ...
+    # ... and the returns lie on it; the rest hit the simulator's clutter (walls, trees, poles)
+    on_terrain = np.abs(xyz[far, 2] - ground) < 0.05
+    assert on_terrain.mean() > 0.5
+    assert np.mean(np.abs(xyz[far, 2]) < 0.05) < 0.1  # hardly any at the flat ground's z = 0
