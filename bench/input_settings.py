@@ -35,6 +35,7 @@ def main() -> int:
     ap.add_argument("--lidar", default="av2")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--threads", type=int, default=1, help="OMP/torch threads of each run")
+    ap.add_argument("--terrain", action="store_true", help="simulate with off-road terrain")
     args = ap.parse_args()
 
     env = {"OMP_NUM_THREADS": str(args.threads)}
@@ -45,11 +46,15 @@ def main() -> int:
         logs = Path(tmp) / "logs"
         subprocess.run(
             _cli("simulate", "--map", args.map, "--seconds", str(args.seconds), "--lidar",
-                 args.lidar, "--seed", str(args.seed), "--cameras", "-o", str(logs), "--quiet"),
+                 args.lidar, "--seed", str(args.seed), "--cameras", "-o", str(logs), "--quiet",
+                 *(["--terrain"] if args.terrain else [])),
             check=True, env=env,
         )  # fmt: skip
         log = next(logs.glob("*.mcap"))
-        print(f"scene {log.name}: {args.map}, {args.seconds:g} s, {args.lidar} LiDAR + 6 cameras")
+        terrain = " with terrain" if args.terrain else ""
+        print(
+            f"scene {log.name}: {args.map}{terrain}, {args.seconds:g} s, {args.lidar} LiDAR + 6 cameras"
+        )
         header = f"{'model':<22}{'input':<8}" + "".join(f"{s + ' ms':>14}" for s in STAGES)
         header += f"{'total ms':>10}" + "".join(f"{'mAP@{' + s + '}':>18}" for s in SETS)
         rows = []
