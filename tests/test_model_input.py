@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -211,3 +212,60 @@ def test_label_cli_input_flag_is_checked_against_the_model(
     assert "does not fit the model" in capsys.readouterr().err
     assert main([*args, "--input", "lidar", "--no-recording"]) == 0
     assert "(lidar input)" in capsys.readouterr().out
+
+
+# -- which shipped model labels a log (autolabel/model/shipped.py) -------------------------
+
+
+def test_the_shipped_setting_follows_what_the_log_has() -> None:
+    from autolabel.model.shipped import shipped_setting
+
+    def pick(lidar: bool, cams: bool, requested: str = "auto") -> str:
+        return shipped_setting(requested, has_lidar=lidar, has_cameras=cams, where="x.mcap")
+
+    assert pick(True, False) == "lidar"
+    assert pick(False, True) == "camera"
+    assert pick(True, True) == "lidar"  # the best measured model when both are there
+    assert pick(True, True, "fused") == "fused"
+    with pytest.raises(ValueError, match="x.mcap has neither LiDAR sweeps nor camera images"):
+        pick(False, False)
+    with pytest.raises(ValueError, match="input must be auto or one of"):
+        pick(True, True, "radar")
+
+
+def test_every_setting_has_a_shipped_model_of_that_setting() -> None:
+    from autolabel.model.checkpoint import read_checkpoint
+    from autolabel.model.shipped import SHIPPED
+
+    for kind, path in SHIPPED.items():
+        assert path.stat().st_size <= 25 * 2**20, path
+        payload = read_checkpoint(path)
+        assert input_kind_of_channels(payload["meta"]["channels"]) == kind
+
+
+def test_label_cli_takes_the_shipped_camera_model_for_a_camera_only_log(
+    camera_log: Path, tmp_path: Path, capsys
+) -> None:
+    from autolabel.cli import main
+    from autolabel.model.checkpoint import read_checkpoint
+    from autolabel.model.shipped import SHIPPED
+
+    out = tmp_path / "c"
+    rc = main(["label", str(camera_log), "-o", str(out), "--no-recording", "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    assert "4 keyframes (camera input)" in capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["model_version"] == read_checkpoint(SHIPPED["camera"])["model_version"]
+
+
+def test_label_cli_names_a_missing_shipped_model(
+    both_log: Path, tmp_path: Path, capsys, monkeypatch
+) -> None:
+    from autolabel.cli import main
+    from autolabel.model import shipped
+
+    monkeypatch.setitem(shipped.SHIPPED, "fused", tmp_path / "gone.pt")
+    rc = main(["label", str(both_log), "-o", str(tmp_path / "f"), "--input", "fused", "--quiet"])
+    assert rc != 0
+    assert "no shipped fused model" in capsys.readouterr().err
+    assert not (tmp_path / "f").exists()  # nothing written for a refused run

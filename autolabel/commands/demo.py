@@ -22,7 +22,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--map", default="procedural:1000", help="map spec of the simulated scene")
     p.add_argument("--seconds", type=float, default=20.0, help="length of the simulated drive")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--model", type=Path, help="checkpoint (default: the shipped model, else oracle)")
+    p.add_argument(
+        "--model", type=Path, help="checkpoint (default: the shipped model, else oracle)"
+    )
     p.add_argument("--oracle", action="store_true", help="label with the GT oracle, not the model")
     p.add_argument("--timeout", type=float, default=900.0, help="seconds to wait for the job")
 
@@ -30,21 +32,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import httpx
 
-    from autolabel.commands.label import DEFAULT_MODEL
     from autolabel.io.simulated_log import write_simulated_log
     from autolabel.maps import load_world
+    from autolabel.model.shipped import DEFAULT_MODEL
     from autolabel.service_process import ServiceStartError, free_port, serve_process, service_env
 
     out = args.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
-    model = None if args.oracle else (args.model or (DEFAULT_MODEL if DEFAULT_MODEL.is_file() else None))
+    model = (
+        None
+        if args.oracle
+        else (args.model or (DEFAULT_MODEL if DEFAULT_MODEL.is_file() else None))
+    )
     if args.model is not None and not args.model.is_file():
         raise UserError(f"no model at {args.model}")
 
     t0 = time.perf_counter()
     log_path = out / "scene.mcap"
     print(f"[1/5] simulating {args.seconds:.0f} s through {args.map} -> {log_path}")
-    write_simulated_log(load_world(args.map, seed=args.seed), log_path, seconds=args.seconds, seed=args.seed)
+    write_simulated_log(
+        load_world(args.map, seed=args.seed), log_path, seconds=args.seconds, seed=args.seed
+    )
 
     token = secrets.token_urlsafe(16)
     port = free_port()
@@ -52,15 +60,26 @@ def run(args: argparse.Namespace) -> int:
     serve_args = ["--workers", "1", "--token", f"{token}=submit,review,admin"]
     if model is not None:
         serve_args += ["--checkpoint", str(Path(model).resolve())]
-    print(f"[2/5] starting the service on {base} ({'model ' + Path(model).name if model else 'oracle labels'})")
+    print(
+        f"[2/5] starting the service on {base} ({'model ' + Path(model).name if model else 'oracle labels'})"
+    )
     # service_env(): the demo always runs on the embedded database
     service = serve_process(out / "service", args=serve_args, port=port, env=service_env())
     try:
-        with service, httpx.Client(base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=60.0) as client:
-            print(f"[3/5] submitting {log_path.name} ({log_path.stat().st_size / 1e6:.1f} MB) over HTTP")
+        with (
+            service,
+            httpx.Client(
+                base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=60.0
+            ) as client,
+        ):
+            print(
+                f"[3/5] submitting {log_path.name} ({log_path.stat().st_size / 1e6:.1f} MB) over HTTP"
+            )
             with open(log_path, "rb") as f:
                 resp = client.post(
-                    "/scenes", content=f.read(), params={"name": log_path.stem},
+                    "/scenes",
+                    content=f.read(),
+                    params={"name": log_path.stem},
                     headers={"content-type": "application/octet-stream"},
                 )
             if resp.status_code != 202:
@@ -78,7 +97,9 @@ def run(args: argparse.Namespace) -> int:
                 if job["status"] in ("succeeded", "failed", "cancelled"):
                     break
                 if time.monotonic() > deadline:
-                    raise UserError(f"job {job_id} still {job['status']} after {args.timeout:.0f} s")
+                    raise UserError(
+                        f"job {job_id} still {job['status']} after {args.timeout:.0f} s"
+                    )
                 time.sleep(1.0)
             if job["status"] != "succeeded":
                 raise UserError(f"job {job_id} {job['status']}: {job.get('error')}")
@@ -100,7 +121,10 @@ def run(args: argparse.Namespace) -> int:
     for f in features:
         counts[f["properties"]["class"]] = counts.get(f["properties"]["class"], 0) + 1
     metrics = versions[-1]["metrics"] if versions else {}
-    print(f"\nfound {len(features)} elements: " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())))
+    print(
+        f"\nfound {len(features)} elements: "
+        + ", ".join(f"{v} {k}" for k, v in sorted(counts.items()))
+    )
     if "scene" in metrics:
         for ts in ("0.5,1.0,1.5", "0.2,0.5,1.0"):
             print(
@@ -108,6 +132,8 @@ def run(args: argparse.Namespace) -> int:
                 f"fused scene {metrics['scene']['mAP'][ts]:.3f}"
             )
     print(f"\nGeoJSON   {out / 'map.geojson'}")
-    print(f"recording {out / 'recording.rrd'}  (open with: .venv/bin/rerun {out / 'recording.rrd'})")
+    print(
+        f"recording {out / 'recording.rrd'}  (open with: .venv/bin/rerun {out / 'recording.rrd'})"
+    )
     print(f"done in {time.perf_counter() - t0:.0f} s")
     return 0

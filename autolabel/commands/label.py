@@ -8,14 +8,15 @@ from pathlib import Path
 
 from autolabel.cli import UserError
 
-DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "assets" / "polymap_default.pt"
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scene", type=Path, help="scene log (MCAP)")
     p.add_argument("-o", "--out", type=Path, required=True, help="output directory")
     p.add_argument(
-        "--model", type=Path, help=f"checkpoint (default: the shipped {DEFAULT_MODEL.name})"
+        "--model",
+        type=Path,
+        help="checkpoint (default: the shipped model of the input setting the log feeds: "
+        "LiDAR when it has sweeps, else camera; see --input)",
     )
     p.add_argument(
         "--oracle",
@@ -27,7 +28,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         choices=("auto", "lidar", "camera", "fused"),
         default="auto",
         help="model input: auto = what the model was trained on (its checkpoint's channels or "
-        "input channel count); lidar (8 channels), camera (5), fused (13) to force one",
+        "input channel count), or without --model what the log has; lidar (8 channels), "
+        "camera (5), fused (13) to force one",
     )
     p.add_argument(
         "--crs", choices=("wgs84", "local"), default="wgs84", help="map.geojson coordinates"
@@ -38,13 +40,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def resolve_model(path: Path | None):  # -> LoadedModel
+def resolve_model(path: Path | None, scene: Path, requested: str = "auto"):
+    """The checkpoint to label `scene` with (a LoadedModel): `path`, else the shipped model of
+    the setting that the scene's sensors (and `requested`) pick (autolabel/model/shipped.py)."""
     from autolabel.predict import load_checkpoint
 
-    path = path or DEFAULT_MODEL
+    if path is None:
+        path = _shipped_for(scene, requested)
     if not path.is_file():
         raise UserError(f"no model at {path}: pass --model CKPT or use --oracle")
     return load_checkpoint(path)
+
+
+def _shipped_for(scene: Path, requested: str) -> Path:
+    from autolabel.io.errors import SceneLogError
+    from autolabel.io.mcap_reader import SceneLogReader
+    from autolabel.model.shipped import shipped_model_path, shipped_setting
+
+    try:
+        with SceneLogReader(scene, require_lidar=False) as reader:
+            has_lidar, has_cameras = reader.has_lidar, bool(reader.image_topics)
+        kind = shipped_setting(
+            requested, has_lidar=has_lidar, has_cameras=has_cameras, where=str(scene)
+        )
+        return shipped_model_path(kind)
+    except (SceneLogError, ValueError, FileNotFoundError) as exc:
+        raise UserError(str(exc)) from exc
 
 
 def run(args: argparse.Namespace) -> int:
@@ -54,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.scene.is_file():
         raise UserError(f"{args.scene}: no such file")
-    model = None if args.oracle else resolve_model(args.model)
+    model = None if args.oracle else resolve_model(args.model, args.scene, args.input)
     cfg = LabelConfig(
         oracle=args.oracle,
         input=args.input,

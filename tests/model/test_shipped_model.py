@@ -7,11 +7,11 @@ from __future__ import annotations
 import pytest
 import torch
 
-from autolabel.commands.label import DEFAULT_MODEL
 from autolabel.datagen import DatagenConfig, scene_samples
 from autolabel.grid import CLASSES, BevGrid
 from autolabel.maps import load_world
 from autolabel.metrics import chamfer_ap
+from autolabel.model.shipped import DEFAULT_MODEL
 from autolabel.predict import load_checkpoint, predict_elements
 
 
