@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from camera_sampling import auc  # noqa: E402
+from camera_sampling import auc, divider_and_road_values  # noqa: E402
 
 
 def true_ground(world, pose, grid) -> np.ndarray:
@@ -53,8 +53,6 @@ def main() -> int:
     ap.add_argument("--lidar", default="av2")
     ap.add_argument("--seed", type=int, default=5)
     args = ap.parse_args()
-
-    import cv2
 
     from autolabel.bev import SweepWindow, road_ground
     from autolabel.camera_bev import CameraBevProjector, stream_camera_features
@@ -105,18 +103,7 @@ def main() -> int:
                 dt += t_lidar
             samples = list(_samples(world, args.seed, iter(stream), dcfg))
             kept = {s.token.rsplit("/", 1)[1] for s in samples}
-            div_vals, road_vals = {0: [], 1: []}, {0: [], 1: []}
-            for s in samples:
-                cls = s.class_ids
-                div = s.masks[cls == CLASSES.index("divider")].any(0)
-                bnd = s.masks[cls == CLASSES.index("boundary")].any(0)
-                near = cv2.dilate(div.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
-                seen = s.bev[4] > 0.3
-                for ch in (0, 1):
-                    div_vals[ch].append(s.bev[ch][div & seen])
-                    road_vals[ch].append(s.bev[ch][~near & ~bnd & seen])
-            d = {ch: np.concatenate(v) for ch, v in div_vals.items()}
-            rd = {ch: np.concatenate(v) for ch, v in road_vals.items()}
+            d, rd = divider_and_road_values(samples)
             # ground error on the ego road: cells of no boundary mask, keyframes inside the map
             errs = []
             for k, (t, _) in enumerate(keyframes):

@@ -35,6 +35,30 @@ def auc(pos: np.ndarray, neg: np.ndarray) -> float:
     return float(u / (len(pos) * len(neg)))
 
 
+def divider_and_road_values(samples) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
+    """`cam_grey_mean` (0) and `cam_grey_max` (1) of camera-BEV samples on the GT divider
+    cells, and on the road cells away from dividers (2 px) and curbs, where a camera saw them."""
+    import cv2
+
+    from autolabel.grid import CLASSES
+
+    div_vals: dict[int, list[np.ndarray]] = {0: [], 1: []}
+    road_vals: dict[int, list[np.ndarray]] = {0: [], 1: []}
+    for s in samples:
+        cls = s.class_ids
+        div = s.masks[cls == CLASSES.index("divider")].any(0)
+        bnd = s.masks[cls == CLASSES.index("boundary")].any(0)
+        near = cv2.dilate(div.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        seen = s.bev[4] > 0.3
+        for ch in (0, 1):
+            div_vals[ch].append(s.bev[ch][div & seen])
+            road_vals[ch].append(s.bev[ch][~near & ~bnd & seen])
+    return (
+        {ch: np.concatenate(v) for ch, v in div_vals.items()},
+        {ch: np.concatenate(v) for ch, v in road_vals.items()},
+    )
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--map", default="procedural:1000")
@@ -44,11 +68,8 @@ def main() -> int:
     ap.add_argument("--samples", default="1,2,3", help="supersample values to compare")
     args = ap.parse_args()
 
-    import cv2
-
     from autolabel.camera_bev import CameraBevConfig, CameraBevProjector, stream_camera_features
     from autolabel.datagen import DatagenConfig, _samples
-    from autolabel.grid import CLASSES
     from autolabel.io.mcap_reader import SceneLogReader
     from autolabel.io.simulated_log import write_simulated_log
     from autolabel.maps import load_world
@@ -73,19 +94,7 @@ def main() -> int:
                 stream = list(stream_camera_features(images, keyframes, r.pose_at, proj))
                 dt = time.perf_counter() - t0
             samples = list(_samples(world, args.seed, iter(stream), dcfg))
-            div_vals: dict[int, list[np.ndarray]] = {0: [], 1: []}
-            road_vals: dict[int, list[np.ndarray]] = {0: [], 1: []}
-            for s in samples:
-                cls = s.class_ids
-                div = s.masks[cls == CLASSES.index("divider")].any(0)
-                bnd = s.masks[cls == CLASSES.index("boundary")].any(0)
-                near = cv2.dilate(div.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
-                seen = s.bev[4] > 0.3
-                for ch in (0, 1):
-                    div_vals[ch].append(s.bev[ch][div & seen])
-                    road_vals[ch].append(s.bev[ch][~near & ~bnd & seen])
-            d = {ch: np.concatenate(v) for ch, v in div_vals.items()}
-            rd = {ch: np.concatenate(v) for ch, v in road_vals.items()}
+            d, rd = divider_and_road_values(samples)
             print(
                 f"{f'{n} x {n}':<14}{auc(d[0], rd[0]):>14.3f}{auc(d[1], rd[1]):>14.3f}"
                 f"{np.median(d[0]):>12.3f}{np.median(rd[0]):>10.3f}"
