@@ -257,6 +257,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--failures", type=int, default=0, help="print the N worst elements per class")
     ap.add_argument("--crossing-fit", default=None, choices=["trace", "rectangle", "auto"])
     ap.add_argument("--boundary-offset", type=float, default=None)
+    ap.add_argument("--alphamax", type=float, default=None, help="Potrace alphamax of boundaries")
     ap.add_argument("--crossing-alphamax", type=float, default=None)
     ap.add_argument("--crossing-offset", type=float, default=None)
     ap.add_argument("--boundary-rule", default=None, choices=["region", "line", "auto"])
@@ -282,6 +283,8 @@ def main(argv: list[str] | None = None) -> int:
         options = replace(options, crossing_offset_px=args.crossing_offset)
     if args.boundary_rule is not None:
         options = replace(options, boundary_rule=args.boundary_rule)
+    if args.alphamax is not None:
+        options = replace(options, alphamax=args.alphamax)
     if args.crossing_alphamax is not None:
         options = replace(options, crossing_alphamax=args.crossing_alphamax)
 
