@@ -217,22 +217,6 @@ def test_label_cli_input_flag_is_checked_against_the_model(
 # -- which shipped model labels a log (autolabel/model/shipped.py) -------------------------
 
 
-def test_the_shipped_setting_follows_what_the_log_has() -> None:
-    from autolabel.model.shipped import shipped_setting
-
-    def pick(lidar: bool, cams: bool, requested: str = "auto") -> str:
-        return shipped_setting(requested, has_lidar=lidar, has_cameras=cams, where="x.mcap")
-
-    assert pick(True, False) == "lidar"
-    assert pick(False, True) == "camera"
-    assert pick(True, True) == "lidar"  # the best measured model when both are there
-    assert pick(True, True, "fused") == "fused"
-    with pytest.raises(ValueError, match="x.mcap has neither LiDAR sweeps nor camera images"):
-        pick(False, False)
-    with pytest.raises(ValueError, match="input must be auto or one of"):
-        pick(True, True, "radar")
-
-
 def test_every_setting_has_a_shipped_model_of_that_setting() -> None:
     from autolabel.model.checkpoint import read_checkpoint
     from autolabel.model.shipped import SHIPPED
@@ -269,3 +253,14 @@ def test_label_cli_names_a_missing_shipped_model(
     assert rc != 0
     assert "no shipped fused model" in capsys.readouterr().err
     assert not (tmp_path / "f").exists()  # nothing written for a refused run
+
+
+def test_label_cli_without_model_refuses_a_setting_the_log_cannot_feed(
+    lidar_log: Path, tmp_path: Path, capsys
+) -> None:
+    from autolabel.cli import main
+
+    rc = main(["label", str(lidar_log), "-o", str(tmp_path / "x"), "--input", "camera", "--quiet"])
+    assert rc != 0
+    assert "has no camera images, which camera input needs" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()

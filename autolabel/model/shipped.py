@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from autolabel.model_input import INPUT_KINDS, InputKind
+from autolabel.model_input import InputKind
 
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
 SHIPPED: dict[InputKind, Path] = {
@@ -19,22 +19,8 @@ SHIPPED: dict[InputKind, Path] = {
     "fused": ASSETS / "polymap_fused.pt",
 }
 DEFAULT_MODEL = SHIPPED["lidar"]
-# with both sensors in the log, the first of these that the log can feed
-AUTO_ORDER: tuple[InputKind, ...] = ("lidar", "fused", "camera")
-
-
-def shipped_setting(requested: str, *, has_lidar: bool, has_cameras: bool, where: str) -> InputKind:
-    """The setting whose shipped model labels a log with these sensors (`requested`: auto or a
-    setting to force). ValueError names what the log lacks."""
-    if requested != "auto":
-        if requested not in INPUT_KINDS:
-            raise ValueError(f"input must be auto or one of {INPUT_KINDS}, got {requested!r}")
-        return requested  # type: ignore[return-value]  # the pipeline checks the log has it
-    for kind in AUTO_ORDER:
-        if (kind != "camera" and not has_lidar) or (kind != "lidar" and not has_cameras):
-            continue
-        return kind
-    raise ValueError(f"{where} has neither LiDAR sweeps nor camera images")
+# Which setting a log feeds: model_input.choose_input(requested, model_kind=None, ...), LiDAR
+# first (a log with sweeps and cameras gets the LiDAR model unless --input says otherwise).
 
 
 def shipped_model_path(kind: InputKind) -> Path:
