@@ -40,6 +40,6 @@ def test_shipped_model_finds_the_boundaries_of_an_unseen_map(frames):
         pred[s.token] = els
     assert sum(len(v) for v in pred.values()) > 0
     ap = chamfer_ap(pred, {s.token: list(s.elements) for s in frames}).to_dict()
-    # The shipped model (b84faeb4e06a) scores 0.754 on these 9 keyframes (e14d95428836: 0.615);
+    # The shipped model (cc849990948d) scores 0.770 on these 9 keyframes (e14d95428836: 0.615);
     # an untrained one 0.
     assert ap["class_ap"]["0.5,1.0,1.5"]["boundary"] > 0.4, ap["class_ap"]
