@@ -58,7 +58,7 @@ def scene_samples(world: World, *, seed: int, cfg: DatagenConfig) -> Iterator[Tr
     """Simulate one drive through `world` and yield a TrainSample per keyframe. With
     `cfg.terrain` a world without a recorded trajectory and ground (procedural, Lanelet2) gets
     off-road terrain drawn from the scene's seed (autolabel/sim/terrain.py)."""
-    if cfg.terrain and world.trajectory is None:
+    if cfg.terrain:
         from autolabel.sim.terrain import with_terrain
 
         world = with_terrain(world, seed=seed)

@@ -64,7 +64,7 @@ def main() -> int:
     from autolabel.sim.terrain import with_terrain
 
     world = load_world(args.map)
-    if args.terrain and world.trajectory is None:
+    if args.terrain:
         world = with_terrain(world, seed=args.seed)
     dcfg = DatagenConfig(lidar=args.lidar, seconds=args.seconds, cameras=True)
     grid = dcfg.grid
@@ -102,14 +102,14 @@ def main() -> int:
             if name == "lidar":
                 dt += t_lidar
             samples = list(_samples(world, args.seed, iter(stream), dcfg))
-            kept = {s.token.rsplit("/", 1)[1] for s in samples}
+            by_time = {s.token.rsplit("/", 1)[1]: s for s in samples}
             d, rd = divider_and_road_values(samples)
             # ground error on the ego road: cells of no boundary mask, keyframes inside the map
             errs = []
             for k, (t, _) in enumerate(keyframes):
-                if str(t) not in kept:
+                s = by_time.get(str(t))
+                if s is None:
                     continue
-                s = next(x for x in samples if x.token.endswith(f"/{t}"))
                 road = ~s.masks[s.class_ids == CLASSES.index("boundary")].any(0)
                 z = np.zeros(grid.shape) if planes is None else planes[k]
                 errs.append(np.abs(z - grounds["truth"][k])[road])

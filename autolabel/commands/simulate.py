@@ -82,9 +82,7 @@ def run(args: argparse.Namespace) -> int:
             seed = args.seed + k
             name = scene_file_name(args.map, seed)
             bar.set_description(name)
-            scene_world = world
-            if args.terrain and world.trajectory is None:
-                scene_world = with_terrain(world, seed=seed)
+            scene_world = with_terrain(world, seed=seed) if args.terrain else world
             log = write_simulated_log(
                 scene_world,
                 args.out / f"{name}.mcap",

@@ -36,6 +36,7 @@ from autolabel.geodesy import projection_string
 from autolabel.grid import BOUNDARY, DIVIDER, PED_CROSSING
 from autolabel.maps.geometry import (
     MapFormatError,
+    bilinear_sample,
     centerline,
     crossing_ring,
     dedupe_polylines,
@@ -168,20 +169,12 @@ def _ground_height_fn(
     if nan.any() and (~nan).any():
         idx = ndimage.distance_transform_edt(nan, return_distances=False, return_indices=True)
         raster = raster[tuple(idx)]
-    h, w = raster.shape
 
     def ground_height(xy_m: np.ndarray) -> np.ndarray:
         """Bilinear ground z at map-frame xy [N, 2] -> [N] (av2-api Sim(2): s * (R p + t))."""
         city = local_to_city(np.asarray(xy_m, np.float64).reshape(-1, 2))
         img = scale * (city @ rot.T + trans) - 0.5  # pixel i covers [i, i+1): centres at i + 0.5
-        c = np.clip(img[:, 0], 0, w - 1)
-        r = np.clip(img[:, 1], 0, h - 1)
-        c0 = np.minimum(np.floor(c).astype(np.int64), w - 2)
-        r0 = np.minimum(np.floor(r).astype(np.int64), h - 2)
-        fc, fr = c - c0, r - r0
-        z00, z01 = raster[r0, c0], raster[r0, c0 + 1]
-        z10, z11 = raster[r0 + 1, c0], raster[r0 + 1, c0 + 1]
-        return (1 - fr) * ((1 - fc) * z00 + fc * z01) + fr * ((1 - fc) * z10 + fc * z11)
+        return bilinear_sample(raster, img[:, 0], img[:, 1])
 
     return ground_height
 

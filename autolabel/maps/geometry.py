@@ -25,6 +25,20 @@ class MapFormatError(ValueError):
         super().__init__(f"{self.path}: {element}: {problem}")
 
 
+def bilinear_sample(raster: np.ndarray, cols: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Bilinear values of `raster` [H, W] (H, W >= 2) at continuous (col, row) positions where
+    integer positions are the cell centres; positions outside are clamped to the edge cells."""
+    h, w = raster.shape
+    c = np.clip(cols, 0, w - 1)
+    r = np.clip(rows, 0, h - 1)
+    c0 = np.minimum(np.floor(c).astype(np.int64), w - 2)
+    r0 = np.minimum(np.floor(r).astype(np.int64), h - 2)
+    fc, fr = c - c0, r - r0
+    top = (1 - fc) * raster[r0, c0] + fc * raster[r0, c0 + 1]
+    bottom = (1 - fc) * raster[r0 + 1, c0] + fc * raster[r0 + 1, c0 + 1]
+    return (1 - fr) * top + fr * bottom
+
+
 def polyline_length_m(points: np.ndarray) -> float:
     d = np.diff(np.asarray(points, dtype=np.float64)[:, :2], axis=0)
     return float(np.hypot(d[:, 0], d[:, 1]).sum())

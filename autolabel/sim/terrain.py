@@ -22,6 +22,7 @@ import numpy as np
 import shapely
 from scipy import ndimage
 
+from autolabel.maps.geometry import bilinear_sample
 from autolabel.world import World
 
 _SHIFT = 4  # cv2 sub-pixel bits
@@ -58,16 +59,9 @@ class OffroadHeight:
 
     def __call__(self, xy_m: np.ndarray) -> np.ndarray:
         xy = np.asarray(xy_m, np.float64).reshape(-1, 2)
-        h, w = self.height.shape
-        c = np.clip((xy[:, 0] - self.x_min) / self.res - 0.5, 0, w - 1)
-        r = np.clip((xy[:, 1] - self.y_min) / self.res - 0.5, 0, h - 1)
-        c0 = np.minimum(c.astype(np.int64), w - 2)
-        r0 = np.minimum(r.astype(np.int64), h - 2)
-        fc, fr = c - c0, r - r0
-        z = self.height
-        top = (1 - fc) * z[r0, c0] + fc * z[r0, c0 + 1]
-        bottom = (1 - fc) * z[r0 + 1, c0] + fc * z[r0 + 1, c0 + 1]
-        return (1 - fr) * top + fr * bottom
+        cols = (xy[:, 0] - self.x_min) / self.res - 0.5
+        rows = (xy[:, 1] - self.y_min) / self.res - 0.5
+        return bilinear_sample(self.height, cols, rows)
 
 
 def offroad_height(world: World, *, seed: int, cfg: TerrainConfig | None = None) -> OffroadHeight:
@@ -115,7 +109,11 @@ def offroad_height(world: World, *, seed: int, cfg: TerrainConfig | None = None)
 
 
 def with_terrain(world: World, *, seed: int, cfg: TerrainConfig | None = None) -> World:
-    """`world` with off-road terrain added to its ground (see the module docstring)."""
+    """`world` with off-road terrain added to its ground (see the module docstring). A recorded
+    world (one with a trajectory: AV2, whose ground raster is the real terrain) is returned as
+    it is."""
+    if world.trajectory is not None:
+        return world
     offroad = offroad_height(world, seed=seed, cfg=cfg)
     base = world.ground_height
 

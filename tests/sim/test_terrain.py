@@ -65,3 +65,14 @@ def test_lidar_returns_off_the_road_lie_on_the_terrain():
     on_terrain = np.abs(xyz[far, 2] - ground) < 0.05
     assert on_terrain.mean() > 0.5
     assert np.mean(np.abs(xyz[far, 2]) < 0.05) < 0.1  # hardly any at the flat ground's z = 0
+
+
+def test_a_recorded_world_keeps_its_own_ground():
+    from dataclasses import replace
+
+    from autolabel.elements import Pose
+
+    world = straight_road()
+    poses = tuple(Pose(np.eye(3), np.array([x, 0.0, 0.0]), int(x * 1e9)) for x in (0.0, 1.0))
+    recorded = replace(world, trajectory=poses)
+    assert with_terrain(recorded, seed=1) is recorded
