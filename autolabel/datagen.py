@@ -22,6 +22,7 @@ import tempfile
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -31,6 +32,9 @@ from autolabel.elements import Pose, clip_to_patch
 from autolabel.grid import BevGrid
 from autolabel.model_input import INPUT_CHANNELS, input_kind_of_channels
 from autolabel.world import World
+
+if TYPE_CHECKING:
+    from autolabel.sim.scene_sim import SimConfig
 
 CHANNELS_FILE = "channels.json"
 
@@ -47,6 +51,14 @@ class DatagenConfig:
     camera_hz: float = 2.0  # a divisor of the 10 Hz sweep rate
     camera_size_px: tuple[int, int] = (480, 270)  # (width, height)
     terrain: bool = False  # off-road terrain per scene on maps without a recorded ground
+    speed_mps: tuple[float, float] = (5.0, 15.0)  # ego target speed (maps without a trajectory)
+    stop_prob: float = 0.0  # chance that a drive comes to rest once (autolabel.sim.drive)
+
+    def sim_config(self) -> SimConfig:
+        """The simulated scenes' SimConfig."""
+        from autolabel.sim.scene_sim import SimConfig
+
+        return SimConfig(speed_mps=self.speed_mps, stop_prob=self.stop_prob)
 
     @property
     def channels(self) -> tuple[str, ...]:
@@ -72,7 +84,9 @@ def scene_samples(world: World, *, seed: int, cfg: DatagenConfig) -> Iterator[Tr
     ext = lidar.extrinsic()
 
     def sweeps() -> Iterator[tuple[int, Pose, np.ndarray]]:
-        for pose, sweep in simulate_scene(world, seconds=cfg.seconds, lidar=lidar, seed=seed):
+        for pose, sweep in simulate_scene(
+            world, seconds=cfg.seconds, lidar=lidar, seed=seed, config=cfg.sim_config()
+        ):
             pts = points_xyzi(sweep.points)
             pts[:, :3] = ext.apply(pts[:, :3].astype(np.float64)).astype(np.float32)
             yield sweep.timestamp_ns, pose, pts
@@ -114,9 +128,9 @@ def _fused_scene_samples(world: World, *, seed: int, cfg: DatagenConfig) -> Iter
     from autolabel.io.mcap_reader import SceneLogReader
     from autolabel.io.simulated_log import write_simulated_log
     from autolabel.model_input import build_projector, log_sweeps, stream_keyframe_inputs
-    from autolabel.sim.scene_sim import SimConfig
 
-    keyframe_hz = SimConfig().sweep_hz / cfg.keyframe_every
+    sim = cfg.sim_config()
+    keyframe_hz = sim.sweep_hz / cfg.keyframe_every
     with tempfile.TemporaryDirectory(prefix="autolabel-datagen-") as tmp:
         path = Path(tmp) / "scene.mcap"
         write_simulated_log(
@@ -128,6 +142,7 @@ def _fused_scene_samples(world: World, *, seed: int, cfg: DatagenConfig) -> Iter
             cameras=True,
             camera_hz=cfg.camera_hz,
             camera_size_px=cfg.camera_size_px,
+            sim=sim,
         )
         with SceneLogReader(path) as reader:
             keyframes = [(t, reader.pose_at(t)) for t in reader.keyframe_times(hz=keyframe_hz)]

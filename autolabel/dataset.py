@@ -313,6 +313,30 @@ def _rotate_about_ego(
     return np.ascontiguousarray(out_bev), np.ascontiguousarray(out_masks.astype(bool))
 
 
+def rasterize_boundaries_as(
+    samples: Sequence[TrainSample], boundary_mode: str, grid: BevGrid
+) -> list[TrainSample]:
+    """Samples with their GT masks drawn again from their GT vectors (Algorithm 1, as datagen
+    draws them) with `boundary_mode` "polygon" or "polyline" (the paper's ablation: boundaries
+    as thin lines). One cache serves both arms of the ablation without simulating it twice."""
+    from autolabel.elements import VectorMap
+    from autolabel.raster import BoundaryMode, rasterize_instances
+
+    mode = BoundaryMode(boundary_mode)
+    out = []
+    for s in samples:
+        have = {e.class_id for e in s.elements}
+        lack = sorted({CLASSES[int(c)] for c in s.class_ids if int(c) not in have})
+        if lack:
+            raise ValueError(
+                f"sample {s.token} has {', '.join(lack)} masks but no GT vectors of that class "
+                "to draw them from"
+            )
+        inst = rasterize_instances(VectorMap(s.elements, frame="ego"), grid, boundary_mode=mode)
+        out.append(TrainSample(s.token, s.bev, inst.masks, inst.class_ids, s.elements))
+    return out
+
+
 def widen_dividers(masks: np.ndarray, class_ids: np.ndarray, width_px: int) -> np.ndarray:
     """Divider masks dilated to `width_px` (odd) pixels across; other classes unchanged.
 
@@ -342,6 +366,8 @@ class SampleDataset(Dataset):
     [K, H, W]}. With an Augmentation, item i of epoch e is augmented with a generator seeded by
     (seed, e, i): the same on every run and in every worker, whatever the load order.
     Divider masks are widened to `divider_width_px` after augmentation (`widen_dividers`).
+    `boundary_mode` ("polygon" | "polyline"): draw the GT masks again from the GT vectors in
+    that mode (`rasterize_boundaries_as`); None keeps the cache's masks.
     """
 
     def __init__(
@@ -353,6 +379,7 @@ class SampleDataset(Dataset):
         seed: int = 0,
         divider_width_px: int = 1,
         channels: Sequence[int] | None = None,
+        boundary_mode: str | None = None,
     ) -> None:
         if divider_width_px < 1 or divider_width_px % 2 == 0:
             raise ValueError(f"divider_width_px must be odd and >= 1, got {divider_width_px}")
@@ -361,6 +388,8 @@ class SampleDataset(Dataset):
         if channels is not None:
             self.samples = select_channels(self.samples, channels)
         self.grid = grid or BevGrid()
+        if boundary_mode is not None:
+            self.samples = rasterize_boundaries_as(self.samples, boundary_mode, self.grid)
         self.augmentation = augmentation
         self.seed = seed
         self.epoch = 0

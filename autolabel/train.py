@@ -46,6 +46,11 @@ from autolabel.model_input import (
     input_kind_of_channels,
 )
 from autolabel.predict import TileInstances, predict_instances
+from autolabel.tracing.vectorize import (
+    VectorizeOptions,
+    options_for_boundary_mode,
+    vectorize_instances,
+)
 
 log = logging.getLogger(__name__)
 
@@ -70,6 +75,9 @@ class TrainConfig:
     augment: bool = True
     dilation_px: int = 3  # the matcher's dilation (paper Sec. 3.1.2); 1 = plain Mask2Former
     divider_width_px: int = 3  # training targets only (dataset.widen_dividers); 1 = Algorithm 1
+    # None: the cache's masks; "polygon" | "polyline": drawn again from the GT vectors in that
+    # mode (the paper's ablation; a polyline model's boundaries are vectorized as lines)
+    boundary_mode: str | None = None
     semantic_weight: float = 5.0  # the auxiliary dense loss, when the model has the head
     val_score_threshold: float = 0.5
     # lidar | camera | fused: train on that part of the cache; None: all of its channels
@@ -101,6 +109,10 @@ class TrainConfig:
             raise ValueError(f"input must be one of {INPUT_KINDS}, got {self.input!r}")
         if not self.semantic_weight >= 0:
             raise ValueError(f"semantic_weight must be >= 0, got {self.semantic_weight}")
+        if self.boundary_mode not in (None, "polygon", "polyline"):
+            raise ValueError(
+                f"boundary_mode must be 'polygon' or 'polyline', got {self.boundary_mode!r}"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -174,6 +186,7 @@ def train(
         seed=cfg.seed,
         divider_width_px=cfg.divider_width_px,
         channels=take,
+        boundary_mode=cfg.boundary_mode,
     )
     init = read_checkpoint(cfg.init) if cfg.init is not None else None
     if init is not None and cfg.model is None:
@@ -242,6 +255,7 @@ def train(
             "data": str(cfg.data),
             "dilation_px": cfg.dilation_px,
             "divider_width_px": cfg.divider_width_px,
+            "boundary_mode": cfg.boundary_mode or "polygon",
             "init": None if cfg.init is None else str(cfg.init),
         }
         return save_checkpoint(
@@ -291,7 +305,11 @@ def train(
                     checkpoint(out / f"epoch-{epoch:03d}.pt", False)
                 if val_samples and ((epoch + 1) % cfg.val_every == 0 or step >= total_steps):
                     val_metrics = evaluate(
-                        model, val_samples, cfg.grid, score_threshold=cfg.val_score_threshold
+                        model,
+                        val_samples,
+                        cfg.grid,
+                        score_threshold=cfg.val_score_threshold,
+                        options=options_for_boundary_mode(cfg.boundary_mode),
                     )
                     model.train()
                     log_file.write(
@@ -332,6 +350,7 @@ def evaluate(
     score_threshold: float = 0.5,
     batch_size: int = 8,
     vectorize: bool = True,
+    options: VectorizeOptions | None = None,
 ) -> dict[str, Any]:
     """Per-frame validation: mask IoU per class (autolabel.metrics.class_mask_iou), and, when
     the samples carry GT vectors and `vectorize`, Chamfer AP of the vectorized predictions
@@ -363,11 +382,14 @@ def evaluate(
         "num_pred": int(sum(len(t) for t in tiles)),
     }
     if vectorize and any(s.elements for s in samples):
-        from autolabel.tracing.vectorize import vectorize_instances
-
         pred = {
             s.token: vectorize_instances(
-                t.masks, t.class_ids, t.scores, grid, score_threshold=score_threshold
+                t.masks,
+                t.class_ids,
+                t.scores,
+                grid,
+                score_threshold=score_threshold,
+                options=options or VectorizeOptions(),
             )
             for t, s in zip(tiles, samples, strict=True)
         }

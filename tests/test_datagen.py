@@ -140,3 +140,45 @@ def test_datagen_cli_rejects_a_bad_camera_size() -> None:
     assert _size("96x54") == (96, 54)
     with pytest.raises(ValueError, match="WIDTHxHEIGHT"):
         _size("96")
+
+
+def test_datagen_drive_options_reach_the_simulator(tmp_path: Path, capsys) -> None:
+    from autolabel.cli import main
+
+    sim = DatagenConfig(speed_mps=(2.0, 10.0), stop_prob=0.5).sim_config()
+    assert (sim.speed_mps, sim.stop_prob) == ((2.0, 10.0), 0.5)
+    out = tmp_path / "cache"
+    for flags, named in (
+        (["--speed", "0:5"], "--speed"),
+        (["--speed", "fast"], "--speed"),
+        (["--stop-prob", "2"], "--stop-prob"),
+    ):
+        argv = ["datagen", "--map", "procedural:0", *flags, "-o", str(out)]
+        assert main(argv) == 2
+        assert named in capsys.readouterr().err
+        assert not out.exists()  # refused before anything is simulated or written
+
+
+def test_masks_drawn_again_from_the_gt_vectors(lidar_samples: list) -> None:
+    """One cache serves both arms of the ablation: its GT vectors give back its own polygon
+    masks exactly, and boundaries as thin lines in polyline mode."""
+    from autolabel.dataset import rasterize_boundaries_as
+    from autolabel.tracing.vectorize import is_line_mask
+
+    grid = DatagenConfig().grid
+    again = rasterize_boundaries_as(lidar_samples, "polygon", grid)
+    for a, b in zip(lidar_samples, again, strict=True):
+        np.testing.assert_array_equal(a.class_ids, b.class_ids)
+        np.testing.assert_array_equal(a.masks, b.masks)
+        assert b.bev is a.bev and b.elements == a.elements
+    lines = rasterize_boundaries_as(lidar_samples, "polyline", grid)
+    for a, b in zip(lidar_samples, lines, strict=True):
+        bnd = b.masks[b.class_ids == 2]
+        assert len(bnd) and all(is_line_mask(m, 1.5) for m in bnd)
+        assert not any(is_line_mask(m, 1.5) for m in a.masks[a.class_ids == 2])
+        np.testing.assert_array_equal(b.masks[b.class_ids == 0], a.masks[a.class_ids == 0])
+    bare = replace(lidar_samples[0], elements=())
+    with pytest.raises(ValueError, match="no GT vectors"):
+        rasterize_boundaries_as([bare], "polyline", grid)
+    with pytest.raises(ValueError, match="lines"):
+        rasterize_boundaries_as(lidar_samples, "lines", grid)

@@ -12,6 +12,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from autolabel.commands.simulate import add_drive_arguments, drive_options
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
@@ -42,6 +44,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="off-road terrain (embankments, slopes) per scene on procedural and Lanelet2 maps",
     )
+    add_drive_arguments(p)
     p.add_argument("-o", "--out", type=Path, required=True, help="cache directory")
     p.add_argument("--quiet", action="store_true")
 
@@ -77,6 +80,7 @@ def run(args: argparse.Namespace) -> int:
         camera_hz=args.camera_hz,
         camera_size_px=_size(args.camera_size),
         terrain=args.terrain,
+        **drive_options(args),
     )
     paths = build_cache(
         worlds,

@@ -34,7 +34,35 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="off-road terrain (embankments, slopes) per scene on procedural and Lanelet2 maps",
     )
+    add_drive_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def add_drive_arguments(p: argparse.ArgumentParser) -> None:
+    """The ego drive's options (maps without a recorded trajectory), for simulate and datagen."""
+    p.add_argument(
+        "--speed",
+        default="5:15",
+        help="ego target speed range LOW:HIGH in m/s (default 5:15; town logs: 2:10)",
+    )
+    p.add_argument(
+        "--stop-prob",
+        type=float,
+        default=0.0,
+        help="chance that a drive comes to rest once on the way, for 2-8 s (default 0)",
+    )
+
+
+def drive_options(args: argparse.Namespace) -> dict:
+    """{speed_mps, stop_prob} from add_drive_arguments' flags; UserError names a bad one."""
+    m = re.fullmatch(r"\s*(\d+(?:\.\d*)?)\s*:\s*(\d+(?:\.\d*)?)\s*", args.speed)
+    if not m or not 0 < float(m[1]) <= float(m[2]) <= 40:
+        raise UserError(
+            f"--speed must be LOW:HIGH m/s with 0 < LOW <= HIGH <= 40, got {args.speed!r}"
+        )
+    if not 0.0 <= args.stop_prob <= 1.0:
+        raise UserError(f"--stop-prob must be in [0, 1], got {args.stop_prob}")
+    return {"speed_mps": (float(m[1]), float(m[2])), "stop_prob": float(args.stop_prob)}
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -59,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
     from autolabel.io.simulated_log import write_simulated_log
     from autolabel.maps import load_world
     from autolabel.sim.lidar import LIDAR_PRESETS
+    from autolabel.sim.scene_sim import SimConfig
     from autolabel.sim.terrain import with_terrain
 
     if args.scenes < 1:
@@ -73,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(
             f"--camera-hz must divide the 10 Hz sweep rate (10, 5, 2, 1, ...), got {args.camera_hz}"
         )
+    sim = SimConfig(**drive_options(args))
     world = load_world(args.map, seed=args.seed)
     args.out.mkdir(parents=True, exist_ok=True)
     per_scene = int(args.seconds * 10) + 1  # the drive has a pose at both ends
@@ -94,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
                 cameras=args.cameras,
                 camera_hz=args.camera_hz,
                 camera_size_px=size,
+                sim=sim,
             )
             images = f", {log.images} images" if args.cameras else ""
             bar.write(

@@ -58,6 +58,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="divider training-mask width in px, odd (1 = Algorithm 1's 1-px lines)",
     )
     parser.add_argument(
+        "--boundary-mode",
+        choices=("polygon", "polyline"),
+        help="draw the GT masks again from the cache's GT vectors with boundaries as regions "
+        "(Algorithm 1) or thin lines (the paper's ablation); default: the cache's masks",
+    )
+    parser.add_argument(
         "--semantic-weight",
         type=float,
         default=5.0,
@@ -103,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
         augment=not args.no_augment,
         dilation_px=args.dilation,
         divider_width_px=args.divider_width,
+        boundary_mode=args.boundary_mode,
         semantic_weight=args.semantic_weight,
         input=args.input,
         model=model_cfg,

@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
@@ -24,6 +25,9 @@ from autolabel.elements import VectorMap
 from autolabel.io.mcap_writer import SceneLogWriter
 from autolabel.scene import SceneInfo
 from autolabel.world import World
+
+if TYPE_CHECKING:
+    from autolabel.sim.scene_sim import SimConfig
 
 
 @dataclass(frozen=True)
@@ -59,17 +63,20 @@ def write_simulated_log(
     cameras: bool = False,
     camera_hz: float = 2.0,
     camera_size_px: tuple[int, int] = (480, 270),
+    sim: SimConfig | None = None,
 ) -> SimulatedLog:
     """Simulate one scene (autolabel.sim.simulate_scene) into `out_path`; `progress()` per sweep.
 
     `cameras`: also the 6-camera rig at `camera_hz` (a divisor of the 10 Hz sweep rate),
-    images of `camera_size_px` (width, height)."""
+    images of `camera_size_px` (width, height). `sim`: the scene's contents and ego drive
+    (default SimConfig())."""
     from autolabel.sim.camera import CameraSimulator, nuscenes_rig
     from autolabel.sim.lidar import build_lidar
     from autolabel.sim.scene_sim import SimConfig, iter_scene
 
     lidar = build_lidar(lidar_name)
-    sweep_hz = SimConfig().sweep_hz
+    sim = sim or SimConfig()
+    sweep_hz = sim.sweep_hz
     every = round(sweep_hz / camera_hz) if camera_hz > 0 else 0
     if cameras and (every < 1 or abs(sweep_hz / every - camera_hz) > 1e-6):
         raise ValueError(
@@ -98,7 +105,7 @@ def write_simulated_log(
         info.extra["camera_hz"] = repr(float(camera_hz))
     calibs = [c.calibration() for c in rig]
     with SceneLogWriter(out_path, info=info, sensor_to_ego=lidar.extrinsic(), cameras=calibs) as w:
-        scene = iter_scene(world, seconds=seconds, lidar=lidar, seed=seed)
+        scene = iter_scene(world, seconds=seconds, lidar=lidar, seed=seed, config=sim)
         for k, (pose, sweep, obstacles) in enumerate(scene):
             w.write_sweep(pose, sweep)
             if cam_sim is not None and k % every == 0:

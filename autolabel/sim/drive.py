@@ -4,11 +4,15 @@ A route chains lane centerlines through `World.successors`, choosing at random w
 branches (turns at intersections). The chained polyline is resampled and smoothed (the joints
 between lanes are not tangent-continuous), a speed profile follows a target speed in 5-15 m/s
 with curve (lateral acceleration) and acceleration limits, and the poses carry the path heading.
+A drive may also stop on the way (`stop_prob`: brake to a standstill, wait, pull away), as a
+car does at crossings and junctions: the sensor then sweeps the same rings for seconds, which
+a log recorded in town is full of (the AV2 logs: median 3-6 m/s, at rest 10-25 % of the time).
 base_link sits on the ground (z = ground height), also when a recorded trajectory is followed.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -112,8 +116,11 @@ def lane_route(
     return best[1]
 
 
-def speed_profile(path_m: np.ndarray, *, target_mps: float, dead_end: bool) -> np.ndarray:
-    """Speeds [N] along an evenly spaced path: target, curve-limited, acceleration-limited."""
+def speed_profile(
+    path_m: np.ndarray, *, target_mps: float, dead_end: bool, stops: Sequence[int] = ()
+) -> np.ndarray:
+    """Speeds [N] along an evenly spaced path: target, curve-limited, acceleration-limited,
+    0 at the path indices `stops` (and at the end of a dead end)."""
     d1 = np.gradient(path_m, axis=0)
     d2 = np.gradient(d1, axis=0)
     denom = np.maximum(np.hypot(d1[:, 0], d1[:, 1]) ** 3, 1e-12)
@@ -122,6 +129,7 @@ def speed_profile(path_m: np.ndarray, *, target_mps: float, dead_end: bool) -> n
     ds = np.hypot(*np.diff(path_m, axis=0).T)
     if dead_end:
         v[-1] = 0.0
+    v[list(stops)] = 0.0
     for i in range(1, len(v)):
         v[i] = min(v[i], np.sqrt(v[i - 1] ** 2 + 2 * _ACCEL * ds[i - 1]))
     for i in range(len(v) - 2, -1, -1):
@@ -199,11 +207,21 @@ def plan_drive(
     keyframe_hz: float = 2.0,
     seed: int = 0,
     speed_mps: tuple[float, float] = (5.0, 15.0),
+    stop_prob: float = 0.0,
+    stop_s: tuple[float, float] = (2.0, 8.0),
     start_ns: int = DEFAULT_START_NS,
 ) -> Drive:
-    """A drive through `world`: its recorded trajectory when it has one, else lane following."""
+    """A drive through `world`: its recorded trajectory when it has one, else lane following
+    at a target speed drawn from `speed_mps`; with probability `stop_prob` it comes to rest
+    once, somewhere in the first 60 % of its way, for a time drawn from `stop_s` seconds."""
     if seconds <= 0 or rate_hz <= 0:
         raise ValueError(f"seconds and rate_hz must be positive, got {seconds}, {rate_hz}")
+    if not 0 < speed_mps[0] <= speed_mps[1]:
+        raise ValueError(f"speed_mps must be (low, high) with 0 < low <= high, got {speed_mps}")
+    if not 0.0 <= stop_prob <= 1.0:
+        raise ValueError(f"stop_prob must be in [0, 1], got {stop_prob}")
+    if not 0 <= stop_s[0] <= stop_s[1]:
+        raise ValueError(f"stop_s must be (low, high) with 0 <= low <= high, got {stop_s}")
     ratio = rate_hz / keyframe_hz
     if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
         raise ValueError(f"rate_hz {rate_hz} must be a whole multiple of keyframe_hz {keyframe_hz}")
@@ -227,14 +245,27 @@ def plan_drive(
         path = np.stack([gaussian_filter1d(path[:, k], sigma, mode="nearest") for k in range(2)], 1)
         path = resample_by_step(path, _STEP_M)
         dead_end = len(path) * _STEP_M < target * seconds
-        v = speed_profile(path, target_mps=target, dead_end=dead_end)
+        stops: list[int] = []
+        # drawn only when asked for, so drives without stops stay what they were
+        if stop_prob > 0 and rng.random() < stop_prob:
+            at_m = rng.uniform(0.1, 0.6) * min(target * seconds, len(path) * _STEP_M)
+            stops = [min(int(at_m / _STEP_M), len(path) - 1)]
+            dwell = float(rng.uniform(*stop_s))
+        v = speed_profile(path, target_mps=target, dead_end=dead_end, stops=stops)
         ds = np.hypot(*np.diff(path, axis=0).T)
         dt = ds / np.maximum(0.5 * (v[1:] + v[:-1]), 0.05)
         t_path = np.concatenate([[0.0], np.cumsum(dt)])
+        s_path = np.concatenate([[0.0], np.cumsum(ds)])
+        t_knots, s_knots = t_path, s_path  # time -> distance along the path
+        if stops:  # at rest at path[i] from t_path[i] for `dwell` seconds
+            i = stops[0]
+            t_knots = np.concatenate(
+                [t_path[: i + 1], [t_path[i] + dwell], t_path[i + 1 :] + dwell]
+            )
+            s_knots = np.concatenate([s_path[: i + 1], [s_path[i]], s_path[i + 1 :]])
         n = int(np.floor(seconds * rate_hz + 1e-9)) + 1
         t = np.arange(n) / rate_hz
-        s_path = np.concatenate([[0.0], np.cumsum(ds)])
-        s = np.interp(t, t_path, s_path)  # holds the last point after a dead end
+        s = np.interp(t, t_knots, s_knots)  # holds the last point after a dead end
         xy = np.stack([np.interp(s, s_path, path[:, 0]), np.interp(s, s_path, path[:, 1])], 1)
         d = np.gradient(path, axis=0)
         heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))

@@ -36,6 +36,9 @@ class SimConfig:
     clutter: bool = True  # buildings, trees, poles beside the road (when the World has none)
     traffic: int = 6  # moving vehicles along the lanes
     sweep_hz: float = 10.0
+    # the ego drive on maps without a recorded trajectory (autolabel.sim.drive.plan_drive)
+    speed_mps: tuple[float, float] = (5.0, 15.0)  # target speed range
+    stop_prob: float = 0.0  # chance that the drive comes to rest once on the way
 
 
 class SweepSimulator:
@@ -141,7 +144,14 @@ def iter_scene(
     World's own), for sensors that look at the same scene (autolabel.sim.camera)."""
     cfg = config or SimConfig()
     rng = np.random.default_rng(seed)
-    drive = plan_drive(world, seconds=seconds, rate_hz=cfg.sweep_hz, seed=int(rng.integers(2**31)))
+    drive = plan_drive(
+        world,
+        seconds=seconds,
+        rate_hz=cfg.sweep_hz,
+        seed=int(rng.integers(2**31)),
+        speed_mps=cfg.speed_mps,
+        stop_prob=cfg.stop_prob,
+    )
     # clutter only where the sensor can see it: a city-sized map would otherwise get thousands
     # of buildings that every sweep has to range-check
     path = shapely.LineString(

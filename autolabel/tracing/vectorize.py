@@ -70,6 +70,12 @@ class VectorizeOptions:
     - dedup_boundary_px: a curb traced from two regions (both sides of a curb that does not
       bound the ego road) is emitted once: a boundary polyline whose mean distance to an already
       emitted one is below this is dropped (0 disables).
+    - boundary_full_score_m: a boundary polyline shorter than this scores its instance's score
+      x length / boundary_full_score_m (0 disables). A noisy predicted region traces into one
+      long curb and many short pieces (islands and holes of the mask); ranking the pieces below
+      the curbs lifts the model's boundary AP {0.5,1.0,1.5} on unseen procedural drives from
+      0.621 to 0.742 and on the AV2 validation geometry from 0.140 to 0.207 (docs/ORACLE.md,
+      "Scoring curb pieces by length").
     """
 
     alphamax: float = 1.0
@@ -88,6 +94,18 @@ class VectorizeOptions:
     merge_pinched: bool = True
     simplify_px: float = 0.1
     min_divider_fragment_px: int = 3
+    boundary_full_score_m: float = 20.0
+
+
+def options_for_boundary_mode(boundary_mode: str | None) -> VectorizeOptions:
+    """The vectorization for a model trained with boundary masks of `boundary_mode`
+    ("polygon" / None: Algorithm 1's regions, the defaults; "polyline": thin lines, traced as
+    dividers are)."""
+    if boundary_mode in (None, "polygon"):
+        return VectorizeOptions()
+    if boundary_mode == "polyline":
+        return VectorizeOptions(boundary_rule="line")
+    raise ValueError(f"boundary_mode must be 'polygon' or 'polyline', got {boundary_mode!r}")
 
 
 def _largest_outer(outlines: list[Outline]) -> list[Outline]:
@@ -356,5 +374,10 @@ def vectorize_instances(
     if options.dedup_boundary_px > 0 and len(boundaries) > 1:
         kept_ids = {id(p) for _, _, p in _dedup(boundaries, options.dedup_boundary_px)}
         boundaries = [b for b in boundaries if id(b[2]) in kept_ids]
-    elements.extend(MapElement(BOUNDARY, grid.to_m(p), score=s) for _, s, p in boundaries)
+    for _, score, p in boundaries:
+        points = grid.to_m(p)
+        if options.boundary_full_score_m > 0:
+            length = float(np.hypot(*np.diff(points, axis=0).T).sum())
+            score *= min(1.0, length / options.boundary_full_score_m)
+        elements.append(MapElement(BOUNDARY, points, score=score))
     return elements

@@ -270,3 +270,14 @@ def test_init_must_match_model_and_channels(cache):
     torch.save(payload, cache / "renamed.pt")
     with pytest.raises(ValueError, match="--init .* reads the channels"):
         train(_cfg(cache, cache / "c", max_steps=1, init=cache / "renamed.pt"))
+
+
+def test_boundary_mode_is_recorded_and_checked(cache):
+    res = train(_cfg(cache, cache / "run", max_steps=1))
+    assert load_checkpoint(res.model_path).meta["boundary_mode"] == "polygon"
+    with pytest.raises(ValueError, match="boundary_mode"):
+        _cfg(cache, cache / "bad", boundary_mode="lines")
+    # these samples carry no boundary vectors to draw lines from: named, nothing trained
+    with pytest.raises(ValueError, match="boundary masks but no GT vectors"):
+        train(_cfg(cache, cache / "poly", boundary_mode="polyline", max_steps=1))
+    assert not (cache / "poly" / "model.pt").exists()

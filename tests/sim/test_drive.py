@@ -138,3 +138,38 @@ def test_the_car_pitches_and_rolls_with_the_ground_under_it():
     # on flat ground: yaw only, as before
     flat = plan_drive(_l_junction(), seconds=2.0, seed=1)
     assert all(p.rotation[2, 2] == 1.0 and p.rotation[0, 2] == 0.0 for p in flat.poses)
+
+
+def test_a_drive_can_stop_wait_and_pull_away():
+    world = straight_road()
+    base = plan_drive(world, seconds=20.0, seed=3, speed_mps=(4.0, 8.0))
+    # the option costs nothing when unused: the same seed gives the same drive as before
+    same = plan_drive(world, seconds=20.0, seed=3, speed_mps=(4.0, 8.0), stop_prob=0.0)
+    assert all(
+        np.array_equal(a.translation, b.translation)
+        for a, b in zip(base.poses, same.poses, strict=True)
+    )
+    stopped = plan_drive(
+        world, seconds=20.0, seed=3, speed_mps=(4.0, 8.0), stop_prob=1.0, stop_s=(4.0, 4.0)
+    )
+    v = _speeds(stopped)
+    rest = v < 1e-6
+    assert 35 <= rest.sum() <= 45  # ~4 s at rest in 10 Hz steps
+    runs = np.flatnonzero(np.diff(np.concatenate([[0], rest.astype(int), [0]])))
+    assert len(runs) == 2  # one stop, and it is not at either end
+    first, last = runs[0], runs[1] - 1
+    assert first > 0 and last < len(v) - 1
+    assert v[: first - 10].min() > 0.5 and v[last + 10 :].min() > 0.5  # it moves before and after
+    # it brakes and pulls away, no jump to rest: speed changes by at most what the braking limit
+    # gives over one 0.25 m path step (speed is constant along a step: sqrt(2 * 2.5 * 0.25) / 2)
+    assert np.abs(np.diff(v)).max() < 0.6
+    assert _speeds(base).min() >= 4.0 - 1e-6
+
+
+def test_bad_drive_options_are_named():
+    with pytest.raises(ValueError, match="speed_mps"):
+        plan_drive(straight_road(), speed_mps=(0.0, 5.0))
+    with pytest.raises(ValueError, match="stop_prob"):
+        plan_drive(straight_road(), stop_prob=1.5)
+    with pytest.raises(ValueError, match="stop_s"):
+        plan_drive(straight_road(), stop_prob=1.0, stop_s=(5.0, 2.0))
