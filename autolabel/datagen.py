@@ -53,6 +53,15 @@ class DatagenConfig:
     terrain: bool = False  # off-road terrain per scene on maps without a recorded ground
     speed_mps: tuple[float, float] = (5.0, 15.0)  # ego target speed (maps without a trajectory)
     stop_prob: float = 0.0  # chance that a drive comes to rest once (autolabel.sim.drive)
+    # with terrain: relief under the road too, amplitude drawn per scene in [0.3, 1] x this (m)
+    road_relief_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.road_relief_m < 0 or (self.road_relief_m > 0 and not self.terrain):
+            raise ValueError(
+                f"road_relief_m must be >= 0 and needs terrain, got {self.road_relief_m} "
+                f"with terrain={self.terrain}"
+            )
 
     def sim_config(self) -> SimConfig:
         """The simulated scenes' SimConfig."""
@@ -71,9 +80,10 @@ def scene_samples(world: World, *, seed: int, cfg: DatagenConfig) -> Iterator[Tr
     `cfg.terrain` a world without a recorded trajectory and ground (procedural, Lanelet2) gets
     off-road terrain drawn from the scene's seed (autolabel/sim/terrain.py)."""
     if cfg.terrain:
-        from autolabel.sim.terrain import with_terrain
+        from autolabel.sim.terrain import TerrainConfig, with_terrain
 
-        world = with_terrain(world, seed=seed)
+        r = cfg.road_relief_m
+        world = with_terrain(world, seed=seed, cfg=TerrainConfig(road_relief_m=(0.3 * r, r)))
     if cfg.cameras:
         yield from _fused_scene_samples(world, seed=seed, cfg=cfg)
         return

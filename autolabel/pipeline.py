@@ -36,6 +36,7 @@ from autolabel.model_input import (
 
 if TYPE_CHECKING:
     from autolabel.model.checkpoint import LoadedModel
+    from autolabel.tracing.vectorize import VectorizeOptions
 
 log = logging.getLogger(__name__)
 Progress = Callable[[float, str], None]
@@ -131,7 +132,9 @@ def _oracle_instances(
     return inst.masks, inst.class_ids, np.ones(len(inst.class_ids))
 
 
-def _vectorize_fused(canvas: MapCanvas, cfg: LabelConfig, scene_id: str) -> list[MapElement]:
+def _vectorize_fused(
+    canvas: MapCanvas, cfg: LabelConfig, scene_id: str, options: VectorizeOptions
+) -> list[MapElement]:
     """Vectorize the fused instances (map-frame metres): dividers and crossings each on a crop
     around it, all boundary regions together (junction splits and de-duplication look across
     them); then cut boundaries where they run along uncovered cells."""
@@ -152,6 +155,7 @@ def _vectorize_fused(canvas: MapCanvas, cfg: LabelConfig, scene_id: str) -> list
             grid,
             backend=cfg.backend,
             score_threshold=0.0,
+            options=options,
         )
         for el in els:
             for piece in drop_uncovered_runs(el, fused.uncovered, fused.grid):
@@ -257,6 +261,12 @@ def label_scene(
     if not config.oracle:
         assert model is not None
         model_kind = model_input_kind(model.config.in_channels, model.meta)
+    from autolabel.tracing.vectorize import options_for_boundary_mode
+
+    # a model trained on polyline boundary masks (the ablation) has its boundaries traced as lines
+    vec_options = options_for_boundary_mode(
+        None if config.oracle else model.meta.get("boundary_mode")
+    )
     with SceneLogReader(log_path, require_lidar=False) as reader:
         kind = choose_input(
             config.input,
@@ -341,6 +351,7 @@ def label_scene(
                     grid,
                     backend=config.backend,
                     score_threshold=config.score_threshold,
+                    options=vec_options,
                 )
                 timer.add("vectorize", time.perf_counter() - t2)
                 frames[token] = els
@@ -405,7 +416,7 @@ def label_scene(
         timer.seconds["bev"] = timer.seconds.get("bev", 0.0) - sweep_decode
 
         t5 = time.perf_counter()
-        fused = _vectorize_fused(canvas, config, scene_id)
+        fused = _vectorize_fused(canvas, config, scene_id, vec_options)
         scene_map = VectorMap(tuple(fused), frame="map", origin=info.origin)
         timer.add("fusion", time.perf_counter() - t5)
         if rec is not None:

@@ -76,14 +76,17 @@ def _one_model(path: Path, samples: list, oracle: dict, grid, args: argparse.Nam
     from autolabel.dataset import select_channels
     from autolabel.model_input import channel_indices, model_input_kind
     from autolabel.predict import load_checkpoint
+    from autolabel.tracing.vectorize import options_for_boundary_mode
     from autolabel.train import evaluate
 
     loaded = load_checkpoint(path)
     kind = model_input_kind(loaded.config.in_channels, loaded.meta)
     samples = select_channels(samples, channel_indices(cache_channels(args.val), kind))
-    print(f"\nmodel {path} version {loaded.version} ({kind} input); {len(samples)} validation keyframes from {args.val}")
+    mode = loaded.meta.get("boundary_mode", "polygon")
+    print(f"\nmodel {path} version {loaded.version} ({kind} input, {mode} boundary masks); {len(samples)} validation keyframes from {args.val}")
     t0 = time.perf_counter()
-    res = evaluate(loaded.model, samples, grid)
+    options = options_for_boundary_mode(loaded.meta.get("boundary_mode"))
+    res = evaluate(loaded.model, samples, grid, options=options)
     dt = time.perf_counter() - t0
     _table("model, per frame (AV2 validation geometry, simulated sensors)", res["chamfer_ap"])
     print("mask IoU: " + ", ".join(f"{k} {v:.3f}" for k, v in res["iou"].items() if v is not None))

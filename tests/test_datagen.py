@@ -182,3 +182,14 @@ def test_masks_drawn_again_from_the_gt_vectors(lidar_samples: list) -> None:
         rasterize_boundaries_as([bare], "polyline", grid)
     with pytest.raises(ValueError, match="lines"):
         rasterize_boundaries_as(lidar_samples, "lines", grid)
+
+
+def test_road_relief_needs_terrain(tmp_path: Path, capsys) -> None:
+    from autolabel.cli import main
+
+    with pytest.raises(ValueError, match="road_relief_m"):
+        DatagenConfig(road_relief_m=0.3)
+    assert DatagenConfig(road_relief_m=0.3, terrain=True).road_relief_m == 0.3
+    out = tmp_path / "cache"
+    assert main(["datagen", "--map", "procedural:0", "--road-relief", "0.3", "-o", str(out)]) == 2
+    assert "road_relief_m" in capsys.readouterr().err and not out.exists()

@@ -44,6 +44,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="off-road terrain (embankments, slopes) per scene on procedural and Lanelet2 maps",
     )
+    p.add_argument(
+        "--road-relief",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="with --terrain: relief under the road too, up to M metres (0.3-1 x M per scene)",
+    )
     add_drive_arguments(p)
     p.add_argument("-o", "--out", type=Path, required=True, help="cache directory")
     p.add_argument("--quiet", action="store_true")
@@ -80,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
         camera_hz=args.camera_hz,
         camera_size_px=_size(args.camera_size),
         terrain=args.terrain,
+        road_relief_m=args.road_relief,
         **drive_options(args),
     )
     paths = build_cache(

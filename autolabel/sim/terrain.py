@@ -11,6 +11,13 @@ past a flat shoulder beside the drivable area the ground climbs (embankments, la
 lots) or falls (ditches, slopes down) at a slope that varies smoothly over the map, with short
 bumps on top, up to a few metres. The drivable area keeps the world's own ground, so the GT and
 the road surface are unchanged; sidewalks next to the curb stay at curb height.
+
+Road relief (`TerrainConfig.road_relief_m`, off by default): a smooth height field under the
+whole map, road included, so streets crest, sag and tilt within a patch. The BEV measures
+heights above a quadratic fit to the road (autolabel/bev.py), which follows a gentle grade but
+not a real street's surface: on the AV2 validation geometry a quarter of the road cells lie
+more than 5 cm above that fit (p90 0.19 m, about a curb's height), on the procedural worlds
+none (p90 6 mm). The curbs ride on the relief, so they stay steps above the road beside them.
 """
 
 from __future__ import annotations
@@ -38,16 +45,26 @@ class TerrainConfig:
     max_rise_m: float = 3.0  # |off-road height| cap
     bump_m: tuple[float, float] = (0.0, 0.15)  # amplitude of short undulations off the road
     bump_wavelength_m: float = 8.0
+    road_relief_m: tuple[float, float] = (0.0, 0.0)  # amplitude of the relief under the road too
+    road_relief_wavelength_m: tuple[float, float] = (20.0, 60.0)
 
     def __post_init__(self) -> None:
         if not 0.1 <= self.resolution_m <= 5.0:
             raise ValueError(f"resolution_m must be in [0.1, 5], got {self.resolution_m}")
-        for name in ("shoulder_m", "slope", "wavelength_m", "bump_m"):
+        for name in ("shoulder_m", "slope", "wavelength_m", "bump_m", "road_relief_m"):
             lo, hi = getattr(self, name)
             if lo > hi:
                 raise ValueError(f"{name} must be (low, high) with low <= high, got {(lo, hi)}")
         if self.wavelength_m[0] <= 0 or self.max_rise_m < 0:
             raise ValueError("wavelength_m must be positive and max_rise_m non-negative")
+        if (
+            self.road_relief_m[0] < 0
+            or not 0 < self.road_relief_wavelength_m[0] <= (self.road_relief_wavelength_m[1])
+        ):
+            raise ValueError(
+                "road_relief_m must be non-negative and road_relief_wavelength_m (low, high) "
+                f"positive, got {self.road_relief_m}, {self.road_relief_wavelength_m}"
+            )
 
 
 class OffroadHeight:
@@ -65,7 +82,8 @@ class OffroadHeight:
 
 
 def offroad_height(world: World, *, seed: int, cfg: TerrainConfig | None = None) -> OffroadHeight:
-    """The off-road height raster of `world` (0 on its drivable area), drawn from `seed`."""
+    """The terrain height raster of `world`, drawn from `seed`: 0 on its drivable area unless
+    `cfg.road_relief_m` adds relief under the whole map."""
     cfg = cfg or TerrainConfig()
     rng = np.random.default_rng(seed)
     x0, y0, x1, y1 = world.bounds_m()
@@ -105,6 +123,13 @@ def offroad_height(world: World, *, seed: int, cfg: TerrainConfig | None = None)
     height = np.clip(slope * ramp, -cfg.max_rise_m, cfg.max_rise_m)
     bump = rng.uniform(*cfg.bump_m) * wave(cfg.bump_wavelength_m * rng.uniform(0.7, 1.4))
     height += bump * np.minimum(ramp, 1.0)  # bumps fade in over the first metre past the shoulder
+    if cfg.road_relief_m[1] > 0:  # drawn last: worlds without relief are what they were
+        amp = rng.uniform(*cfg.road_relief_m)
+        lo_w, hi_w = cfg.road_relief_wavelength_m
+        # a long swell and a shorter one across it, both through road and roadside alike
+        height += amp * (
+            0.7 * wave(rng.uniform(lo_w, hi_w)) + 0.3 * wave(rng.uniform(lo_w, hi_w) / 2)
+        )
     return OffroadHeight(height, x0, y0, res)
 
 
@@ -124,4 +149,5 @@ def with_terrain(world: World, *, seed: int, cfg: TerrainConfig | None = None) -
             z = z + np.asarray(base(xy), np.float64).reshape(-1)
         return z
 
-    return replace(world, name=f"{world.name}+terrain{seed}", ground_height=ground_height)
+    relief = "+relief" if cfg is not None and cfg.road_relief_m[1] > 0 else ""
+    return replace(world, name=f"{world.name}+terrain{seed}{relief}", ground_height=ground_height)

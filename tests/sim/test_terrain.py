@@ -76,3 +76,23 @@ def test_a_recorded_world_keeps_its_own_ground():
     poses = tuple(Pose(np.eye(3), np.array([x, 0.0, 0.0]), int(x * 1e9)) for x in (0.0, 1.0))
     recorded = replace(world, trajectory=poses)
     assert with_terrain(recorded, seed=1) is recorded
+
+
+def test_road_relief_moves_the_road_too_smoothly_and_the_roadside_with_it():
+    world = straight_road()
+    relief = TerrainConfig(road_relief_m=(0.3, 0.3), road_relief_wavelength_m=(30.0, 30.0))
+    plain, bumpy = with_terrain(world, seed=3), with_terrain(world, seed=3, cfg=relief)
+    # no relief asked for: the terrain is what it was, name included
+    assert plain.name == f"{world.name}+terrain3" and bumpy.name.endswith("+relief")
+    x = np.linspace(-100.0, 100.0, 401)
+    on_road = bumpy.ground_height(np.stack([x, np.zeros_like(x)], 1))
+    np.testing.assert_allclose(plain.ground_height(np.stack([x, np.zeros_like(x)], 1)), 0.0)
+    assert 0.1 < np.ptp(on_road) <= 2 * 0.3 + 1e-9  # the road crests and sags within the cap
+    assert np.abs(np.diff(on_road)).max() < 0.05  # smooth: < 5 cm per 0.5 m step (no steps)
+    # the relief is one field under road and roadside: across the road edge (y = 3.5) the
+    # ground moves by what it moves along the road, no step of its own
+    edge = np.stack([x, np.full_like(x, 3.4)], 1), np.stack([x, np.full_like(x, 3.6)], 1)
+    step = [bumpy.ground_height(p) - plain.ground_height(p) for p in edge]
+    assert np.abs(step[1] - step[0]).max() < 0.02
+    with pytest.raises(ValueError, match="road_relief"):
+        TerrainConfig(road_relief_m=(-0.1, 0.2))
