@@ -254,6 +254,7 @@ def train(
             "seed": cfg.seed,
             "data": str(cfg.data),
             "dilation_px": cfg.dilation_px,
+            "dilation_op": "max",  # the matcher's dilate(); checkpoints without it: summing conv
             "divider_width_px": cfg.divider_width_px,
             "boundary_mode": cfg.boundary_mode or "polygon",
             "init": None if cfg.init is None else str(cfg.init),

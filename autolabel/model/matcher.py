@@ -1,7 +1,7 @@
 """Hungarian matching of predicted queries to GT instances on DILATED masks (paper Sec. 3.1.2).
 
 cost = W_cls * C_cls + W_ce * C_ce + W_dice * C_dice, with C_ce and C_dice computed on masks
-dilated by a fixed-weight convolution, for predictions and GT alike. A thin divider predicted
+dilated with fixed weights (a max filter), for predictions and GT alike. A thin divider predicted
 one pixel beside its GT has IoU 0 with it, so on raw masks its cost equals that of a query on
 the far side of the patch and the assignment is arbitrary (the paper's Fig. 3); after dilation
 the two overlap and the nearby query wins. Dilation is for the matching costs only: the losses
@@ -30,18 +30,26 @@ def dilation_kernel(size_px: int) -> torch.Tensor:
 
 
 def dilate(masks: torch.Tensor, kernel: torch.Tensor) -> torch.Tensor:
-    """Differentiable dilation by convolution with fixed weights: masks [N, H, W] in [0, 1]
-    -> [N, H, W] in [0, 1], clamp(conv(masks, kernel), 0, 1).
+    """Dilation with fixed weights: masks [N, H, W] in [0, 1] -> [N, H, W] in [0, 1], each
+    pixel the largest weight x value over the kernel's window (for a ones kernel, max_pool2d).
 
     For a binary mask and a ones kernel this is exactly morphological dilation by the kernel's
-    support; for probabilities a pixel becomes as "on" as the summed probability around it.
+    support. On probabilities it keeps each value's level: a summing convolution (the first
+    version, clamp(conv(masks, kernel), 0, 1)) saturates any pixel whose 3 x 3 neighbourhood sums
+    to 1, i.e. every pixel of an untrained query at p >= 0.11, so early in training all queries
+    cost the same against every GT and the assignment was arbitrary. docs/MODEL.md "Ablation"
+    measures both.
     """
     if kernel.shape[-1] == 1 and kernel.shape[-2] == 1 and float(kernel.flatten()[0]) == 1.0:
         return masks
-    k = kernel.to(device=masks.device, dtype=masks.dtype)
-    pad = (k.shape[-1] // 2, k.shape[-1] // 2, k.shape[-2] // 2, k.shape[-2] // 2)
-    out = F.conv2d(F.pad(masks[:, None], pad), k)[:, 0]
-    return out.clamp(0.0, 1.0)
+    k = kernel.to(device=masks.device, dtype=masks.dtype).reshape(kernel.shape[-2:])
+    kh, kw = k.shape
+    if bool((k == 1).all()):
+        return F.max_pool2d(masks[:, None], (kh, kw), stride=1, padding=(kh // 2, kw // 2))[:, 0]
+    n, h, w = masks.shape
+    cols = F.unfold(masks[:, None], (kh, kw), padding=(kh // 2, kw // 2))  # [N, kh*kw, H*W]
+    out = (cols * k.flatten()[None, :, None]).amax(1)
+    return out.reshape(n, h, w).clamp(0.0, 1.0)
 
 
 def batch_dice_cost(pred: torch.Tensor, tgt: torch.Tensor) -> torch.Tensor:

@@ -102,18 +102,30 @@ def test_assignment_is_the_minimum_cost_one():
     best = min(sum(cost[p[t], t] for t in range(3)) for p in itertools.permutations(range(5), 3))
     assert cost[i.numpy(), j.numpy()].sum() == pytest.approx(best, rel=1e-6)
 
-    # entry (q=1, k=2) by hand: softmax class, sigmoid, max-pool GT 2x2, 3x3 dilation, clamp
+    # entry (q=1, k=2) by hand: softmax class, sigmoid, max-pool GT 2x2, 3x3 max-filter dilation
     q, k = 1, 2
     lg = outputs["pred_logits"][0, q].numpy().astype(np.float64)
     prob = np.exp(lg) / np.exp(lg).sum()
     p = 1 / (1 + np.exp(-outputs["pred_masks"][0, q].numpy().astype(np.float64)))
     g = targets[0]["masks"][k].numpy()
     g = g.reshape(24, 2, 16, 2).max(axis=(1, 3)).astype(np.float64)
-    box = np.ones((3, 3))
-    pd = np.clip(ndimage.convolve(p, box, mode="constant"), 0, 1).ravel()
-    gd = np.clip(ndimage.convolve(g, box, mode="constant"), 0, 1).ravel()
+    pd = ndimage.maximum_filter(p, size=3, mode="constant", cval=0.0).ravel()
+    gd = ndimage.maximum_filter(g, size=3, mode="constant", cval=0.0).ravel()
     pc = np.clip(pd, 1e-6, 1 - 1e-6)
     bce = np.mean(-(gd * np.log(pc) + (1 - gd) * np.log(1 - pc)))
     dice = 1 - (2 * (pd * gd).sum() + 1) / (pd.sum() + gd.sum() + 1)
     want = -2 * prob[int(targets[0]["labels"][k])] + 5 * bce + 5 * dice
     assert cost[q, k] == pytest.approx(want, rel=1e-4, abs=1e-4)
+
+
+def test_dilation_keeps_soft_masks_at_their_level():
+    """An untrained query's flat p = 0.2 stays 0.2 (a summing kernel made it 1.0 everywhere,
+    so every query cost the same); a weighted kernel scales its neighbours."""
+    flat = torch.full((1, 8, 8), 0.2)
+    np.testing.assert_allclose(dilate(flat, dilation_kernel(3)).numpy(), 0.2, atol=1e-7)
+    spot = torch.zeros((1, 5, 5))
+    spot[0, 2, 2] = 0.8
+    w = torch.tensor([[0.0, 0.5, 0.0], [0.5, 1.0, 0.5], [0.0, 0.5, 0.0]])[None, None]
+    out = dilate(spot, w)[0].numpy()
+    assert out[2, 2] == pytest.approx(0.8) and out[1, 2] == pytest.approx(0.4)
+    assert out[1, 1] == 0.0 and out[0, 2] == 0.0
