@@ -192,4 +192,4 @@ def test_road_relief_needs_terrain(tmp_path: Path, capsys) -> None:
     assert DatagenConfig(road_relief_m=0.3, terrain=True).road_relief_m == 0.3
     out = tmp_path / "cache"
     assert main(["datagen", "--map", "procedural:0", "--road-relief", "0.3", "-o", str(out)]) == 2
-    assert "road_relief_m" in capsys.readouterr().err and not out.exists()
+    assert "--road-relief" in capsys.readouterr().err and not out.exists()

@@ -12,7 +12,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from autolabel.commands.simulate import add_drive_arguments, drive_options
+from autolabel.commands.simulate import (
+    add_drive_arguments,
+    add_terrain_arguments,
+    drive_options,
+    road_relief,
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -39,18 +44,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="480x270",
         help="camera image size WIDTHxHEIGHT (with --cameras)",
     )
-    p.add_argument(
-        "--terrain",
-        action="store_true",
-        help="off-road terrain (embankments, slopes) per scene on procedural and Lanelet2 maps",
-    )
-    p.add_argument(
-        "--road-relief",
-        type=float,
-        default=0.0,
-        metavar="M",
-        help="with --terrain: relief under the road too, up to M metres (0.3-1 x M per scene)",
-    )
+    add_terrain_arguments(p)
     add_drive_arguments(p)
     p.add_argument("-o", "--out", type=Path, required=True, help="cache directory")
     p.add_argument("--quiet", action="store_true")
@@ -87,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
         camera_hz=args.camera_hz,
         camera_size_px=_size(args.camera_size),
         terrain=args.terrain,
-        road_relief_m=args.road_relief,
+        road_relief_m=road_relief(args),
         **drive_options(args),
     )
     paths = build_cache(

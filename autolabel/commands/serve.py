@@ -24,7 +24,11 @@ log = logging.getLogger("autolabel.serve")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--data-dir", type=Path, help="uploads, artifacts and the embedded database (default: AUTOLABEL_DATA_DIR or ./autolabel-data)")
+    parser.add_argument(
+        "--data-dir",
+        type=Path,
+        help="uploads, artifacts and the embedded database (default: AUTOLABEL_DATA_DIR or ./autolabel-data)",
+    )
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=8000)
     parser.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
@@ -42,12 +46,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="a bearer token and its scopes (submit, review, admin); repeatable",
     )
     parser.add_argument("--checkpoint", type=Path, help="model checkpoint (default: oracle labels)")
-    parser.add_argument("--allowed-root", action="append", type=Path, default=[], help="root for {'uri'} submissions; repeatable")
+    parser.add_argument(
+        "--allowed-root",
+        action="append",
+        type=Path,
+        default=[],
+        help="root for {'uri'} submissions; repeatable",
+    )
     rr = parser.add_argument_group("review in Rerun (docs/REVIEW.md)")
-    rr.add_argument("--no-rerun", action="store_true", help="no live hub and no web viewer (recordings are still written)")
-    rr.add_argument("--rerun-port", type=int, default=9876, help="gRPC hub port workers stream to (default 9876)")
-    rr.add_argument("--rerun-web-port", type=int, default=9090, help="web viewer port (default 9090; 0: no web viewer)")
-    rr.add_argument("--rerun-bind", default="127.0.0.1", help="address the hub and viewer bind (default 127.0.0.1)")
+    rr.add_argument(
+        "--no-rerun",
+        action="store_true",
+        help="no live hub and no web viewer (recordings are still written)",
+    )
+    rr.add_argument(
+        "--rerun-port",
+        type=int,
+        default=9876,
+        help="gRPC hub port workers stream to (default 9876)",
+    )
+    rr.add_argument(
+        "--rerun-web-port",
+        type=int,
+        default=9090,
+        help="web viewer port (default 9090; 0: no web viewer)",
+    )
+    rr.add_argument(
+        "--rerun-bind",
+        default="127.0.0.1",
+        help="address the hub and viewer bind (default 127.0.0.1)",
+    )
 
 
 def _positive_int(text: str) -> int:
@@ -100,7 +128,9 @@ def run(args: argparse.Namespace) -> int:
     settings = Settings(**overrides)  # type: ignore[arg-type]
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     if not settings.tokens:
-        log.warning("no tokens configured: every write will be refused (use --token TOKEN=submit,review)")
+        log.warning(
+            "no tokens configured: every write will be refused (use --token TOKEN=submit,review)"
+        )
     hub = None if args.no_rerun else _start_hub(args, settings)
     if hub is not None:
         settings = _with_hub(settings, hub)
@@ -125,7 +155,12 @@ def _start_hub(args: argparse.Namespace, settings: Settings) -> RerunHub | None:
         # Labeling does not need the hub: without it recordings are still written and served.
         log.warning("Rerun hub not started (%s): no live stream; recordings are still served", exc)
         return None
-    log.info("Rerun hub %s (pid %d); live web viewer %s", hub.grpc_url, hub.process.pid, hub.live_viewer_url)
+    log.info(
+        "Rerun hub %s (pid %d); live web viewer %s",
+        hub.grpc_url,
+        hub.process.pid,
+        hub.live_viewer_url,
+    )
     return hub
 
 
@@ -170,10 +205,18 @@ def _serve(args: argparse.Namespace, settings: Settings) -> int:
         try:
             log.info(
                 "API on http://%s:%d (docs at /docs), %d API process(es), %d worker(s)",
-                args.host, args.port, settings.api_workers, len(procs),
+                args.host,
+                args.port,
+                settings.api_workers,
+                len(procs),
             )
             # keep-alive longer than uvicorn's 5 s: busy clients otherwise race a closing socket
-            common = {"host": args.host, "port": args.port, "log_level": "warning", "timeout_keep_alive": 30}
+            common = {
+                "host": args.host,
+                "port": args.port,
+                "log_level": "warning",
+                "timeout_keep_alive": 30,
+            }
             if settings.api_workers == 1:
                 uvicorn.run(create_app(settings, database_url=url), **common)  # type: ignore[arg-type]
             else:

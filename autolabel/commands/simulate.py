@@ -29,13 +29,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--camera-hz", type=float, default=2.0, help="camera frame rate, divides 10 (default 2)"
     )
+    add_terrain_arguments(p)
+    add_drive_arguments(p)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def add_terrain_arguments(p: argparse.ArgumentParser) -> None:
+    """Terrain options (maps without a recorded ground), for simulate and datagen."""
     p.add_argument(
         "--terrain",
         action="store_true",
         help="off-road terrain (embankments, slopes) per scene on procedural and Lanelet2 maps",
     )
-    add_drive_arguments(p)
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--road-relief",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="with --terrain: relief under the road too, up to M metres (0.3-1 x M per scene)",
+    )
+
+
+def road_relief(args: argparse.Namespace) -> float:
+    """--road-relief, checked against --terrain; UserError names a bad one."""
+    if args.road_relief < 0 or (args.road_relief > 0 and not args.terrain):
+        raise UserError(f"--road-relief must be >= 0 and needs --terrain, got {args.road_relief}")
+    return float(args.road_relief)
 
 
 def add_drive_arguments(p: argparse.ArgumentParser) -> None:
@@ -88,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
     from autolabel.maps import load_world
     from autolabel.sim.lidar import LIDAR_PRESETS
     from autolabel.sim.scene_sim import SimConfig
-    from autolabel.sim.terrain import with_terrain
+    from autolabel.sim.terrain import TerrainConfig, with_terrain
 
     if args.scenes < 1:
         raise UserError(f"--scenes must be >= 1, got {args.scenes}")
@@ -103,6 +122,8 @@ def run(args: argparse.Namespace) -> int:
             f"--camera-hz must divide the 10 Hz sweep rate (10, 5, 2, 1, ...), got {args.camera_hz}"
         )
     sim = SimConfig(**drive_options(args))
+    relief = road_relief(args)
+    terrain = TerrainConfig(road_relief_m=(0.3 * relief, relief))
     world = load_world(args.map, seed=args.seed)
     args.out.mkdir(parents=True, exist_ok=True)
     per_scene = int(args.seconds * 10) + 1  # the drive has a pose at both ends
@@ -112,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
             seed = args.seed + k
             name = scene_file_name(args.map, seed)
             bar.set_description(name)
-            scene_world = with_terrain(world, seed=seed) if args.terrain else world
+            scene_world = with_terrain(world, seed=seed, cfg=terrain) if args.terrain else world
             log = write_simulated_log(
                 scene_world,
                 args.out / f"{name}.mcap",

@@ -16,11 +16,21 @@ from typing import Any
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scene", type=Path, help="scene log (MCAP)")
-    parser.add_argument("--server", default=os.environ.get("AUTOLABEL_SERVER", "http://127.0.0.1:8000"))
-    parser.add_argument("--token", default=os.environ.get("AUTOLABEL_TOKEN"), help="bearer token with the submit scope (default: AUTOLABEL_TOKEN)")
+    parser.add_argument(
+        "--server", default=os.environ.get("AUTOLABEL_SERVER", "http://127.0.0.1:8000")
+    )
+    parser.add_argument(
+        "--token",
+        default=os.environ.get("AUTOLABEL_TOKEN"),
+        help="bearer token with the submit scope (default: AUTOLABEL_TOKEN)",
+    )
     parser.add_argument("--origin", help="LAT,LON[,ALT] overriding the log's geodetic origin")
-    parser.add_argument("--wait", action="store_true", help="wait for the job and print the GeoJSON location")
-    parser.add_argument("--timeout", type=float, default=3600.0, help="seconds to wait (with --wait)")
+    parser.add_argument(
+        "--wait", action="store_true", help="wait for the job and print the GeoJSON location"
+    )
+    parser.add_argument(
+        "--timeout", type=float, default=3600.0, help="seconds to wait (with --wait)"
+    )
     parser.add_argument("--out", type=Path, help="with --wait: save the GeoJSON here")
 
 
@@ -30,7 +40,9 @@ def _origin(text: str | None) -> str | None:
     parts = [float(v) for v in text.split(",")]
     if len(parts) not in (2, 3):
         raise ValueError(f"--origin must be LAT,LON[,ALT], got {text!r}")
-    return json.dumps({"lat_deg": parts[0], "lon_deg": parts[1], "alt_m": parts[2] if len(parts) == 3 else 0.0})
+    return json.dumps(
+        {"lat_deg": parts[0], "lon_deg": parts[1], "alt_m": parts[2] if len(parts) == 3 else 0.0}
+    )
 
 
 def _error(resp: Any) -> str:
@@ -39,7 +51,6 @@ def _error(resp: Any) -> str:
         return f"HTTP {resp.status_code}: {body.get('message', body)}"
     except ValueError:
         return f"HTTP {resp.status_code}: {resp.text[:200]}"
-
 
 
 def run(args: argparse.Namespace) -> int:
@@ -89,7 +100,9 @@ def run(args: argparse.Namespace) -> int:
                 if job["status"] in ("succeeded", "failed", "cancelled"):
                     break
                 if time.monotonic() > deadline:
-                    raise UserError(f"job {job_id} still {job['status']} after {args.timeout:.0f} s")
+                    raise UserError(
+                        f"job {job_id} still {job['status']} after {args.timeout:.0f} s"
+                    )
                 time.sleep(0.5)
         if job["status"] != "succeeded":
             raise UserError(f"job {job_id} {job['status']}: {job.get('error')}")

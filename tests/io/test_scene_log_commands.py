@@ -73,6 +73,16 @@ def test_simulate_rejects_bad_arguments(tmp_path, capsys):
     assert main(["simulate", "--map", "procedural:1", "--lidar", "nope", "-o", str(tmp_path)]) == 2
     assert "unknown --lidar" in capsys.readouterr().err
     assert main(["simulate", "--map", "bogus:1", "-o", str(tmp_path)]) == 2
+    base = ["simulate", "--map", "procedural:1", "-o", str(tmp_path / "out")]
+    for flags, named in (
+        (["--road-relief", "0.3"], "--road-relief"),  # without --terrain
+        (["--terrain", "--road-relief", "-1"], "--road-relief"),
+        (["--speed", "9:3"], "--speed"),
+        (["--stop-prob", "-0.5"], "--stop-prob"),
+    ):
+        assert main([*base, *flags]) == 2
+        assert named in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()  # refused before a scene is written
 
 
 def test_import_av2_real_log(shared_data, tmp_path):
