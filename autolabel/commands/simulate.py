@@ -62,7 +62,7 @@ def add_drive_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--speed",
         default="5:15",
-        help="ego target speed range LOW:HIGH in m/s (default 5:15; town logs: 2:10)",
+        help="ego target speed range LOW:HIGH in m/s (default 5:15; the AV2 logs drive at 0-11)",
     )
     p.add_argument(
         "--stop-prob",
