@@ -109,10 +109,7 @@ class TrainConfig:
             raise ValueError(f"input must be one of {INPUT_KINDS}, got {self.input!r}")
         if not self.semantic_weight >= 0:
             raise ValueError(f"semantic_weight must be >= 0, got {self.semantic_weight}")
-        if self.boundary_mode not in (None, "polygon", "polyline"):
-            raise ValueError(
-                f"boundary_mode must be 'polygon' or 'polyline', got {self.boundary_mode!r}"
-            )
+        options_for_boundary_mode(self.boundary_mode)  # ValueError names a bad one
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)

@@ -6,7 +6,8 @@ between lanes are not tangent-continuous), a speed profile follows a target spee
 with curve (lateral acceleration) and acceleration limits, and the poses carry the path heading.
 A drive may also stop on the way (`stop_prob`: brake to a standstill, wait, pull away), as a
 car does at crossings and junctions: the sensor then sweeps the same rings for seconds, which
-a log recorded in town is full of (the AV2 logs: median 3-6 m/s, at rest 10-25 % of the time).
+a log recorded in town is full of (the AV2 logs: median 3.3-6.3 m/s, two of the three at rest
+for a while).
 base_link sits on the ground (z = ground height), also when a recorded trajectory is followed.
 """
 

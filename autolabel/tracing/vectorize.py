@@ -24,6 +24,7 @@ from shapely.geometry import Polygon
 
 from autolabel.elements import MapElement
 from autolabel.grid import BOUNDARY, DIVIDER, NUM_CLASSES, PED_CROSSING, BevGrid
+from autolabel.maps.geometry import polyline_length_m
 from autolabel.tracing.centerline import mask_centerline_px, simplify_polyline
 from autolabel.tracing.curb import (
     curb_runs_px,
@@ -377,7 +378,6 @@ def vectorize_instances(
     for _, score, p in boundaries:
         points = grid.to_m(p)
         if options.boundary_full_score_m > 0:
-            length = float(np.hypot(*np.diff(points, axis=0).T).sum())
-            score *= min(1.0, length / options.boundary_full_score_m)
+            score *= min(1.0, polyline_length_m(points) / options.boundary_full_score_m)
         elements.append(MapElement(BOUNDARY, points, score=score))
     return elements
