@@ -193,3 +193,13 @@ def test_road_relief_needs_terrain(tmp_path: Path, capsys) -> None:
     out = tmp_path / "cache"
     assert main(["datagen", "--map", "procedural:0", "--road-relief", "0.3", "-o", str(out)]) == 2
     assert "--road-relief" in capsys.readouterr().err and not out.exists()
+
+
+def test_seed_ranges_expand_for_both_procedural_styles() -> None:
+    from autolabel.commands.datagen import _expand
+
+    assert _expand("procedural:3-5") == ["procedural:3", "procedural:4", "procedural:5"]
+    assert _expand("urban:7-8") == ["urban:7", "urban:8"]
+    assert _expand("urban:7") == ["urban:7"]
+    with pytest.raises(ValueError, match="urban:A-B"):
+        _expand("urban:9-2")

@@ -26,7 +26,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="append",
         required=True,
         dest="maps",
-        help="procedural[:SEED] | procedural:A-B (a seed range) | lanelet2:PATH | av2:LOGDIR; repeatable",
+        help="procedural[:SEED] | procedural:A-B (a seed range) | urban[:SEED] | urban:A-B "
+        "| lanelet2:PATH | av2:LOGDIR; repeatable",
     )
     p.add_argument("--scenes", type=int, default=1, help="scenes per map")
     p.add_argument("--seconds", type=float, default=20.0, help="seconds per scene")
@@ -52,11 +53,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def _expand(spec: str) -> list[str]:
     kind, _, arg = spec.partition(":")
-    if kind == "procedural" and "-" in arg:
+    if kind in ("procedural", "urban") and "-" in arg:
         lo, _, hi = arg.partition("-")
         if not (lo.isdigit() and hi.isdigit() and int(lo) <= int(hi)):
-            raise ValueError(f"bad seed range in {spec!r}: expected procedural:A-B with A <= B")
-        return [f"procedural:{s}" for s in range(int(lo), int(hi) + 1)]
+            raise ValueError(f"bad seed range in {spec!r}: expected {kind}:A-B with A <= B")
+        return [f"{kind}:{s}" for s in range(int(lo), int(hi) + 1)]
     return [spec]
 
 

@@ -2,6 +2,8 @@
 
 `load_world(spec)` is the one entry point the CLI and the simulator use:
 - ``procedural`` or ``procedural:SEED``: a generated road layout (autolabel/maps/procedural.py);
+- ``urban`` or ``urban:SEED``: the same generator in its downtown style (a crossing on every
+  junction approach, mostly multi-lane streets), the kind of junction the AV2 logs wait at;
 - ``lanelet2:PATH`` or ``lanelet2:PATH@LAT,LON``: a Lanelet2 OSM map, projected around the given
   origin (default: the centre of the map's extent);
 - ``av2:LOGDIR``: an Argoverse 2 log directory (map archive, ego poses, ground height).
@@ -15,7 +17,7 @@ from autolabel.elements import GeoOrigin
 from autolabel.maps.geometry import MapFormatError
 from autolabel.world import World
 
-SPEC_KINDS = ("procedural", "lanelet2", "av2")
+SPEC_KINDS = ("procedural", "urban", "lanelet2", "av2")
 
 
 def load_world(spec: str, *, seed: int | None = None) -> World:
@@ -27,14 +29,14 @@ def load_world(spec: str, *, seed: int | None = None) -> World:
     if not isinstance(spec, str):
         raise TypeError(f"map spec must be a str, got {type(spec).__name__}")
     kind, sep, arg = spec.partition(":")
-    if kind == "procedural":
+    if kind in ("procedural", "urban"):
         if sep and not re.fullmatch(r"\d+", arg):
             raise ValueError(
-                f"bad map spec {spec!r}: procedural:SEED needs a non-negative integer seed"
+                f"bad map spec {spec!r}: {kind}:SEED needs a non-negative integer seed"
             )
         from autolabel.maps.procedural import generate_world
 
-        return generate_world(seed=int(arg) if sep else (seed or 0))
+        return generate_world(seed=int(arg) if sep else (seed or 0), urban=kind == "urban")
     if kind == "lanelet2" and arg:
         origin = None
         m = re.fullmatch(r"(.+)@(-?[\d.]+),(-?[\d.]+)", arg)
@@ -52,7 +54,8 @@ def load_world(spec: str, *, seed: int | None = None) -> World:
 
         return load_av2(arg, seed=seed or 0)
     raise ValueError(
-        f"bad map spec {spec!r}: expected procedural[:SEED], lanelet2:PATH[@LAT,LON] or av2:LOGDIR"
+        f"bad map spec {spec!r}: expected procedural[:SEED], urban[:SEED], lanelet2:PATH[@LAT,LON] "
+        "or av2:LOGDIR"
     )
 
 

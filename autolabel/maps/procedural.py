@@ -18,7 +18,7 @@ out), ped_crossing = the crossing polygons.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import shapely
@@ -83,9 +83,15 @@ def sample_style(rng: np.random.Generator) -> WorldStyle:
     )
 
 
-def sample_spec(rng: np.random.Generator, style: WorldStyle) -> RoadSpec:
-    """A street cross-section: arterial, collector, local or one-way."""
-    kind = rng.choice(["arterial", "collector", "local", "oneway"], p=[0.25, 0.35, 0.28, 0.12])
+# Street kinds and their shares: arterial, collector, local, one-way.
+STREET_KINDS = ("arterial", "collector", "local", "oneway")
+STREET_SHARES = {"default": (0.25, 0.35, 0.28, 0.12), "urban": (0.5, 0.35, 0.05, 0.1)}
+
+
+def sample_spec(rng: np.random.Generator, style: WorldStyle, *, urban: bool = False) -> RoadSpec:
+    """A street cross-section: arterial, collector, local or one-way (mostly the first two
+    downtown)."""
+    kind = rng.choice(STREET_KINDS, p=STREET_SHARES["urban" if urban else "default"])
     w = style.lane_width_m * rng.uniform(0.95, 1.05)
     parking = rng.random() < (0.15 if kind == "arterial" else 0.45)
     common = dict(
@@ -549,14 +555,21 @@ def _ground(rng: np.random.Generator) -> Callable[[np.ndarray], np.ndarray] | No
     return ground_height
 
 
-def generate_world(*, seed: int = 0) -> World:
-    """The procedural World of `seed` (deterministic: same seed, same world)."""
+def generate_world(*, seed: int = 0, urban: bool = False) -> World:
+    """The procedural World of `seed` (deterministic: same seed, same world).
+
+    `urban`: the downtown style of the AV2 logs' junctions, where the model has the most to
+    learn (3.7 crossings per AV2 keyframe against 1.0 in the default worlds' drives): a
+    crosswalk on every junction approach and mostly multi-lane arterials and collectors. The
+    same seed draws the same layout and the same random numbers in both styles."""
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     rng = np.random.default_rng(int(seed))
     style = sample_style(rng)
+    if urban:
+        style = replace(style, crosswalk_p=1.0)
     layout = grid_layout(rng)
-    specs = [sample_spec(rng, style) for _ in range(layout.streets)]
+    specs = [sample_spec(rng, style, urban=urban) for _ in range(layout.streets)]
     roads = _build_roads(layout, specs, style, rng)
     world_box = box(*layout.box_m)
 
@@ -651,7 +664,7 @@ def generate_world(*, seed: int = 0) -> World:
         lat_deg=float(rng.uniform(-55.0, 60.0)), lon_deg=float(rng.uniform(-179.0, 179.0))
     )
     return World(
-        name=f"procedural:{int(seed)}",
+        name=f"{'urban' if urban else 'procedural'}:{int(seed)}",
         gt=VectorMap(tuple(elements), frame="map", origin=origin),
         surface=surface,
         lanes=tuple(lanes),

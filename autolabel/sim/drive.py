@@ -5,9 +5,10 @@ branches (turns at intersections). The chained polyline is resampled and smoothe
 between lanes are not tangent-continuous), a speed profile follows a target speed in 5-15 m/s
 with curve (lateral acceleration) and acceleration limits, and the poses carry the path heading.
 A drive may also stop on the way (`stop_prob`: brake to a standstill, wait, pull away), as a
-car does at crossings and junctions: the sensor then sweeps the same rings for seconds, which
-a log recorded in town is full of (the AV2 logs: median 3.3-6.3 m/s, two of the three at rest
-for a while).
+car does at crossings and junctions: it stops short of the first pedestrian crossing on its way
+when there is one, so it waits at the junction with the crossings around it, the scene a log
+recorded in town is full of (the AV2 logs: median 3.3-6.3 m/s, two of the three at rest for a
+while, 3.7 crossings per keyframe against 1.0 in drives that never stop).
 base_link sits on the ground (z = ground height), also when a recorded trajectory is followed.
 """
 
@@ -17,10 +18,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 from scipy.ndimage import gaussian_filter1d
 from scipy.spatial.transform import Rotation, Slerp
 
 from autolabel.elements import Pose
+from autolabel.grid import PED_CROSSING
 from autolabel.world import World
 
 DEFAULT_START_NS = 1_700_000_000_000_000_000
@@ -28,6 +31,7 @@ _STEP_M = 0.25  # path resampling
 _SMOOTH_M = 2.0  # Gaussian smoothing of the chained lanes (sigma)
 _LAT_ACCEL = 2.5  # m/s^2, comfortable cornering
 _ACCEL, _DECEL = 1.5, 2.5  # m/s^2
+_STOP_SHORT_M = 4.0  # base_link comes to rest this far before a crossing (front bumper ~2 m)
 
 
 @dataclass(frozen=True, eq=False)
@@ -200,6 +204,22 @@ def follow_trajectory(
     return [Pose(rots[i], trans[i], int(sample[i])) for i in range(n)]
 
 
+def _stop_before_crossing(
+    world: World, path: np.ndarray, lo_m: float, hi_m: float, fallback_m: float
+) -> int:
+    """The path index `_STOP_SHORT_M` before the first point of `path` inside a pedestrian
+    crossing of `world.gt` between `lo_m` and `hi_m` along it; else the index at `fallback_m`."""
+    s = np.arange(len(path)) * _STEP_M
+    crossings = [e.geometry() for e in world.gt if e.class_id == PED_CROSSING]
+    if crossings:
+        area = shapely.union_all([shapely.make_valid(g) for g in crossings])
+        inside = shapely.contains_xy(area, path[:, 0], path[:, 1])
+        hit = np.flatnonzero(inside & (s >= lo_m + _STOP_SHORT_M) & (s <= hi_m))
+        if len(hit):
+            return int(hit[0] - round(_STOP_SHORT_M / _STEP_M))
+    return min(int(fallback_m / _STEP_M), len(path) - 1)
+
+
 def plan_drive(
     world: World,
     *,
@@ -214,7 +234,9 @@ def plan_drive(
 ) -> Drive:
     """A drive through `world`: its recorded trajectory when it has one, else lane following
     at a target speed drawn from `speed_mps`; with probability `stop_prob` it comes to rest
-    once, somewhere in the first 60 % of its way, for a time drawn from `stop_s` seconds."""
+    once for a time drawn from `stop_s` seconds: short of the first pedestrian crossing it
+    meets in the first 10-80 % of its way, or, with none there, at a random point of the
+    first 10-60 %."""
     if seconds <= 0 or rate_hz <= 0:
         raise ValueError(f"seconds and rate_hz must be positive, got {seconds}, {rate_hz}")
     if not 0 < speed_mps[0] <= speed_mps[1]:
@@ -249,8 +271,9 @@ def plan_drive(
         stops: list[int] = []
         # drawn only when asked for, so drives without stops stay what they were
         if stop_prob > 0 and rng.random() < stop_prob:
-            at_m = rng.uniform(0.1, 0.6) * min(target * seconds, len(path) * _STEP_M)
-            stops = [min(int(at_m / _STEP_M), len(path) - 1)]
+            way_m = min(target * seconds, len(path) * _STEP_M)
+            at_m = rng.uniform(0.1, 0.6) * way_m
+            stops = [_stop_before_crossing(world, path, 0.1 * way_m, 0.8 * way_m, at_m)]
             dwell = float(rng.uniform(*stop_s))
         v = speed_profile(path, target_mps=target, dead_end=dead_end, stops=stops)
         ds = np.hypot(*np.diff(path, axis=0).T)

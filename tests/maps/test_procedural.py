@@ -140,8 +140,38 @@ def test_variety_across_seeds(worlds) -> None:
     assert z.shape == (3,) and np.all(np.isfinite(z)) and np.ptp(z) > 0
 
 
+def test_urban_worlds_cross_every_junction_approach_on_wider_streets(worlds) -> None:
+    """The downtown style: the same layouts, a crosswalk on every approach, more lanes."""
+    crossings = {"default": 0, "urban": 0}
+    lanes = {"default": 0, "urban": 0}
+    for s in SEEDS:
+        urban = load_world(f"urban:{s}")
+        assert urban.name == f"urban:{s}"
+        base = worlds[s]
+        # same layout (same junctions): the drivable areas overlap almost wholly
+        b, u = base.surface.drivable, urban.surface.drivable
+        assert b.intersection(u).area > 0.6 * min(b.area, u.area)
+        crossings["default"] += sum(e.class_id == PED_CROSSING for e in base.gt)
+        crossings["urban"] += sum(e.class_id == PED_CROSSING for e in urban.gt)
+        lanes["default"] += len(base.lanes)
+        lanes["urban"] += len(urban.lanes)
+    assert crossings["urban"] > 1.2 * crossings["default"]
+    assert lanes["urban"] > 1.1 * lanes["default"]  # 1,208 against 1,026 on these seeds
+    # deterministic like the default style
+    a, b = generate_world(seed=4, urban=True), generate_world(seed=4, urban=True)
+    assert [e.points.tobytes() for e in a.gt] == [e.points.tobytes() for e in b.gt]
+
+
 def test_bad_specs() -> None:
-    for spec in ("procedural:x", "procedural:-1", "lanelet2:", "av2:", "opendrive:foo", ""):
+    for spec in (
+        "procedural:x",
+        "procedural:-1",
+        "urban:x",
+        "lanelet2:",
+        "av2:",
+        "opendrive:foo",
+        "",
+    ):
         with pytest.raises(ValueError, match="bad map spec"):
             load_world(spec)
     with pytest.raises(ValueError, match="seed"):

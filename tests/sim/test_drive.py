@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from shapely.geometry import box
 from sim_worlds import straight_road
 
-from autolabel.elements import Pose
+from autolabel.elements import MapElement, Pose, VectorMap
+from autolabel.grid import PED_CROSSING
 from autolabel.sim.drive import follow_trajectory, plan_drive
 from autolabel.world import Surface, World
 
@@ -173,3 +176,30 @@ def test_bad_drive_options_are_named():
         plan_drive(straight_road(), stop_prob=1.5)
     with pytest.raises(ValueError, match="stop_s"):
         plan_drive(straight_road(), stop_prob=1.0, stop_s=(5.0, 2.0))
+
+
+def test_a_stop_comes_short_of_the_first_crossing_on_the_way():
+    base = straight_road()
+    xs = np.arange(-150.0, 200.0, 40.0)  # a 3 m crossing every 40 m
+    crossings = tuple(
+        MapElement(PED_CROSSING, np.array([[x, -3.5], [x + 3, -3.5], [x + 3, 3.5], [x, 3.5]]))
+        for x in xs
+    )
+    world = replace(base, gt=VectorMap(tuple(base.gt) + crossings))
+    for seed in range(4):
+        drive = plan_drive(
+            world, seconds=20.0, seed=seed, speed_mps=(4.0, 8.0), stop_prob=1.0, stop_s=(4.0, 4.0)
+        )
+        v = _speeds(drive)
+        rest = np.flatnonzero(v < 1e-6)
+        assert 35 <= len(rest) <= 45
+        pose = drive.poses[rest[0]]
+        x_rest = pose.translation[0]
+        if np.cos(pose.yaw_rad) > 0:  # along +x: the crossing's near edge is its low x
+            ahead = xs[xs > x_rest].min() - x_rest
+        else:
+            ahead = x_rest - (xs + 3)[xs + 3 < x_rest].max()
+        assert 3.5 <= ahead <= 4.5, (seed, x_rest)
+    # without crossings it still stops (somewhere on its way), as before
+    plain = plan_drive(base, seconds=20.0, seed=0, stop_prob=1.0, stop_s=(4.0, 4.0))
+    assert (_speeds(plain) < 1e-6).sum() >= 35
