@@ -155,9 +155,10 @@ def sample_spec(rng: np.random.Generator, style: WorldStyle, *, urban: bool = Fa
     )
 
 
-def _spec_half_width(spec: RoadSpec) -> float:
-    """A conservative half-width (one extra lane for a bay) for junction clearances."""
-    n = max(spec.lanes_fwd, spec.lanes_bwd) + 1
+def _spec_half_width(spec: RoadSpec, *, bays: bool = True) -> float:
+    """A conservative half-width (one extra lane for a bay, when there may be bays) for
+    junction clearances."""
+    n = max(spec.lanes_fwd, spec.lanes_bwd) + int(bays)
     park = spec.parking_width_m * max(spec.parking_left, spec.parking_right)
     if spec.lanes_bwd == 0:
         return (n * spec.lane_width_m + park * 2) / 2
@@ -235,7 +236,8 @@ def _clearance(
         sin = abs(tan[0] * t2[1] - tan[1] * t2[0])
         if sin < 0.3:  # the same street continuing straight on: its width is ours
             continue
-        need = max(need, _spec_half_width(specs[layout.edges[k].street]) / max(sin, 0.5))
+        half = _spec_half_width(specs[layout.edges[k].street], bays=style.bay_p > 0)
+        need = max(need, half / max(sin, 0.5))
     return need + style.curb_radius_m + 1.0
 
 
@@ -560,14 +562,19 @@ def generate_world(*, seed: int = 0, urban: bool = False) -> World:
 
     `urban`: the downtown style of the AV2 logs' junctions, where the model has the most to
     learn (3.7 crossings per AV2 keyframe against 1.0 in the default worlds' drives): a
-    crosswalk on every junction approach and mostly multi-lane arterials and collectors. The
+    crosswalk on every junction approach, tight corners (3-6 m curb returns, no turn bays, so
+    the crossings lie close to the junction as in the AV2 maps) and mostly multi-lane arterials
+    and collectors. The
     same seed draws the same layout and the same random numbers in both styles."""
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     rng = np.random.default_rng(int(seed))
     style = sample_style(rng)
-    if urban:
-        style = replace(style, crosswalk_p=1.0)
+    if urban:  # tight downtown corners (3-6 m curb returns) put the crosswalks near the centre
+        # and no turn bays, so the junction clearances need no room for one
+        style = replace(
+            style, crosswalk_p=1.0, curb_radius_m=3.0 + (style.curb_radius_m - 3.0) / 3, bay_p=0.0
+        )
     layout = grid_layout(rng)
     specs = [sample_spec(rng, style, urban=urban) for _ in range(layout.streets)]
     roads = _build_roads(layout, specs, style, rng)
