@@ -16,7 +16,9 @@ from autolabel.cli import UserError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--map", required=True, help="procedural[:SEED] | lanelet2:PATH | av2:LOGDIR")
+    p.add_argument(
+        "--map", required=True, help="procedural[:SEED] | urban[:SEED] | lanelet2:PATH | av2:LOGDIR"
+    )
     p.add_argument("--scenes", type=int, default=1, help="number of scenes (default 1)")
     p.add_argument("--seconds", type=float, default=20.0, help="seconds per scene (default 20)")
     p.add_argument("--lidar", default="vlp32", help="sensor preset: vlp32 | hdl64 | av2")
