@@ -130,12 +130,21 @@ class Pose:
 
     @staticmethod
     def from_quaternion(
-        translation: Iterable[float], qw: float, qx: float, qy: float, qz: float, timestamp_ns: int = 0
+        translation: Iterable[float],
+        qw: float,
+        qx: float,
+        qy: float,
+        qz: float,
+        timestamp_ns: int = 0,
     ) -> Pose:
-        return Pose(_quat_to_matrix(qw, qx, qy, qz), np.asarray(list(translation), float), timestamp_ns)
+        return Pose(
+            _quat_to_matrix(qw, qx, qy, qz), np.asarray(list(translation), float), timestamp_ns
+        )
 
     @staticmethod
-    def from_xy_yaw(x: float, y: float, yaw_rad: float, z: float = 0.0, timestamp_ns: int = 0) -> Pose:
+    def from_xy_yaw(
+        x: float, y: float, yaw_rad: float, z: float = 0.0, timestamp_ns: int = 0
+    ) -> Pose:
         c, s = np.cos(yaw_rad), np.sin(yaw_rad)
         rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         return Pose(rot, np.array([x, y, z], float), timestamp_ns)
@@ -182,6 +191,18 @@ class Pose:
             return pts @ self.rotation[:2, :2].T + self.translation[:2]
         return pts @ self.rotation.T + self.translation
 
+    def inverse_apply_2d(self, points: np.ndarray) -> np.ndarray:
+        """Target-frame points [N, 2] -> the source-frame points at z = 0 [N, 2] that the 2D
+        `apply` takes to them: its exact inverse.
+
+        This is how map-frame ground points (GT vectors) come into an ego frame whose z = 0 is
+        the ground under the car. It is NOT `inverse().apply(points)` for a tilted pose: that
+        takes the points at map z = 0, so a car pitched by 1.5 deg at z = 67 m (AV2 city
+        frames) would see the map shifted by 1.8 m.
+        """
+        pts = np.asarray(points, dtype=np.float64)
+        return np.linalg.solve(self.rotation[:2, :2], (pts - self.translation[:2]).T).T
+
 
 def _line_pieces(geom: shapely.Geometry) -> list[np.ndarray]:
     out = []
@@ -207,11 +228,10 @@ def clip_to_patch(vector_map: VectorMap, ego_pose: Pose | None, grid: BevGrid) -
     MapTR/StreamMapNet build per-sample GT: a polyline cut by the patch becomes several pieces,
     crossings become the clipped polygons, boundaries the clipped lines.
     """
-    to_ego = ego_pose.inverse() if ego_pose is not None else None
     patch = box(*grid.bounds_m)
     out: list[MapElement] = []
     for el in vector_map:
-        pts = to_ego.apply(el.points) if to_ego is not None else el.points
+        pts = ego_pose.inverse_apply_2d(el.points) if ego_pose is not None else el.points
         if el.is_polygon:
             geom = shapely.make_valid(Polygon(pts))
             pieces = _polygon_rings(shapely.intersection(geom, patch))
@@ -220,6 +240,10 @@ def clip_to_patch(vector_map: VectorMap, ego_pose: Pose | None, grid: BevGrid) -
         for k, piece in enumerate(pieces):
             if len(piece) < (3 if el.is_polygon else 2):
                 continue
-            eid = el.element_id if len(pieces) == 1 or el.element_id is None else f"{el.element_id}:{k}"
+            eid = (
+                el.element_id
+                if len(pieces) == 1 or el.element_id is None
+                else f"{el.element_id}:{k}"
+            )
             out.append(replace(el, points=piece, element_id=eid))
     return VectorMap(tuple(out), frame="ego", origin=vector_map.origin)

@@ -150,7 +150,7 @@ class MapCanvas:
         i, j = key
         dst = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]], dtype=np.float64)
         canvas_uv = dst + 0.5 + np.array([j * t, i * t])
-        ego = ego_pose.inverse().apply(self.grid.to_m(canvas_uv))
+        ego = ego_pose.inverse_apply_2d(self.grid.to_m(canvas_uv))
         src = grid.to_px(ego) - 0.5
         return cv2.getAffineTransform(dst.astype(np.float32), src.astype(np.float32))
 

@@ -59,6 +59,31 @@ def test_clip_transforms_into_ego_frame():
     assert np.allclose(out.elements[0].points, [[5.0, 0.0], [10.0, 0.0]], atol=1e-9)
 
 
+def test_clip_of_a_tilted_pose_high_above_the_map_origin_keeps_the_ground_registered():
+    """AV2 city poses: z = 67 m and a 1.5 deg pitch. Ego ground points that the pose takes into
+    the map come back where they were (the 2D inverse), not 1.8 m off (inverse().apply would
+    take the map points at z = 0)."""
+    pitch, roll = np.radians(1.5), np.radians(0.7)
+    cy, sy = np.cos(0.4), np.sin(0.4)
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    ry = np.array(
+        [[np.cos(pitch), 0, np.sin(pitch)], [0, 1, 0], [-np.sin(pitch), 0, np.cos(pitch)]]
+    )
+    rx = np.array([[1, 0, 0], [0, np.cos(roll), -np.sin(roll)], [0, np.sin(roll), np.cos(roll)]])
+    pose = Pose(rz @ ry @ rx, np.array([5200.0, 2361.0, 67.0]))
+    ego_pts = np.array([[-20.0, 5.0], [0.0, 0.0], [25.0, -10.0]])
+    map_pts = pose.apply(ego_pts)
+    np.testing.assert_allclose(pose.inverse_apply_2d(map_pts), ego_pts, atol=1e-9)
+    out = clip_to_patch(VectorMap((MapElement(0, map_pts),)), pose, BevGrid())
+    np.testing.assert_allclose(out.elements[0].points, ego_pts, atol=1e-9)
+    # what the 3D inverse gives for map points taken at z = 0: metres off
+    naive = pose.inverse().apply(map_pts)
+    assert np.linalg.norm(naive - ego_pts, axis=1).min() > 1.5
+    # and on the ground under the car, the 3D inverse agrees with the 2D one
+    ground = pose.apply(np.c_[ego_pts, np.zeros(3)])
+    np.testing.assert_allclose(pose.inverse().apply(ground)[:, :2], ego_pts, atol=1e-9)
+
+
 def test_pose_quaternion_round_trip():
     p = Pose.from_xy_yaw(1.0, 2.0, 2.5, z=0.3)
     back = Pose.from_quaternion(p.translation, *p.quaternion())
