@@ -35,6 +35,7 @@ from autolabel.sim.terrain import TerrainConfig, with_terrain
 
 _RELIEF_M = 0.3  # the --road-relief every relief cache here was made with
 _LANELET2_DIR = Path("../shared/data/lanelet2")  # Lanelet2 worlds are named by file name
+_AV2_DIR = Path("../shared/data/av2")  # AV2 worlds by log id
 
 
 def _old_clip(vector_map: VectorMap, pose: Pose, grid: BevGrid) -> VectorMap:
@@ -49,7 +50,9 @@ def _world(token: str):
     seed = int(seed)
     base, _, terrain = name.partition("+terrain")
     kind, _, arg = base.partition(":")
-    spec = f"lanelet2:{_LANELET2_DIR / arg}" if kind == "lanelet2" else base
+    spec = {"lanelet2": f"lanelet2:{_LANELET2_DIR / arg}", "av2": f"av2:{_AV2_DIR / arg}"}.get(
+        kind, base
+    )
     world = load_world(spec, seed=seed)
     if terrain:
         relief = terrain.endswith("+relief")
