@@ -150,9 +150,15 @@ def _line_mask(
 
 
 def _polygon_mask(points_m: np.ndarray, grid: BevGrid) -> np.ndarray:
-    # Algorithm 1: draw the outline, then fill the interior (the outline keeps thin crossings)
+    # Algorithm 1: draw the outline, then fill the interior (the outline keeps thin crossings).
+    # Vertices on the patch edge (a crossing clipped by it) lie half a pixel outside the edge
+    # pixels' centres; they are pulled onto those centres so that the outline along the edge
+    # is drawn on every side alike (rounding put the top and left edges on the image and the
+    # bottom and right ones just off it, which lost a sliver crossing along those edges).
     canvas = np.zeros(grid.shape, dtype=np.uint8)
+    h, w = grid.shape
     pts = grid.to_cv2_px(points_m, shift=_SHIFT)
+    pts = np.clip(pts, 0, np.array([w - 1, h - 1]) << _SHIFT).astype(np.int32)
     cv2.fillPoly(canvas, [pts], 1, lineType=cv2.LINE_8, shift=_SHIFT)
     cv2.polylines(canvas, [pts], True, 1, thickness=1, lineType=cv2.LINE_8, shift=_SHIFT)
     return canvas.astype(bool)

@@ -69,6 +69,25 @@ def test_crossing_is_filled():
     assert abs(mask.sum() - area_px) <= 2 * (4.0 + 12.0) / GRID.resolution_m  # within the rim
 
 
+def test_a_sliver_crossing_along_any_patch_edge_keeps_its_edge_row():
+    """A crossing clipped by the patch to a triangle 0.23 m tall along an edge (procedural:2
+    in the oracle) is drawn on the edge row or column, on all four edges alike."""
+    g = BevGrid()
+    x0, x1, y0, y1 = g.x_min_m, g.x_max_m, g.y_min_m, g.y_max_m
+    slivers = {
+        "bottom": [[x0 + 0.23, 13.5], [x0, 0.0], [x0, 13.5]],
+        "top": [[x1 - 0.23, 13.5], [x1, 0.0], [x1, 13.5]],
+        "right": [[20.0, y0 + 0.23], [5.0, y0], [20.0, y0]],
+        "left": [[20.0, y1 - 0.23], [5.0, y1], [20.0, y1]],
+    }
+    for side, ring in slivers.items():
+        inst = rasterize_instances(ego_map(MapElement(PED_CROSSING, ring)), g)
+        mask = inst.masks[0]
+        edge = {"bottom": mask[-1], "top": mask[0], "right": mask[:, -1], "left": mask[:, 0]}[side]
+        assert edge.sum() >= 40, (side, int(edge.sum()))  # 13.5 m / 0.3 m = 45 cells
+        assert mask.sum() - edge.sum() <= 5, side  # and hardly anything off the edge
+
+
 def test_ego_inside_a_crossing_changes_nothing_for_boundaries():
     cross = MapElement(PED_CROSSING, [[-2.0, -6.0], [2.0, -6.0], [2.0, 6.0], [-2.0, 6.0]])
     out = rasterize_instances(ego_map(cross, curb(7.0), curb(-7.0)), GRID)
