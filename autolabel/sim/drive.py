@@ -8,7 +8,7 @@ A drive may also stop on the way (`stop_prob`: brake to a standstill, wait, pull
 car does at crossings and junctions: it stops short of the first pedestrian crossing on its way
 when there is one, so it waits at the junction with the crossings around it, the scene a log
 recorded in town is full of (the AV2 logs: median 3.3-6.3 m/s, two of the three at rest for a
-while, 3.7 crossings per keyframe against 1.0 in drives that never stop).
+while, 3.7 crossings per keyframe against 1.0 in our default procedural drives).
 base_link sits on the ground (z = ground height), also when a recorded trajectory is followed.
 """
 
