@@ -564,14 +564,13 @@ def generate_world(*, seed: int = 0, urban: bool = False) -> World:
     learn (3.7 crossings per AV2 keyframe against 1.0 in the default worlds' drives): a
     crosswalk on every junction approach, tight corners (3-6 m curb returns, no turn bays, so
     the crossings lie close to the junction as in the AV2 maps) and mostly multi-lane arterials
-    and collectors. The
-    same seed draws the same layout and the same random numbers in both styles."""
+    and collectors. The same seed draws the same layout and the same random numbers in both
+    styles."""
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     rng = np.random.default_rng(int(seed))
     style = sample_style(rng)
-    if urban:  # tight downtown corners (3-6 m curb returns) put the crosswalks near the centre
-        # and no turn bays, so the junction clearances need no room for one
+    if urban:  # the default 3-12 m curb returns mapped onto 3-6 m
         style = replace(
             style, crosswalk_p=1.0, curb_radius_m=3.0 + (style.curb_radius_m - 3.0) / 3, bay_p=0.0
         )
