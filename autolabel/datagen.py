@@ -75,15 +75,21 @@ class DatagenConfig:
         return INPUT_CHANNELS["fused" if self.cameras else "lidar"]
 
 
+def scene_terrain(world: World, *, seed: int, road_relief_m: float) -> World:
+    """`world` with the terrain datagen gives scene `seed`: off-road terrain, and road relief
+    of an amplitude drawn per scene from 0.3-1 x `road_relief_m` (0: none)."""
+    from autolabel.sim.terrain import TerrainConfig, with_terrain
+
+    r = road_relief_m
+    return with_terrain(world, seed=seed, cfg=TerrainConfig(road_relief_m=(0.3 * r, r)))
+
+
 def scene_samples(world: World, *, seed: int, cfg: DatagenConfig) -> Iterator[TrainSample]:
     """Simulate one drive through `world` and yield a TrainSample per keyframe. With
     `cfg.terrain` a world without a recorded trajectory and ground (procedural, Lanelet2) gets
     off-road terrain drawn from the scene's seed (autolabel/sim/terrain.py)."""
     if cfg.terrain:
-        from autolabel.sim.terrain import TerrainConfig, with_terrain
-
-        r = cfg.road_relief_m
-        world = with_terrain(world, seed=seed, cfg=TerrainConfig(road_relief_m=(0.3 * r, r)))
+        world = scene_terrain(world, seed=seed, road_relief_m=cfg.road_relief_m)
     if cfg.cameras:
         yield from _fused_scene_samples(world, seed=seed, cfg=cfg)
         return

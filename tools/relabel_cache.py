@@ -24,14 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
-from autolabel.datagen import CHANNELS_FILE
+from autolabel.datagen import CHANNELS_FILE, scene_terrain
 from autolabel.dataset import TrainSample, load_shard, save_shard, shard_paths
 from autolabel.elements import MapElement, Pose, VectorMap, clip_to_patch
 from autolabel.grid import BevGrid
 from autolabel.maps import load_world
 from autolabel.raster import rasterize_instances
 from autolabel.sim.drive import plan_drive
-from autolabel.sim.terrain import TerrainConfig, with_terrain
 
 _RELIEF_M = 0.3  # the --road-relief every relief cache here was made with
 _LANELET2_DIR = Path("../shared/data/lanelet2")  # Lanelet2 worlds are named by file name
@@ -55,9 +54,8 @@ def _world(token: str):
     )
     world = load_world(spec, seed=seed)
     if terrain:
-        relief = terrain.endswith("+relief")
-        r = _RELIEF_M if relief else 0.0
-        world = with_terrain(world, seed=seed, cfg=TerrainConfig(road_relief_m=(0.3 * r, r)))
+        relief = _RELIEF_M if terrain.endswith("+relief") else 0.0
+        world = scene_terrain(world, seed=seed, road_relief_m=relief)
     if world.name != name:
         raise ValueError(f"rebuilt world {world.name!r}, the cache says {name!r}")
     return world, seed
@@ -73,13 +71,21 @@ def _same(a: list[MapElement], b: tuple[MapElement, ...]) -> bool:
 
 
 def relabel_shard(path: Path, seconds_options: list[float], grid: BevGrid) -> list[TrainSample]:
-    samples = load_shard(path)
+    """The samples of the shard at `path` with their GT re-derived (see relabel_samples)."""
+    return relabel_samples(load_shard(path), seconds_options, grid, where=str(path))
+
+
+def relabel_samples(
+    samples: list[TrainSample], seconds_options: list[float], grid: BevGrid, *, where: str
+) -> list[TrainSample]:
+    """One scene's samples with the current GT and the same BEV; ValueError (naming `where`)
+    when no drive of `seconds_options` seconds reproduces their GT under the old transform."""
     world, seed = _world(samples[0].token)
+    ts = [int(s.token.rsplit("/", 1)[1]) for s in samples]
     for seconds in seconds_options:
-        rng = np.random.default_rng(seed)
+        rng = np.random.default_rng(seed)  # seeded as sim.scene_sim.iter_scene seeds its drive
         drive = plan_drive(world, seconds=seconds, rate_hz=10.0, seed=int(rng.integers(2**31)))
         poses = {p.timestamp_ns: p for p in drive.poses}
-        ts = [int(s.token.rsplit("/", 1)[1]) for s in samples]
         if not all(t in poses for t in ts):
             continue
         if all(
@@ -94,7 +100,7 @@ def relabel_shard(path: Path, seconds_options: list[float], grid: BevGrid) -> li
                     TrainSample(s.token, s.bev, inst.masks, inst.class_ids, elements=tuple(gt))
                 )
             return out
-    raise ValueError(f"{path}: no drive of {seconds_options} s reproduces its GT")
+    raise ValueError(f"{where}: no drive of {seconds_options} s reproduces its GT")
 
 
 def main() -> int:
@@ -108,25 +114,27 @@ def main() -> int:
     if (args.src / CHANNELS_FILE).exists():
         shutil.copy(args.src / CHANNELS_FILE, args.dst / CHANNELS_FILE)
     failed = 0
-    shifts = []
+    changed = []  # per keyframe: did its masks change
     for path in shard_paths(args.src):
         target = args.dst / path.name
         if target.exists():
             continue
+        old = load_shard(path)
         try:
-            new = relabel_shard(path.resolve(), args.seconds, grid)
+            new = relabel_samples(old, args.seconds, grid, where=str(path.resolve()))
         except ValueError as exc:
             print(f"SKIPPED {exc}", file=sys.stderr)
             failed += 1
             continue
-        old = load_shard(path)
-        for a, b in zip(old, new, strict=True):
-            changed = (a.masks.shape != b.masks.shape) or bool((a.masks != b.masks).any())
-            shifts.append(changed)
+        changed += [
+            a.masks.shape != b.masks.shape or bool((a.masks != b.masks).any())
+            for a, b in zip(old, new, strict=True)
+        ]
         save_shard(target, new)
         print(f"{path.name}: {len(new)} keyframes relabeled", flush=True)
+    share = np.mean(changed) if changed else 0.0
     print(
-        f"done: {len(shifts)} keyframes, {np.mean(shifts) if shifts else 0:.0%} with changed masks, {failed} shards skipped"
+        f"done: {len(changed)} keyframes, {share:.0%} with changed masks, {failed} shards skipped"
     )
     return 1 if failed else 0
 
