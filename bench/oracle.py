@@ -268,6 +268,15 @@ def main(argv: list[str] | None = None) -> int:
         help="raster.py's smallest free curb piece kept as a line (a huge value: none, as before)",
     )
     ap.add_argument(
+        "--divider-cut",
+        choices=["on", "off"],
+        default=None,
+        help="cut dividers where crossing masks cover them (VectorizeOptions.divider_cut_at_crossings)",
+    )
+    ap.add_argument(
+        "--divider-max-gap", type=float, default=None, help="metres (inf: chain every gap)"
+    )
+    ap.add_argument(
         "--polyline",
         action="store_true",
         help="the paper's ablation: boundaries rasterized as lines (and traced as lines)",
@@ -288,6 +297,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.crossing_alphamax is not None:
         options = replace(options, crossing_alphamax=args.crossing_alphamax)
 
+    if args.divider_cut is not None:
+        options = replace(options, divider_cut_at_crossings=args.divider_cut == "on")
+    if args.divider_max_gap is not None:
+        options = replace(options, divider_max_gap_m=args.divider_max_gap)
     if args.polyline:
         options = replace(options, boundary_rule="line")
     raster_kwargs = {}

@@ -155,29 +155,55 @@ def _extend_ends(path: np.ndarray, sub: np.ndarray, step_px: float = 0.25) -> np
     return out
 
 
-def _chain(paths: list[np.ndarray]) -> np.ndarray:
-    """Join open paths into one by repeatedly attaching the path whose end is nearest to
-    either end of the chain (flipping it as needed), longest path first."""
+def _crosses(barrier: np.ndarray, a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether the straight segment from a to b ((u, v) pixel coordinates) touches a True
+    pixel of `barrier` [H, W]."""
+    n = int(np.ceil(np.hypot(*(b - a)) * 2)) + 2
+    uv = a + (b - a) * np.linspace(0.0, 1.0, n)[:, None]
+    h, w = barrier.shape
+    c = np.clip(np.floor(uv[:, 0]).astype(int), 0, w - 1)
+    r = np.clip(np.floor(uv[:, 1]).astype(int), 0, h - 1)
+    return bool(barrier[r, c].any())
+
+
+def _chain(
+    paths: list[np.ndarray],
+    max_gap_px: float = np.inf,
+    barrier: np.ndarray | None = None,
+) -> list[np.ndarray]:
+    """Join open paths into chains: starting from the longest path, repeatedly attach the path
+    whose end is nearest to either end of the chain (flipping it as needed) while that gap is
+    at most `max_gap_px` and its straight bridge touches no `barrier` pixel. The paths left
+    over start new chains, longest first."""
     paths = sorted(paths, key=lambda p: -polyline_length_px(p))
-    chain = paths.pop(0)
+    chains = []
     while paths:
-        best = None
-        for i, p in enumerate(paths):
-            for at_head in (False, True):
-                end = chain[0] if at_head else chain[-1]
-                for flip in (False, True):
-                    q = p[::-1] if flip else p
-                    d = (
-                        float(np.hypot(*(q[-1] - end)))
-                        if at_head
-                        else float(np.hypot(*(q[0] - end)))
-                    )
-                    if best is None or d < best[0]:
-                        best = (d, i, at_head, q)
-        _, i, at_head, q = best
-        paths.pop(i)
-        chain = np.vstack([q, chain]) if at_head else np.vstack([chain, q])
-    return chain
+        chain = paths.pop(0)
+        while paths:
+            best = None
+            for i, p in enumerate(paths):
+                for at_head in (False, True):
+                    end = chain[0] if at_head else chain[-1]
+                    for flip in (False, True):
+                        q = p[::-1] if flip else p
+                        d = (
+                            float(np.hypot(*(q[-1] - end)))
+                            if at_head
+                            else float(np.hypot(*(q[0] - end)))
+                        )
+                        if best is None or d < best[0]:
+                            best = (d, i, at_head, q)
+            d, i, at_head, q = best
+            if barrier is not None and _crosses(
+                barrier, chain[0] if at_head else chain[-1], q[-1] if at_head else q[0]
+            ):
+                break
+            if d > max_gap_px:
+                break
+            paths.pop(i)
+            chain = np.vstack([q, chain]) if at_head else np.vstack([chain, q])
+        chains.append(chain)
+    return chains
 
 
 def ends_meet(p: np.ndarray) -> bool:
@@ -234,17 +260,43 @@ def _extend_to_border(p: np.ndarray, mask: np.ndarray, reach_px: float = 2.0) ->
 def mask_centerline_px(
     mask: np.ndarray, *, min_fragment_px: int = 3, smooth_passes: int = 2, simplify_px: float = 0.1
 ) -> np.ndarray | None:
-    """The centerline of a thin (possibly fragmented) mask.
+    """The centerline of a thin (possibly fragmented) mask, all fragments chained into one.
 
     mask: bool [H, W]. Fragments (8-connected) of fewer than `min_fragment_px` pixels are noise
     and dropped unless nothing else is left. Returns [N, 2] (u, v) pixel coordinates, N >= 2, or
     None for an empty mask. A closed loop comes back with its first point repeated at the end.
     """
+    lines = mask_centerlines_px(
+        mask, min_fragment_px=min_fragment_px, smooth_passes=smooth_passes, simplify_px=simplify_px
+    )
+    return lines[0] if lines else None
+
+
+def mask_centerlines_px(
+    mask: np.ndarray,
+    *,
+    min_fragment_px: int = 3,
+    smooth_passes: int = 2,
+    simplify_px: float = 0.1,
+    max_gap_px: float = np.inf,
+    barrier: np.ndarray | None = None,
+) -> list[np.ndarray]:
+    """The centerlines of a thin (possibly fragmented) mask, longest first: its fragments
+    chained end to end across gaps of at most `max_gap_px` (every gap by default: one line),
+    never across a `barrier` (bool [H, W]; its pixels are also taken out of the mask).
+
+    A predicted divider mask that runs through a pedestrian crossing, or covers two lanes'
+    lines, would otherwise come back as one polyline bridging both pieces, which matches
+    neither GT divider (GT dividers end at crossings). Same conventions as
+    mask_centerline_px; an empty mask gives [].
+    """
     mask = np.asarray(mask, dtype=bool)
     if mask.ndim != 2:
         raise ValueError(f"mask must be [H, W], got shape {mask.shape}")
+    if barrier is not None:
+        mask = mask & ~barrier
     if not mask.any():
-        return None
+        return []
     # label the mask's bounding box only (+ a 1-px margin: every fragment's crop below fits)
     rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
     oy, ox = max(int(rows[0]) - 1, 0), max(int(cols[0]) - 1, 0)
@@ -268,11 +320,19 @@ def mask_centerline_px(
             path = _extend_ends(path, sub)
         paths.append(path + np.array([x0, y0], dtype=np.float64))
     if len(paths) == 1:
-        line = paths[0]
+        chains = paths
     else:
         # a closed loop is only a loop when it is the whole instance; chained, it is a path
         paths = [p[:-1] if len(p) > 3 and ends_meet(p) else p for p in paths]
-        line = _chain(paths)
+        chains = _chain(paths, max_gap_px, barrier)
+    return [_finish_line(line, mask, smooth_passes, simplify_px) for line in chains]
+
+
+def _finish_line(
+    line: np.ndarray, mask: np.ndarray, smooth_passes: int, simplify_px: float
+) -> np.ndarray:
+    """A chained centre path -> the output polyline: a dot gets a pixel's extent, the path is
+    smoothed, its ends snapped onto the patch edge where the mask runs into it, simplified."""
     if len(line) == 1:
         # a dot: a zero-length divider is still a divider (one pixel wide), give it that extent
         line = np.vstack([line[0] - [0.5, 0.0], line[0] + [0.5, 0.0]])

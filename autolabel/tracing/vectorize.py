@@ -25,7 +25,7 @@ from shapely.geometry import Polygon
 from autolabel.elements import MapElement
 from autolabel.grid import BOUNDARY, DIVIDER, NUM_CLASSES, PED_CROSSING, BevGrid
 from autolabel.maps.geometry import polyline_length_m
-from autolabel.tracing.centerline import mask_centerline_px, simplify_polyline
+from autolabel.tracing.centerline import mask_centerline_px, mask_centerlines_px, simplify_polyline
 from autolabel.tracing.curb import (
     curb_runs_px,
     neighbour_labels,
@@ -77,6 +77,19 @@ class VectorizeOptions:
       the curbs lifts the model's boundary AP {0.5,1.0,1.5} on unseen procedural drives from
       0.621 to 0.742 and on the AV2 validation geometry from 0.140 to 0.207 (docs/ORACLE.md,
       "Scoring curb pieces by length").
+    - divider_max_gap_m: a divider mask's fragments are chained into one polyline across gaps
+      up to this long; farther apart, each piece is a divider of its own (with the instance's
+      score): a predicted mask covering two lines would otherwise bridge them with one
+      polyline that matches neither. polymap_v8's mAP {0.5,1.0,1.5} on the AV2 validation
+      geometry 0.376 -> 0.392 (divider AP 0.241 -> 0.287), unseen urban drives 0.562 ->
+      0.564, procedural 0.681 -> 0.683; the oracle is unchanged (docs/ORACLE.md, "Splitting
+      divider masks").
+    - divider_cut_at_crossings (off): also cut a divider mask where the frame's crossing masks
+      cover it, and never chain its pieces across a crossing. Our simulated GT ends dividers
+      at crossings, as paint does: on the unseen urban drives polymap_v8's divider AP goes
+      0.152 -> 0.362 (mAP 0.564 -> 0.634). But 3 % of the AV2 GT dividers run on through a
+      crossing, and there the oracle's divider AP {0.5,1.0,1.5} drops 0.991 -> 0.949 (all
+      sources' mAP 0.971 -> 0.965), so it is off by default.
     """
 
     alphamax: float = 1.0
@@ -96,6 +109,8 @@ class VectorizeOptions:
     simplify_px: float = 0.1
     min_divider_fragment_px: int = 3
     boundary_full_score_m: float = 20.0
+    divider_max_gap_m: float = 9.0
+    divider_cut_at_crossings: bool = False
 
 
 def options_for_boundary_mode(boundary_mode: str | None) -> VectorizeOptions:
@@ -341,17 +356,22 @@ def vectorize_instances(
         labels = np.full(grid.shape, -1, dtype=np.int64)
         for k in regions:
             labels[bnd[k][0]] = k
+    crossings = None  # the barrier of divider_cut_at_crossings
+    ped = [k for k in active if int(class_ids[k]) == PED_CROSSING]
+    if options.divider_cut_at_crossings and ped:
+        crossings = masks[ped].any(axis=0)
     for k in active:
         mask, cls, score = masks[k], int(class_ids[k]), float(scores[k])
         if k in bnd:
             mask, score = bnd[k]
         if cls == DIVIDER:
-            line = mask_centerline_px(
+            for line in mask_centerlines_px(
                 mask,
                 min_fragment_px=options.min_divider_fragment_px,
                 simplify_px=options.simplify_px,
-            )
-            if line is not None:
+                max_gap_px=options.divider_max_gap_m / grid.resolution_m,
+                barrier=crossings,
+            ):
                 elements.append(MapElement(DIVIDER, grid.to_m(line), score=score))
         elif cls == PED_CROSSING:
             ring = crossing_polygon_px(mask, backend=backend, options=options)

@@ -12,7 +12,7 @@ import shapely
 from autolabel.elements import MapElement, VectorMap, clip_to_patch
 from autolabel.grid import BOUNDARY, DIVIDER, PED_CROSSING, BevGrid
 from autolabel.raster import rasterize_instances
-from autolabel.tracing.centerline import mask_centerline_px
+from autolabel.tracing.centerline import mask_centerline_px, mask_centerlines_px
 from autolabel.tracing.curb import curb_runs_px, densify_ring
 from autolabel.tracing.pinch import merge_pinched
 from autolabel.tracing.vectorize import (
@@ -113,6 +113,41 @@ def test_broken_divider_is_chained_into_one_line():
     line = mask_centerline_px(mask)
     assert _mean_dist_px(line, CURVE) < 0.5
     assert shapely.LineString(line).length > 0.95 * shapely.LineString(CURVE).length
+
+
+def test_divider_pieces_far_apart_are_separate_lines():
+    # one mask holding two lane lines 12 m apart along the road (a prediction covering both)
+    a = np.array([[30.0, 10.0], [30.0, 60.0]])
+    b = np.array([[60.0, 100.0], [60.0, 190.0]])
+    mask = _line_mask(a, 2) | _line_mask(b, 2)
+    lines = mask_centerlines_px(mask, max_gap_px=30)
+    assert len(lines) == 2
+    assert _mean_dist_px(lines[0], b) < 0.75 and _mean_dist_px(lines[1], a) < 0.75  # longest first
+    # within the gap, or with no limit (mask_centerline_px), one chained line
+    assert len(mask_centerlines_px(mask, max_gap_px=60)) == 1
+    assert len(mask_centerline_px(mask)) > 2
+    out = vectorize_instances(mask[None], [DIVIDER], [0.8], GRID)  # default: 9 m = 30 px
+    assert len(out) == 2 and all(e.score == pytest.approx(0.8) for e in out)
+
+
+def test_divider_through_a_crossing_is_cut_there_when_asked():
+    # a divider mask running straight through a crossing (our simulated GT ends it there)
+    line = np.array([[50.0, 5.0], [50.0, 195.0]])
+    crossing = _polygon_mask(np.array([[10.0, 90.0], [90.0, 90.0], [90.0, 110.0], [10.0, 110.0]]))
+    masks = np.stack([_line_mask(line, 2), crossing])
+    cut = VectorizeOptions(divider_cut_at_crossings=True)
+    out = vectorize_instances(masks, [DIVIDER, PED_CROSSING], [0.9, 0.9], GRID, options=cut)
+    divs = [GRID.to_px(e.points) for e in out if e.class_id == DIVIDER]
+    assert len(divs) == 2
+    for d in divs:
+        v = d[:, 1]
+        assert v.max() <= 90.5 or v.min() >= 109.5  # each piece stays off the crossing
+        assert np.ptp(v) > 80  # and reaches from its end of the line to the crossing
+    # by default (3 % of the AV2 GT dividers run on through crossings) it stays one line,
+    # and with the option but no crossing too
+    kept = vectorize_instances(masks, [DIVIDER, PED_CROSSING], [0.9, 0.9], GRID)
+    assert sum(e.class_id == DIVIDER for e in kept) == 1
+    assert len(vectorize_instances(masks[:1], [DIVIDER], [0.9], GRID, options=cut)) == 1
 
 
 def test_hairpin_divider_keeps_both_arms():
