@@ -247,19 +247,24 @@ def test_reversal_and_start_vertex_change_nothing(gt, seed, shift):
     elements(DIVIDER),
     st.sampled_from([DIVIDER, PED_CROSSING, BOUNDARY]),
 )
-def test_low_score_false_positive_never_raises_ap(gt, seed, extra, cls):
+def test_lowest_score_prediction_never_lowers_ap_and_a_false_one_changes_nothing(
+    gt, seed, extra, cls
+):
+    # A prediction ranked last adds one point at the end of the precision-recall curve: a TP
+    # there raises AP (it may find a GT the others missed: the earlier form of this test,
+    # "a low-score FP never raises AP", failed on such a case), an FP leaves it as it was.
     pred = _noisy(gt, seed)
     low = min(e.score for els in pred.values() for e in els) / 2
-    fp = MapElement(
-        cls,
-        extra.points if cls != PED_CROSSING else np.vstack([extra.points, extra.points[:1] + 1.0]),
-        score=low,
-    )
+    pts = extra.points if cls != PED_CROSSING else np.vstack([extra.points, extra.points[:1] + 1.0])
     before = chamfer_ap(pred, gt).ap
-    after = chamfer_ap({**pred, "f0": [*pred["f0"], fp]}, gt).ap
+    near = MapElement(cls, pts, score=low)
+    far = MapElement(cls, pts + 1000.0, score=low)  # no GT within any threshold: a sure FP
+    after_near = chamfer_ap({**pred, "f0": [*pred["f0"], near]}, gt).ap
+    after_far = chamfer_ap({**pred, "f0": [*pred["f0"], far]}, gt).ap
     for c in before:
         for t in before[c]:
-            assert after[c][t] <= before[c][t] + 1e-12
+            assert after_near[c][t] >= before[c][t] - 1e-12
+            assert after_far[c][t] == pytest.approx(before[c][t], abs=1e-12)
 
 
 @settings(
