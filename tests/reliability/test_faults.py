@@ -107,10 +107,17 @@ def test_full_or_read_only_artifacts_fail_after_the_retry_budget(
             assert svc.sql("SELECT count(*) FROM label_versions WHERE scene_id = %s", scene_id) == [
                 (0,)
             ]
-            q = svc.sql(
-                "SELECT status, attempts FROM procrastinate_jobs WHERE id = (SELECT queue_job_id FROM jobs WHERE id = %s)",
-                job["id"],
-            )
+            # The queue's own row is finished by the worker just after our job row (the last
+            # attempt's failure is recorded first): give it a moment on a loaded machine.
+            deadline = time.monotonic() + 30
+            while True:
+                q = svc.sql(
+                    "SELECT status, attempts FROM procrastinate_jobs WHERE id = (SELECT queue_job_id FROM jobs WHERE id = %s)",
+                    job["id"],
+                )
+                if q == [("failed", attempts)] or time.monotonic() > deadline:
+                    break
+                time.sleep(0.2)
             assert q == [("failed", attempts)], q
             left = [p.name for p in artifacts.rglob("*") if p.is_file() and p.name != "ballast"]
             assert left == [], f"half-written artifacts: {left}"
