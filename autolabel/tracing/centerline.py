@@ -174,7 +174,7 @@ def _chain(
     """Join open paths into chains: starting from the longest path, repeatedly attach the path
     whose end is nearest to either end of the chain (flipping it as needed) while that gap is
     at most `max_gap_px` and its straight bridge touches no `barrier` pixel. The paths left
-    over start new chains, longest first."""
+    over start new chains. Longest chain first."""
     paths = sorted(paths, key=lambda p: -polyline_length_px(p))
     chains = []
     while paths:
@@ -203,7 +203,7 @@ def _chain(
             paths.pop(i)
             chain = np.vstack([q, chain]) if at_head else np.vstack([chain, q])
         chains.append(chain)
-    return chains
+    return sorted(chains, key=lambda c: -polyline_length_px(c))
 
 
 def ends_meet(p: np.ndarray) -> bool:
