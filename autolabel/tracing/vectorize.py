@@ -357,9 +357,9 @@ def vectorize_instances(
         for k in regions:
             labels[bnd[k][0]] = k
     crossings = None  # the barrier of divider_cut_at_crossings
-    ped = [k for k in active if int(class_ids[k]) == PED_CROSSING]
-    if options.divider_cut_at_crossings and ped:
-        crossings = masks[ped].any(axis=0)
+    if options.divider_cut_at_crossings:
+        ped = [k for k in active if int(class_ids[k]) == PED_CROSSING]
+        crossings = masks[ped].any(axis=0) if ped else None
     for k in active:
         mask, cls, score = masks[k], int(class_ids[k]), float(scores[k])
         if k in bnd:
