@@ -18,6 +18,7 @@ from autolabel.commands.simulate import (
     drive_options,
     road_relief,
 )
+from autolabel.maps import GENERATED_KINDS
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -27,7 +28,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         required=True,
         dest="maps",
         help="procedural[:SEED] | procedural:A-B (a seed range) | urban[:SEED] | urban:A-B "
-        "| lanelet2:PATH | av2:LOGDIR; repeatable",
+        "| skewed[:SEED] | skewed:A-B | lanelet2:PATH | av2:LOGDIR; repeatable",
     )
     p.add_argument("--scenes", type=int, default=1, help="scenes per map")
     p.add_argument("--seconds", type=float, default=20.0, help="seconds per scene")
@@ -53,7 +54,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def _expand(spec: str) -> list[str]:
     kind, _, arg = spec.partition(":")
-    if kind in ("procedural", "urban") and "-" in arg:
+    if kind in GENERATED_KINDS and "-" in arg:
         lo, _, hi = arg.partition("-")
         if not (lo.isdigit() and hi.isdigit() and int(lo) <= int(hi)):
             raise ValueError(f"bad seed range in {spec!r}: expected {kind}:A-B with A <= B")

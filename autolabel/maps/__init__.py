@@ -4,6 +4,8 @@
 - ``procedural`` or ``procedural:SEED``: a generated road layout (autolabel/maps/procedural.py);
 - ``urban`` or ``urban:SEED``: the same generator in its downtown style (a crossing on every
   junction approach, mostly multi-lane streets), the kind of junction the AV2 logs wait at;
+- ``skewed`` or ``skewed:SEED``: the downtown style on a leaning grid (junctions at 50-75
+  degrees, as in the Pittsburgh logs);
 - ``lanelet2:PATH`` or ``lanelet2:PATH@LAT,LON``: a Lanelet2 OSM map, projected around the given
   origin (default: the centre of the map's extent);
 - ``av2:LOGDIR``: an Argoverse 2 log directory (map archive, ego poses, ground height).
@@ -17,7 +19,8 @@ from autolabel.elements import GeoOrigin
 from autolabel.maps.geometry import MapFormatError
 from autolabel.world import World
 
-SPEC_KINDS = ("procedural", "urban", "lanelet2", "av2")
+GENERATED_KINDS = ("procedural", "urban", "skewed")  # SEED specs of the procedural generator
+SPEC_KINDS = (*GENERATED_KINDS, "lanelet2", "av2")
 
 
 def load_world(spec: str, *, seed: int | None = None) -> World:
@@ -29,14 +32,18 @@ def load_world(spec: str, *, seed: int | None = None) -> World:
     if not isinstance(spec, str):
         raise TypeError(f"map spec must be a str, got {type(spec).__name__}")
     kind, sep, arg = spec.partition(":")
-    if kind in ("procedural", "urban"):
+    if kind in GENERATED_KINDS:
         if sep and not re.fullmatch(r"\d+", arg):
             raise ValueError(
                 f"bad map spec {spec!r}: {kind}:SEED needs a non-negative integer seed"
             )
         from autolabel.maps.procedural import generate_world
 
-        return generate_world(seed=int(arg) if sep else (seed or 0), urban=kind == "urban")
+        return generate_world(
+            seed=int(arg) if sep else (seed or 0),
+            urban=kind in ("urban", "skewed"),
+            skewed=kind == "skewed",
+        )
     if kind == "lanelet2" and arg:
         origin = None
         m = re.fullmatch(r"(.+)@(-?[\d.]+),(-?[\d.]+)", arg)
@@ -54,9 +61,10 @@ def load_world(spec: str, *, seed: int | None = None) -> World:
 
         return load_av2(arg, seed=seed or 0)
     raise ValueError(
-        f"bad map spec {spec!r}: expected procedural[:SEED], urban[:SEED], lanelet2:PATH[@LAT,LON] "
+        f"bad map spec {spec!r}: expected procedural[:SEED], urban[:SEED], skewed[:SEED], "
+        "lanelet2:PATH[@LAT,LON] "
         "or av2:LOGDIR"
     )
 
 
-__all__ = ["SPEC_KINDS", "MapFormatError", "load_world"]
+__all__ = ["GENERATED_KINDS", "SPEC_KINDS", "MapFormatError", "load_world"]

@@ -557,7 +557,10 @@ def _ground(rng: np.random.Generator) -> Callable[[np.ndarray], np.ndarray] | No
     return ground_height
 
 
-def generate_world(*, seed: int = 0, urban: bool = False) -> World:
+SKEW_DEG = (15.0, 40.0)  # |lean| of the columns in the skewed style
+
+
+def generate_world(*, seed: int = 0, urban: bool = False, skewed: bool = False) -> World:
     """The procedural World of `seed` (deterministic: same seed, same world).
 
     `urban`: the downtown style of the AV2 logs' junctions, where the model has the most to
@@ -565,7 +568,13 @@ def generate_world(*, seed: int = 0, urban: bool = False) -> World:
     crosswalk on every junction approach, tight corners (3-6 m curb returns, no turn bays, so
     the crossings lie close to the junction as in the AV2 maps) and mostly multi-lane arterials
     and collectors. The same seed draws the same layout and the same random numbers in both
-    styles."""
+    styles.
+
+    `skewed` (with `urban`: the `skewed:SEED` spec): the same downtown world with its column
+    streets leaning 15-40 degrees off the perpendicular, so every junction between a row and
+    a column is skewed (50-75 degrees), as many of the Pittsburgh logs' junctions are, and
+    the crossings of the cross streets lie at a slant to the ego's road. The lean comes from
+    its own random stream: everything else is drawn as for `urban:SEED`."""
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     rng = np.random.default_rng(int(seed))
@@ -574,7 +583,11 @@ def generate_world(*, seed: int = 0, urban: bool = False) -> World:
         style = replace(
             style, crosswalk_p=1.0, curb_radius_m=3.0 + (style.curb_radius_m - 3.0) / 3, bay_p=0.0
         )
-    layout = grid_layout(rng)
+    shear = 0.0
+    if skewed:
+        lean = np.random.default_rng([int(seed), 1])
+        shear = float(lean.choice([-1.0, 1.0]) * lean.uniform(*SKEW_DEG))
+    layout = grid_layout(rng, shear_deg=shear)
     specs = [sample_spec(rng, style, urban=urban) for _ in range(layout.streets)]
     roads = _build_roads(layout, specs, style, rng)
     world_box = box(*layout.box_m)
@@ -670,7 +683,7 @@ def generate_world(*, seed: int = 0, urban: bool = False) -> World:
         lat_deg=float(rng.uniform(-55.0, 60.0)), lon_deg=float(rng.uniform(-179.0, 179.0))
     )
     return World(
-        name=f"{'urban' if urban else 'procedural'}:{int(seed)}",
+        name=f"{'skewed' if skewed else 'urban' if urban else 'procedural'}:{int(seed)}",
         gt=VectorMap(tuple(elements), frame="map", origin=origin),
         surface=surface,
         lanes=tuple(lanes),

@@ -58,8 +58,15 @@ def _spline_polyline(points: np.ndarray, step_m: float = 1.0) -> tuple[np.ndarra
     return dense, np.minimum(idx, len(tt) - 1)
 
 
-def grid_layout(rng: np.random.Generator) -> Layout:
-    """A random grid network: 1-3 rows x 2-4 columns of junctions, some pieces dropped."""
+def grid_layout(rng: np.random.Generator, *, shear_deg: float = 0.0) -> Layout:
+    """A random grid network: 1-3 rows x 2-4 columns of junctions, some pieces dropped.
+
+    `shear_deg` leans the columns by that angle off the perpendicular to the rows (the rows
+    stay along x): every junction between a row and a column street is then skewed, crossing
+    at 90 - |shear_deg| degrees. It draws no random numbers, so a sheared layout has the
+    junctions of the plain one, moved."""
+    if not -60.0 < shear_deg < 60.0:
+        raise ValueError(f"shear_deg must be in (-60, 60) degrees, got {shear_deg!r}")
     rows = int(rng.choice([1, 1, 2, 2, 3]))
     cols = int(rng.integers(2, 5)) if rows < 3 else int(rng.integers(2, 4))
     gap_x = rng.uniform(70.0, 150.0, size=cols - 1)
@@ -76,6 +83,8 @@ def grid_layout(rng: np.random.Generator) -> Layout:
         # A single long street: bend it along a wide arc (radius ~100-400 m).
         arc = rng.uniform(-1, 1) * 0.004
         pos[0, :, 1] += arc * (pos[0, :, 0] - pos[0, :, 0].mean()) ** 2
+    lean = float(np.tan(np.radians(shear_deg)))
+    pos[..., 0] += lean * pos[..., 1]
     margin = rng.uniform(40.0, 70.0)
     x0, y0 = pos[..., 0].min() - margin, pos[..., 1].min() - margin
     x1, y1 = pos[..., 0].max() + margin, pos[..., 1].max() + margin
@@ -136,7 +145,8 @@ def grid_layout(rng: np.random.Generator) -> Layout:
     inside = [True] * len(nodes)
     edges: list[Edge] = []
     street_is_row: list[bool] = []
-    direction = {"W": (-1.0, 0.0), "E": (1.0, 0.0), "S": (0.0, -1.0), "N": (0.0, 1.0)}
+    up = np.array([lean, 1.0]) / np.hypot(lean, 1.0)  # the columns' direction
+    direction = {"W": (-1.0, 0.0), "E": (1.0, 0.0), "S": tuple(-up), "N": tuple(up)}
 
     def add_street(cells: list[tuple[int, int]], is_row: bool, lo: str, hi: str) -> None:
         """One street along `cells`, split into runs of present pieces, stubs at both rims."""
@@ -169,7 +179,8 @@ def grid_layout(rng: np.random.Generator) -> Layout:
                     "S": anchor[1] - y0,
                     "N": y1 - anchor[1],
                 }[lo if side == "lo" else hi]
-                stub = anchor + d * (reach + STUB_EXTRA_M)
+                # (along a leaning column, reaching the box takes 1 / cos(shear) more)
+                stub = anchor + d * ((reach + STUB_EXTRA_M) / max(abs(d[0]), abs(d[1])))
                 nodes.append(stub)
                 inside.append(False)
                 if side == "lo":

@@ -162,11 +162,45 @@ def test_urban_worlds_cross_every_junction_approach_on_wider_streets(worlds) -> 
     assert [e.points.tobytes() for e in a.gt] == [e.points.tobytes() for e in b.gt]
 
 
+def test_skewed_worlds_lean_the_columns_and_keep_everything_else() -> None:
+    """skewed:SEED = urban:SEED with the column streets leaning 15-40 degrees."""
+    for s in (2, 5):
+        skewed, urban = load_world(f"skewed:{s}"), load_world(f"urban:{s}")
+        assert skewed.name == f"skewed:{s}"
+        # the same streets and crossings (the world box clips a piece or two differently)
+        assert abs(len(skewed.lanes) - len(urban.lanes)) <= 0.05 * len(urban.lanes), s
+        n_cross = len(urban.gt.of_class(PED_CROSSING))
+        assert abs(len(skewed.gt.of_class(PED_CROSSING)) - n_cross) <= 0.1 * n_cross, s
+        assert skewed.surface.drivable.is_valid
+        assert not shapely.equals(skewed.surface.drivable, urban.surface.drivable)
+    a, b = load_world("skewed:5"), generate_world(seed=5, urban=True, skewed=True)
+    assert [e.points.tobytes() for e in a.gt] == [e.points.tobytes() for e in b.gt]
+    # the layout: the plain one's junctions, x moved by tan(shear) * y; columns lean that much
+    for seed in range(6):
+        plain = grid_layout(np.random.default_rng(seed))
+        lean = grid_layout(np.random.default_rng(seed), shear_deg=30.0)
+        inner = plain.inside
+        assert np.array_equal(inner, lean.inside)
+        moved = (
+            plain.nodes[inner]
+            + np.c_[np.tan(np.radians(30.0)) * plain.nodes[inner, 1], 0 * plain.nodes[inner, 1]]
+        )
+        assert np.allclose(lean.nodes[inner], moved)
+        for e in lean.edges:
+            if not lean.street_is_row[e.street] and lean.inside[e.a] and lean.inside[e.b]:
+                d = lean.nodes[e.b] - lean.nodes[e.a]
+                heading = np.degrees(np.arctan2(abs(d[0]), abs(d[1])))  # 0 = straight up
+                assert 5 < heading < 55, (seed, heading)  # 30 +- the jitter
+    with pytest.raises(ValueError, match="shear_deg"):
+        grid_layout(np.random.default_rng(0), shear_deg=75.0)
+
+
 def test_bad_specs() -> None:
     for spec in (
         "procedural:x",
         "procedural:-1",
         "urban:x",
+        "skewed:-3",
         "lanelet2:",
         "av2:",
         "opendrive:foo",
