@@ -2,7 +2,7 @@
 geometry (simulated LiDAR along the real trajectories; never trained on), the oracle ceiling
 on the same frames, the model / oracle ratio, and the model on the real AV2 LiDAR log.
 
-    .venv/bin/python bench/accuracy.py [--model CKPT ...] [--val data/cache/val_av2] [--real-av2 LOGDIR]
+    .venv/bin/python bench/accuracy.py [--model CKPT ...] [--val data/cache/val_av2] [--real-av2 LOGDIR] [--per-log]
 
 Each model gets the channels it was trained on out of the validation cache (a fused cache from
 `datagen --cameras` serves LiDAR, camera and fused models alike); with several --model flags a
@@ -43,6 +43,11 @@ def main() -> int:
     ap.add_argument("--real-av2", type=Path, default=ROOT.parent / "shared" / "data" / "av2" / "7fab2350-7eaf-3b7e-a39d-6937a4c1bede")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", type=Path, help="also write the figures here")
+    ap.add_argument(
+        "--per-log",
+        action="store_true",
+        help="also the model's mAP per source log / world (the token's first part)",
+    )
     args = ap.parse_args()
 
     import torch
@@ -94,10 +99,13 @@ def _one_model(path: Path, samples: list, oracle: dict, grid, args: argparse.Nam
     ratio = {s: res["chamfer_ap"]["mAP"][s] / oracle["mAP"][s] for s in SETS}
     print("\nmodel / oracle mAP: " + ", ".join(f"{{{s}}} {r:.3f}" for s, r in ratio.items()))
     print(f"evaluation time {dt:.1f} s ({1000 * dt / len(samples):.0f} ms per keyframe incl. vectorization)")
+    per_log = _per_log(loaded.model, samples, grid, options) if args.per_log else None
 
     out = {"name": path.parent.name if path.name == "model.pt" else path.name, "input": kind,
            "model_version": loaded.version, "val": str(args.val), "num_frames": len(samples),
            "model": res, "oracle": oracle, "ratio": ratio, "ms_per_keyframe": 1000 * dt / len(samples)}
+    if per_log is not None:
+        out["per_log"] = per_log
     if kind != "lidar":
         print("real AV2 log: skipped (it has no camera images)")
     elif args.real_av2.is_dir():
@@ -113,6 +121,23 @@ def _one_model(path: Path, samples: list, oracle: dict, grid, args: argparse.Nam
         if "per_frame" in s:
             _table("model on the real AV2 sweeps, per frame", s["per_frame"])
         out["real_av2"] = {k: s[k] for k in ("keyframes", "counts", "per_frame") if k in s}
+    return out
+
+
+def _per_log(model, samples: list, grid, options) -> dict:
+    """The model's figures on each source's keyframes apart (an AV2 log, a simulated world)."""
+    from autolabel.train import evaluate
+
+    groups: dict[str, list] = {}
+    for s in samples:
+        groups.setdefault(s.token.split("/")[0], []).append(s)
+    print(f"\nper log{'':<34}{'frames':>7}" + "".join(f"{'mAP@{' + s + '}':>20}" for s in SETS) + "   AP divider / crossing / boundary {" + SETS[0] + "}")
+    out = {}
+    for name, group in sorted(groups.items()):
+        res = evaluate(model, group, grid, options=options)["chamfer_ap"]
+        cls = res["class_ap"][SETS[0]]
+        print(f"{name[:41]:<41}{len(group):>7}" + "".join(f"{res['mAP'][s]:>20.3f}" for s in SETS) + "   " + " / ".join(f"{v:.3f}" for v in cls.values()))
+        out[name] = {"num_frames": len(group), "mAP": res["mAP"], "class_ap": res["class_ap"]}
     return out
 
 
