@@ -1,0 +1,90 @@
+"""What the GT of a training or validation cache looks like, per keyframe: crossings, dividers
+and curbs per keyframe, crossing size, and how the crossings lie against the ego heading
+(docs/MAPS.md compares the AV2 validation keyframes with the simulated caches this way).
+
+    .venv/bin/python bench/cache_gt_stats.py data/cache/val_av2_r data/cache/urban_a ...
+
+Orientation: the long axis of each crossing's minimum rotated rectangle (crossings >= 4 m
+long), folded into 0-90 degrees: 0 = along the ego heading (a side crossing, across the cross
+street), 90 = across the ego's road; "slanted" = 15-75 degrees.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+from shapely.geometry import Polygon
+
+from autolabel.dataset import iter_samples
+from autolabel.grid import BOUNDARY, DIVIDER, PED_CROSSING
+
+BINS = (0.0, 15.0, 30.0, 45.0, 60.0, 75.0, 90.01)
+
+
+def crossing_axis(points: np.ndarray) -> tuple[float, float]:
+    """(long side in metres, its angle to the ego x axis folded into [0, 90] degrees)."""
+    ring = np.asarray(Polygon(points).minimum_rotated_rectangle.exterior.coords)[:4]
+    sides = [ring[1] - ring[0], ring[2] - ring[1]]
+    long = max(sides, key=lambda v: float(np.hypot(*v)))
+    return float(np.hypot(*long)), float(np.degrees(np.arctan2(abs(long[1]), abs(long[0]))))
+
+
+def cache_stats(cache: Path) -> dict:
+    frames = 0
+    counts = {DIVIDER: 0, PED_CROSSING: 0, BOUNDARY: 0}
+    lengths, angles = [], []
+    for s in iter_samples(cache):
+        frames += 1
+        for e in s.elements:
+            counts[e.class_id] += 1
+            if e.class_id == PED_CROSSING:
+                length, angle = crossing_axis(e.points)
+                if length >= 4.0:
+                    lengths.append(length)
+                    angles.append(angle)
+    if not frames:
+        raise ValueError(f"{cache}: no keyframes")
+    a = np.asarray(angles)
+    share = np.histogram(a, bins=BINS)[0] / max(len(a), 1)
+    return {
+        "keyframes": frames,
+        "per_keyframe": {
+            "divider": counts[DIVIDER] / frames,
+            "ped_crossing": counts[PED_CROSSING] / frames,
+            "boundary": counts[BOUNDARY] / frames,
+        },
+        "crossing_long_side_m_median": float(np.median(lengths)) if lengths else None,
+        "crossing_angle_share": [float(v) for v in share],
+        "crossings_slanted": float(((a > 15) & (a < 75)).mean()) if len(a) else None,
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("caches", type=Path, nargs="+")
+    args = ap.parse_args()
+    bins = " ".join(
+        f"{int(lo)}-{int(round(hi))}" for lo, hi in zip(BINS[:-1], BINS[1:], strict=True)
+    )
+    print(
+        f"{'cache':<22}{'kf':>6}{'div/kf':>8}{'ped/kf':>8}{'bnd/kf':>8}{'ped m':>7}  "
+        f"crossing angle shares ({bins} deg)  slanted"
+    )
+    for cache in args.caches:
+        st = cache_stats(cache)
+        pk = st["per_keyframe"]
+        med = st["crossing_long_side_m_median"]
+        print(
+            f"{cache.name:<22}{st['keyframes']:>6}{pk['divider']:>8.1f}{pk['ped_crossing']:>8.1f}"
+            f"{pk['boundary']:>8.1f}{(med or 0):>7.1f}  "
+            + " ".join(f"{v:.2f}" for v in st["crossing_angle_share"])
+            + f"  {st['crossings_slanted'] or 0:.2f}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
