@@ -18,7 +18,6 @@ from autolabel.commands.simulate import (
     drive_options,
     road_relief,
 )
-from autolabel.maps import GENERATED_KINDS
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -53,6 +52,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _expand(spec: str) -> list[str]:
+    from autolabel.maps import GENERATED_KINDS  # here: the CLI's import stays light (no scipy)
+
     kind, _, arg = spec.partition(":")
     if kind in GENERATED_KINDS and "-" in arg:
         lo, _, hi = arg.partition("-")
