@@ -181,10 +181,8 @@ def test_skewed_worlds_lean_the_columns_and_keep_everything_else() -> None:
         lean = grid_layout(np.random.default_rng(seed), shear_deg=30.0)
         inner = plain.inside
         assert np.array_equal(inner, lean.inside)
-        moved = (
-            plain.nodes[inner]
-            + np.c_[np.tan(np.radians(30.0)) * plain.nodes[inner, 1], 0 * plain.nodes[inner, 1]]
-        )
+        moved = plain.nodes[inner].copy()
+        moved[:, 0] += np.tan(np.radians(30.0)) * moved[:, 1]
         assert np.allclose(lean.nodes[inner], moved)
         for e in lean.edges:
             if not lean.street_is_row[e.street] and lean.inside[e.a] and lean.inside[e.b]:
