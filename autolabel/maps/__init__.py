@@ -6,6 +6,8 @@
   junction approach, mostly multi-lane streets), the kind of junction the AV2 logs wait at;
 - ``skewed`` or ``skewed:SEED``: the downtown style on a leaning grid (junctions at 50-75
   degrees, as in the Pittsburgh logs);
+- ``bikelane`` or ``bikelane:SEED``: the skewed style with the Pittsburgh logs' markings (bike
+  lanes, yellow centres drawn as one line per direction);
 - ``lanelet2:PATH`` or ``lanelet2:PATH@LAT,LON``: a Lanelet2 OSM map, projected around the given
   origin (default: the centre of the map's extent);
 - ``av2:LOGDIR``: an Argoverse 2 log directory (map archive, ego poses, ground height).
@@ -19,7 +21,12 @@ from autolabel.elements import GeoOrigin
 from autolabel.maps.geometry import MapFormatError
 from autolabel.world import World
 
-GENERATED_KINDS = ("procedural", "urban", "skewed")  # SEED specs of the procedural generator
+GENERATED_KINDS = (
+    "procedural",
+    "urban",
+    "skewed",
+    "bikelane",
+)  # SEED specs of the procedural generator
 SPEC_KINDS = (*GENERATED_KINDS, "lanelet2", "av2")
 
 
@@ -41,8 +48,9 @@ def load_world(spec: str, *, seed: int | None = None) -> World:
 
         return generate_world(
             seed=int(arg) if sep else (seed or 0),
-            urban=kind in ("urban", "skewed"),
-            skewed=kind == "skewed",
+            urban=kind != "procedural",
+            skewed=kind in ("skewed", "bikelane"),
+            bike_lanes=kind == "bikelane",
         )
     if kind == "lanelet2" and arg:
         origin = None
@@ -61,7 +69,7 @@ def load_world(spec: str, *, seed: int | None = None) -> World:
 
         return load_av2(arg, seed=seed or 0)
     raise ValueError(
-        f"bad map spec {spec!r}: expected procedural[:SEED], urban[:SEED], skewed[:SEED], "
+        f"bad map spec {spec!r}: expected procedural[:SEED], urban[:SEED], skewed[:SEED], bikelane[:SEED], "
         "lanelet2:PATH[@LAT,LON] "
         "or av2:LOGDIR"
     )

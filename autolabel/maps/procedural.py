@@ -159,7 +159,7 @@ def _spec_half_width(spec: RoadSpec, *, bays: bool = True) -> float:
     """A conservative half-width (one extra lane for a bay, when there may be bays) for
     junction clearances."""
     n = max(spec.lanes_fwd, spec.lanes_bwd) + int(bays)
-    park = spec.parking_width_m * max(spec.parking_left, spec.parking_right)
+    park = max(spec.side_width_m(right=True), spec.side_width_m(right=False))
     if spec.lanes_bwd == 0:
         return (n * spec.lane_width_m + park * 2) / 2
     return spec.median_half_m + n * spec.lane_width_m + park
@@ -354,10 +354,14 @@ def _road_lines(r: _Road, style: WorldStyle) -> list[_Line]:
         elif sp.centre == "painted":
             add(p.fwd_line(0), full, "solid")
             add(p.bwd_line(0), full, "solid")
-    if sp.parking_right and sp.parking_line:
+    if sp.bike_right:  # the bike lane's line; the parking line (if any) lies beyond it
         add(p.fwd_line(p.n_fwd), full, "solid")
-    if sp.parking_left and sp.parking_line:
+    if sp.bike_left:
         add(p.bwd_line(p.n_bwd), full, "solid")
+    if sp.parking_right and sp.parking_line:
+        add(p.fwd_parking_edge(), full, "solid")
+    if sp.parking_left and sp.parking_line:
+        add(p.bwd_parking_edge(), full, "solid")
     if sp.edge_lines:
         if not sp.parking_right:
             add(p.right_curb + 0.3, full, "solid")
@@ -490,7 +494,7 @@ def _parked_cars(r: _Road, style: WorldStyle, rng: np.random.Generator) -> list[
                 if rng.random() > style.parking_occupancy:
                     continue
                 sm = slot + 3.25 + rng.uniform(-0.5, 0.5)
-                edge = p.fwd_line(p.n_fwd) if side > 0 else p.bwd_line(p.n_bwd)
+                edge = p.fwd_parking_edge() if side > 0 else p.bwd_parking_edge()
                 off = float(np.interp(sm, p.s, edge)) - side * (sp.parking_width_m / 2)
                 centre = p.line(off, sm - 0.01, sm + 0.01).mean(axis=0)
                 heading = p.tangent_at(sm) * side
@@ -558,9 +562,45 @@ def _ground(rng: np.random.Generator) -> Callable[[np.ndarray], np.ndarray] | No
 
 
 SKEW_DEG = (15.0, 40.0)  # |lean| of the columns in the skewed style
+BIKE_LANE_P = 0.5  # bikelane style: the share of streets with bike lanes
+BIKE_WIDTH_M = (1.4, 2.0)  # line to line; the Pittsburgh logs' pairs of white lines 1.4-1.7 m apart
+SPLIT_YELLOW_P = 0.6  # bikelane style: double yellow centres drawn as two lines, one per direction
+SPLIT_YELLOW_GAP_M = (0.4, 0.9)  # the Pittsburgh logs' pairs of solid yellow lines 0.4-0.8 m apart
 
 
-def generate_world(*, seed: int = 0, urban: bool = False, skewed: bool = False) -> World:
+def with_bike_lanes(specs: list[RoadSpec], rng: np.random.Generator) -> list[RoadSpec]:
+    """The bikelane style's streets: bike lanes on a share of them (both sides of a two-way
+    street, the right side of a one-way one, no edge lines), and double yellow centres split
+    into two solid lines with a narrow gap, each its own divider (as the Argoverse 2 maps draw
+    one yellow line per direction). Draws the same count of numbers per street, so a street's
+    change does not depend on the others'."""
+    out = []
+    for sp in specs:
+        u = rng.random(4)
+        if u[0] < BIKE_LANE_P:
+            sp = replace(
+                sp,
+                bike_right=True,
+                bike_left=sp.lanes_bwd > 0,
+                bike_width_m=float(BIKE_WIDTH_M[0] + u[1] * (BIKE_WIDTH_M[1] - BIKE_WIDTH_M[0])),
+                edge_lines=False,
+            )
+        if sp.centre == "double_yellow" and u[2] < SPLIT_YELLOW_P:
+            lo, hi = SPLIT_YELLOW_GAP_M
+            sp = replace(sp, centre="painted", median_width_m=float(lo + u[3] * (hi - lo)))
+        out.append(sp)
+    return out
+
+
+def _kind_name(urban: bool, skewed: bool, bike_lanes: bool) -> str:
+    if bike_lanes:
+        return "bikelane" if skewed and urban else "bike"
+    return "skewed" if skewed else "urban" if urban else "procedural"
+
+
+def generate_world(
+    *, seed: int = 0, urban: bool = False, skewed: bool = False, bike_lanes: bool = False
+) -> World:
     """The procedural World of `seed` (deterministic: same seed, same world).
 
     `urban`: the downtown style of the AV2 logs' junctions, where the model has the most to
@@ -574,7 +614,11 @@ def generate_world(*, seed: int = 0, urban: bool = False, skewed: bool = False) 
     streets leaning 15-40 degrees off the perpendicular, so every junction between a row and
     a column is skewed (50-75 degrees), as many of the Pittsburgh logs' junctions are, and
     the crossings of the cross streets lie at a slant to the ego's road. The lean comes from
-    its own random stream: everything else is drawn as for `urban:SEED`."""
+    its own random stream: everything else is drawn as for `urban:SEED`.
+
+    `bike_lanes` (with `urban` and `skewed`: the `bikelane:SEED` spec): the skewed world with
+    the Pittsburgh logs' markings, bike lanes and split yellow centres (`with_bike_lanes`),
+    drawn from a third stream of their own."""
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     rng = np.random.default_rng(int(seed))
@@ -589,6 +633,8 @@ def generate_world(*, seed: int = 0, urban: bool = False, skewed: bool = False) 
         shear = float(lean.choice([-1.0, 1.0]) * lean.uniform(*SKEW_DEG))
     layout = grid_layout(rng, shear_deg=shear)
     specs = [sample_spec(rng, style, urban=urban) for _ in range(layout.streets)]
+    if bike_lanes:
+        specs = with_bike_lanes(specs, np.random.default_rng([int(seed), 2]))
     roads = _build_roads(layout, specs, style, rng)
     world_box = box(*layout.box_m)
 
@@ -683,7 +729,7 @@ def generate_world(*, seed: int = 0, urban: bool = False, skewed: bool = False) 
         lat_deg=float(rng.uniform(-55.0, 60.0)), lon_deg=float(rng.uniform(-179.0, 179.0))
     )
     return World(
-        name=f"{'skewed' if skewed else 'urban' if urban else 'procedural'}:{int(seed)}",
+        name=f"{_kind_name(urban, skewed, bike_lanes)}:{int(seed)}",
         gt=VectorMap(tuple(elements), frame="map", origin=origin),
         surface=surface,
         lanes=tuple(lanes),

@@ -31,6 +31,10 @@ class RoadSpec:
     parking_line: bool = True
     edge_lines: bool = False
     sidewalk_m: float = 3.0
+    # bike lanes beside the outer travel lanes (between them and the parking or the curb)
+    bike_right: bool = False
+    bike_left: bool = False
+    bike_width_m: float = 1.7
 
     def __post_init__(self) -> None:
         if self.lanes_fwd < 1 or self.lanes_bwd < 0:
@@ -39,10 +43,18 @@ class RoadSpec:
             )
         if self.lanes_bwd == 0 and self.centre != "none":
             raise ValueError(f"a one-way street has no centre line, got centre={self.centre!r}")
+        if (self.bike_right or self.bike_left) and not self.bike_width_m > 0:
+            raise ValueError(f"bike lanes need bike_width_m > 0, got {self.bike_width_m}")
 
     @property
     def median_half_m(self) -> float:
         return self.median_width_m / 2 if self.centre in ("painted", "raised") else 0.0
+
+    def side_width_m(self, right: bool) -> float:
+        """What lies beyond the outer travel lane on one side: bike lane and parking."""
+        if right:
+            return self.bike_right * self.bike_width_m + self.parking_right * self.parking_width_m
+        return self.bike_left * self.bike_width_m + self.parking_left * self.parking_width_m
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,15 +79,11 @@ class RoadProfile:
     # Offsets of the cross-section elements, [N] each, before centring.
     def _raw_right(self) -> np.ndarray:
         sp = self.spec
-        return -(
-            sp.median_half_m + self.n_fwd * sp.lane_width_m + sp.parking_right * sp.parking_width_m
-        )
+        return -(sp.median_half_m + self.n_fwd * sp.lane_width_m + sp.side_width_m(right=True))
 
     def _raw_left(self) -> np.ndarray:
         sp = self.spec
-        return (
-            sp.median_half_m + self.n_bwd * sp.lane_width_m + sp.parking_left * sp.parking_width_m
-        )
+        return sp.median_half_m + self.n_bwd * sp.lane_width_m + sp.side_width_m(right=False)
 
     @property
     def shift(self) -> np.ndarray:
@@ -103,6 +111,13 @@ class RoadProfile:
     def bwd_line(self, k: float) -> np.ndarray:
         sp = self.spec
         return sp.median_half_m + k * sp.lane_width_m + self.shift
+
+    def fwd_parking_edge(self) -> np.ndarray:
+        """Offset of the inner edge of the right parking lane (beyond any bike lane)."""
+        return self.fwd_line(self.n_fwd) - self.spec.bike_right * self.spec.bike_width_m
+
+    def bwd_parking_edge(self) -> np.ndarray:
+        return self.bwd_line(self.n_bwd) + self.spec.bike_left * self.spec.bike_width_m
 
     def line(self, offset: np.ndarray | float, s0: float, s1: float) -> np.ndarray:
         """The polyline at lateral `offset` ([N] or scalar) for s in [s0, s1], [M, 2]."""

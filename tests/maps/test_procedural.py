@@ -7,12 +7,20 @@ import collections
 import numpy as np
 import pytest
 import shapely
-from shapely.geometry import Point, box
+from shapely.geometry import LineString, Point, box
 
 from autolabel.grid import BOUNDARY, DIVIDER, PED_CROSSING
 from autolabel.maps import load_world
-from autolabel.maps.procedural import generate_world, sample_spec, sample_style
+from autolabel.maps.procedural import (
+    BIKE_WIDTH_M,
+    SPLIT_YELLOW_GAP_M,
+    generate_world,
+    sample_spec,
+    sample_style,
+    with_bike_lanes,
+)
 from autolabel.maps.procedural_layout import grid_layout
+from autolabel.maps.procedural_road import RoadSpec, build_profile
 
 SEEDS = range(10)
 
@@ -193,12 +201,109 @@ def test_skewed_worlds_lean_the_columns_and_keep_everything_else() -> None:
         grid_layout(np.random.default_rng(0), shear_deg=75.0)
 
 
+def test_bike_lanes_sit_between_the_outer_lane_and_the_parking() -> None:
+    spec = RoadSpec(
+        lanes_fwd=2,
+        lanes_bwd=1,
+        lane_width_m=3.5,
+        centre="painted",
+        median_width_m=0.6,
+        parking_right=True,
+        parking_left=True,
+        parking_width_m=2.4,
+        bike_right=True,
+        bike_left=True,
+        bike_width_m=1.6,
+    )
+    p = build_profile(np.array([[0.0, 0.0], [50.0, 0.0]]), spec)
+    assert spec.side_width_m(right=True) == spec.side_width_m(right=False) == pytest.approx(4.0)
+    # right: lanes, then the bike lane, then the parking, then the curb
+    assert np.allclose(p.fwd_line(2) - p.fwd_parking_edge(), 1.6)
+    assert np.allclose(p.fwd_parking_edge() - p.right_curb, 2.4)
+    assert np.allclose(p.bwd_parking_edge() - p.bwd_line(1), 1.6)
+    assert np.allclose(p.left_curb - p.bwd_parking_edge(), 2.4)
+    assert np.allclose(p.left_curb - p.right_curb, 0.6 + 3 * 3.5 + 2 * 4.0)
+    plain = build_profile(p.points, RoadSpec(2, 1, 3.5, "painted", 0.6, True, True, 2.4))
+    assert np.allclose(plain.fwd_parking_edge(), plain.fwd_line(2))  # no bike lane: as before
+    with pytest.raises(ValueError, match="bike_width_m"):
+        RoadSpec(1, 1, 3.5, "none", bike_right=True, bike_width_m=0.0)
+
+
+def test_with_bike_lanes_changes_only_the_markings_it_names() -> None:
+    rng = np.random.default_rng(0)
+    style = sample_style(rng)
+    specs = [sample_spec(rng, style, urban=True) for _ in range(400)]
+    out = with_bike_lanes(specs, np.random.default_rng(1))
+    assert out == with_bike_lanes(specs, np.random.default_rng(1))  # deterministic
+    biked = [b for b in out if b.bike_right]
+    assert 0.35 < len(biked) / len(out) < 0.65
+    assert all(BIKE_WIDTH_M[0] <= b.bike_width_m <= BIKE_WIDTH_M[1] for b in biked)
+    assert all(b.bike_left == (b.lanes_bwd > 0) and not b.edge_lines for b in biked)
+    split = 0
+    for a, b in zip(specs, out, strict=True):
+        assert (a.lanes_fwd, a.lanes_bwd, a.lane_width_m, a.parking_right) == (
+            b.lanes_fwd,
+            b.lanes_bwd,
+            b.lane_width_m,
+            b.parking_right,
+        )
+        if a.centre == "double_yellow" and b.centre == "painted":
+            split += 1
+            assert SPLIT_YELLOW_GAP_M[0] <= b.median_width_m <= SPLIT_YELLOW_GAP_M[1]
+        else:
+            assert b.centre == a.centre and b.median_width_m == a.median_width_m
+    n_double = sum(a.centre == "double_yellow" for a in specs)
+    assert 0.4 < split / n_double < 0.8
+
+
+def _twin_dividers(world, lo: float, hi: float) -> int:
+    """Dividers of 4 m or more whose midpoint lies lo-hi metres from another divider."""
+    lines = [LineString(e.points) for e in world.gt.of_class(DIVIDER) if e.length_m() >= 4.0]
+    n = 0
+    for i, a in enumerate(lines):
+        mid = a.interpolate(0.5, normalized=True)
+        d = min(b.distance(mid) for j, b in enumerate(lines) if j != i)
+        n += lo <= d <= hi
+    return n
+
+
+def test_bikelane_worlds_add_the_pittsburgh_markings_to_the_skewed_ones() -> None:
+    """bikelane:SEED = skewed:SEED with bike lanes (a white line 1.4-2 m beside the outer
+    lane's) and split yellow centres; the streets and crossings are the same."""
+    a, b = (
+        load_world("bikelane:258"),
+        generate_world(seed=258, urban=True, skewed=True, bike_lanes=True),
+    )
+    assert a.name == b.name == "bikelane:258"
+    assert [e.points.tobytes() for e in a.gt] == [e.points.tobytes() for e in b.gt]
+    twins_bike = twins_skewed = 0
+    for s in (258, 260):
+        bike, skewed = load_world(f"bikelane:{s}"), load_world(f"skewed:{s}")
+        assert len(bike.gt.of_class(DIVIDER)) > len(skewed.gt.of_class(DIVIDER)), s
+        assert len(bike.gt.of_class(PED_CROSSING)) == len(skewed.gt.of_class(PED_CROSSING)), s
+        assert (
+            bike.surface.drivable.is_valid
+            and bike.surface.drivable.area > skewed.surface.drivable.area
+        )
+        drivable = bike.surface.drivable
+        div = np.vstack([e.points for e in bike.gt.of_class(DIVIDER)])
+        assert shapely.contains_xy(drivable.buffer(0.05), div[:, 0], div[:, 1]).all(), s
+        world_box = _box(bike)
+        cars = [o for o in bike.obstacles if o.kind == "car" and world_box.contains(o.footprint)]
+        assert cars and all(drivable.buffer(0.2).contains(o.footprint) for o in cars), s
+        twins_bike += _twin_dividers(bike, *BIKE_WIDTH_M)
+        twins_skewed += _twin_dividers(skewed, *BIKE_WIDTH_M)
+    assert twins_bike >= twins_skewed + 10
+    assert _twin_dividers(load_world("bikelane:260"), 0.3, 0.95) >= 1  # its split yellow centre
+
+
 def test_bad_specs() -> None:
     for spec in (
         "procedural:x",
         "procedural:-1",
         "urban:x",
         "skewed:-3",
+        "bikelane:x",
         "lanelet2:",
         "av2:",
         "opendrive:foo",
