@@ -1,12 +1,17 @@
 """What the GT of a training or validation cache looks like, per keyframe: crossings, dividers
-and curbs per keyframe, crossing size, and how the crossings lie against the ego heading
-(docs/MAPS.md compares the AV2 validation keyframes with the simulated caches this way).
+and curbs per keyframe, crossing size, how the crossings lie against the ego heading, and how
+many dividers have a parallel twin close beside them (docs/MAPS.md compares the AV2
+validation keyframes with the simulated caches this way).
 
     .venv/bin/python bench/cache_gt_stats.py data/cache/val_av2_r data/cache/urban_a ...
 
 Orientation: the long axis of each crossing's minimum rotated rectangle (crossings >= 4 m
 long), folded into 0-90 degrees: 0 = along the ego heading (a side crossing, across the cross
 street), 90 = across the ego's road; "slanted" = 15-75 degrees.
+
+Twins: dividers >= 4 m long whose midpoint lies 0.3-2.5 m from another divider of the same
+keyframe (bike-lane lines, split yellow centres: the AV2 maps draw one line per direction);
+"twin gap" is the median of those distances.
 """
 
 from __future__ import annotations
@@ -16,12 +21,13 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from shapely.geometry import Polygon
+from shapely.geometry import LineString, Polygon
 
 from autolabel.dataset import iter_samples
 from autolabel.grid import BOUNDARY, DIVIDER, PED_CROSSING
 
 BINS = (0.0, 15.0, 30.0, 45.0, 60.0, 75.0, 90.01)
+TWIN_M = (0.3, 2.5)
 
 
 def crossing_axis(points: np.ndarray) -> tuple[float, float]:
@@ -32,12 +38,29 @@ def crossing_axis(points: np.ndarray) -> tuple[float, float]:
     return float(np.hypot(*long)), float(np.degrees(np.arctan2(abs(long[1]), abs(long[0]))))
 
 
+def twin_gaps(dividers: list[np.ndarray]) -> tuple[int, list[float]]:
+    """(dividers >= 4 m, the distances of those with a twin TWIN_M away) of one keyframe."""
+    lines = [LineString(p) for p in dividers if len(p) >= 2]
+    lines = [ln for ln in lines if ln.length >= 4.0]
+    gaps = []
+    for i, a in enumerate(lines):
+        mid = a.interpolate(0.5, normalized=True)
+        d = min((b.distance(mid) for j, b in enumerate(lines) if j != i), default=np.inf)
+        if TWIN_M[0] <= d <= TWIN_M[1]:
+            gaps.append(float(d))
+    return len(lines), gaps
+
+
 def cache_stats(cache: Path) -> dict:
     frames = 0
     counts = {DIVIDER: 0, PED_CROSSING: 0, BOUNDARY: 0}
-    lengths, angles = [], []
+    lengths, angles, gaps = [], [], []
+    n_long = 0
     for s in iter_samples(cache):
         frames += 1
+        n, g = twin_gaps([e.points for e in s.elements if e.class_id == DIVIDER])
+        n_long += n
+        gaps += g
         for e in s.elements:
             counts[e.class_id] += 1
             if e.class_id == PED_CROSSING:
@@ -59,6 +82,8 @@ def cache_stats(cache: Path) -> dict:
         "crossing_long_side_m_median": float(np.median(lengths)) if lengths else None,
         "crossing_angle_share": [float(v) for v in share],
         "crossings_slanted": float(((a > 15) & (a < 75)).mean()) if len(a) else None,
+        "divider_twins": len(gaps) / max(n_long, 1),
+        "divider_twin_gap_m_median": float(np.median(gaps)) if gaps else None,
     }
 
 
@@ -71,7 +96,7 @@ def main() -> int:
     )
     print(
         f"{'cache':<22}{'kf':>6}{'div/kf':>8}{'ped/kf':>8}{'bnd/kf':>8}{'ped m':>7}  "
-        f"crossing angle shares ({bins} deg)  slanted"
+        f"crossing angle shares ({bins} deg)  slanted  twins  twin gap"
     )
     for cache in args.caches:
         st = cache_stats(cache)
@@ -82,6 +107,7 @@ def main() -> int:
             f"{pk['boundary']:>8.1f}{(med or 0):>7.1f}  "
             + " ".join(f"{v:.2f}" for v in st["crossing_angle_share"])
             + f"  {st['crossings_slanted'] or 0:.2f}"
+            + f"  {st['divider_twins']:.2f}  {st['divider_twin_gap_m_median'] or 0:.2f} m"
         )
     return 0
 
