@@ -71,9 +71,7 @@ def test_geojson_is_rfc7946_wgs84(service, labeled, tmp_path) -> None:  # type: 
 
     scene_id, _ = labeled
     resp = service.client.get(f"/scenes/{scene_id}/map.geojson")
-    assert resp.status_code == 200 and resp.headers["content-type"].startswith(
-        "application/geo+json"
-    )
+    assert resp.status_code == 200 and resp.headers["content-type"].startswith("application/geo+json")
     fc = resp.json()
     assert geojson.loads(resp.text).is_valid
     assert "crs" not in fc and fc["autolabel"]["origin"]["lat_deg"] == fx.ORIGIN.lat_deg
@@ -81,11 +79,7 @@ def test_geojson_is_rfc7946_wgs84(service, labeled, tmp_path) -> None:  # type: 
     for feat in fc["features"]:
         geom = shape(feat["geometry"])
         assert shapely.is_valid(geom)
-        coords = np.asarray(
-            feat["geometry"]["coordinates"][0]
-            if feat["geometry"]["type"] == "Polygon"
-            else feat["geometry"]["coordinates"]
-        )
+        coords = np.asarray(feat["geometry"]["coordinates"][0] if feat["geometry"]["type"] == "Polygon" else feat["geometry"]["coordinates"])
         back = geodesy.to_local(coords[:, 0], coords[:, 1], origin=fx.ORIGIN)
         # oracle labels (GT rasterized at 0.3 m/px, traced, fused) lie on the GT
         assert fx.distance_to_gt_m(feat["properties"]["class_id"], back) < 0.6
@@ -96,9 +90,7 @@ def test_geojson_is_rfc7946_wgs84(service, labeled, tmp_path) -> None:  # type: 
     # An independent reader (GDAL) agrees on the feature count.
     path = tmp_path / "map.geojson"
     path.write_text(resp.text)
-    out = subprocess.run(
-        ["ogrinfo", "-ro", "-al", "-so", str(path)], capture_output=True, text=True
-    )
+    out = subprocess.run(["ogrinfo", "-ro", "-al", "-so", str(path)], capture_output=True, text=True)
     if out.returncode == 0:
         assert "Feature Count: 5" in out.stdout
 
@@ -149,27 +141,14 @@ def test_health_and_metrics(service, labeled) -> None:  # type: ignore[no-untype
 
 def test_openapi_lists_routes(service) -> None:  # type: ignore[no-untyped-def]
     paths = service.client.get("/openapi.json").json()["paths"]
-    for p in (
-        "/scenes",
-        "/scenes/{scene_id}/map.geojson",
-        "/elements/{element_id}/review",
-        "/jobs/{job_id}/cancel",
-    ):
+    for p in ("/scenes", "/scenes/{scene_id}/map.geojson", "/elements/{element_id}/review", "/jobs/{job_id}/cancel"):
         assert p in paths
     json.dumps(paths)
 
 
 def test_recording_served_with_cors(service, labeled) -> None:  # type: ignore[no-untyped-def]
     scene_id, _ = labeled
-    resp = service.client.get(
-        f"/scenes/{scene_id}/recording.rrd", headers={"Origin": "https://app.rerun.io"}
-    )
-    assert (
-        resp.status_code == 200
-        and resp.headers["access-control-allow-origin"] == "https://app.rerun.io"
-    )
+    resp = service.client.get(f"/scenes/{scene_id}/recording.rrd", headers={"Origin": "https://app.rerun.io"})
+    assert resp.status_code == 200 and resp.headers["access-control-allow-origin"] == "https://app.rerun.io"
     assert resp.content[:4] == b"RRF2"  # Rerun's file magic
-    assert (
-        service.client.get(f"/scenes/{scene_id}/recording.rrd", params={"version": 7}).status_code
-        == 404
-    )
+    assert service.client.get(f"/scenes/{scene_id}/recording.rrd", params={"version": 7}).status_code == 404
