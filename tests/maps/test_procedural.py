@@ -20,7 +20,6 @@ from autolabel.maps.procedural import (
     with_bike_lanes,
 )
 from autolabel.maps.procedural_layout import grid_layout
-from autolabel.maps.procedural_road import RoadSpec, build_profile
 
 SEEDS = range(10)
 
@@ -199,34 +198,6 @@ def test_skewed_worlds_lean_the_columns_and_keep_everything_else() -> None:
                 assert 5 < heading < 55, (seed, heading)  # 30 +- the jitter
     with pytest.raises(ValueError, match="shear_deg"):
         grid_layout(np.random.default_rng(0), shear_deg=75.0)
-
-
-def test_bike_lanes_sit_between_the_outer_lane_and_the_parking() -> None:
-    spec = RoadSpec(
-        lanes_fwd=2,
-        lanes_bwd=1,
-        lane_width_m=3.5,
-        centre="painted",
-        median_width_m=0.6,
-        parking_right=True,
-        parking_left=True,
-        parking_width_m=2.4,
-        bike_right=True,
-        bike_left=True,
-        bike_width_m=1.6,
-    )
-    p = build_profile(np.array([[0.0, 0.0], [50.0, 0.0]]), spec)
-    assert spec.side_width_m(right=True) == spec.side_width_m(right=False) == pytest.approx(4.0)
-    # right: lanes, then the bike lane, then the parking, then the curb
-    assert np.allclose(p.fwd_line(2) - p.fwd_parking_edge(), 1.6)
-    assert np.allclose(p.fwd_parking_edge() - p.right_curb, 2.4)
-    assert np.allclose(p.bwd_parking_edge() - p.bwd_line(1), 1.6)
-    assert np.allclose(p.left_curb - p.bwd_parking_edge(), 2.4)
-    assert np.allclose(p.left_curb - p.right_curb, 0.6 + 3 * 3.5 + 2 * 4.0)
-    plain = build_profile(p.points, RoadSpec(2, 1, 3.5, "painted", 0.6, True, True, 2.4))
-    assert np.allclose(plain.fwd_parking_edge(), plain.fwd_line(2))  # no bike lane: as before
-    with pytest.raises(ValueError, match="bike_width_m"):
-        RoadSpec(1, 1, 3.5, "none", bike_right=True, bike_width_m=0.0)
 
 
 def test_with_bike_lanes_changes_only_the_markings_it_names() -> None:

@@ -61,3 +61,31 @@ def test_bad_specs() -> None:
         RoadSpec(lanes_fwd=0, lanes_bwd=1, lane_width_m=3.0, centre="dashed_yellow")
     with pytest.raises(ValueError, match="one-way"):
         RoadSpec(lanes_fwd=2, lanes_bwd=0, lane_width_m=3.0, centre="double_yellow")
+
+
+def test_bike_lanes_sit_between_the_outer_lane_and_the_parking() -> None:
+    spec = RoadSpec(
+        lanes_fwd=2,
+        lanes_bwd=1,
+        lane_width_m=3.5,
+        centre="painted",
+        median_width_m=0.6,
+        parking_right=True,
+        parking_left=True,
+        parking_width_m=2.4,
+        bike_right=True,
+        bike_left=True,
+        bike_width_m=1.6,
+    )
+    p = build_profile(STRAIGHT, spec)
+    assert spec.side_width_m(right=True) == spec.side_width_m(right=False) == pytest.approx(4.0)
+    # right: lanes, then the bike lane, then the parking, then the curb
+    assert np.allclose(p.fwd_line(2) - p.fwd_parking_edge(), 1.6)
+    assert np.allclose(p.fwd_parking_edge() - p.right_curb, 2.4)
+    assert np.allclose(p.bwd_parking_edge() - p.bwd_line(1), 1.6)
+    assert np.allclose(p.left_curb - p.bwd_parking_edge(), 2.4)
+    assert np.allclose(p.left_curb - p.right_curb, 0.6 + 3 * 3.5 + 2 * 4.0)
+    plain = build_profile(p.points, RoadSpec(2, 1, 3.5, "painted", 0.6, True, True, 2.4))
+    assert np.allclose(plain.fwd_parking_edge(), plain.fwd_line(2))  # no bike lane: as before
+    with pytest.raises(ValueError, match="bike_width_m"):
+        RoadSpec(1, 1, 3.5, "none", bike_right=True, bike_width_m=0.0)
