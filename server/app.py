@@ -7,7 +7,6 @@ The database must already be migrated (the CLI and the test session run `server.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import gc
 import logging
 from collections.abc import AsyncIterator
@@ -72,10 +71,8 @@ def create_app(settings: Settings, *, database_url: str | None = None) -> FastAP
             with queue.open():
                 yield
         finally:
-            if task is not None:
-                task.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await task
+            if listener is not None and task is not None:
+                await listener.stop(task)
             engine.dispose()
 
     app = FastAPI(

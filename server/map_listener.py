@@ -49,19 +49,37 @@ class MapChangeListener:
         self.connects = 0  # successful LISTENs (1 + reconnections)
         self.notifications = 0
         self._listening = asyncio.Event()
+        self._stopping = False
+
+    async def stop(self, task: asyncio.Task[None], *, timeout_s: float = 5.0) -> bool:
+        """End `task` (the one running `run`): flag the stop, then cancel until it has ended
+        (a cancellation can be lost in a race on Python 3.11: asyncio.wait_for swallows it
+        when the awaited call finishes at the same moment; the flag ends the loop then).
+        False if it had not ended within `timeout_s`."""
+        self._stopping = True
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        while not task.done() and loop.time() < deadline:
+            task.cancel()
+            await asyncio.wait({task}, timeout=min(0.5, max(deadline - loop.time(), 0.0)))
+        if not task.done():
+            log.warning("map change listener did not stop within %.0f s", timeout_s)
+            return False
+        return True
 
     async def wait_listening(self, timeout_s: float) -> bool:
         """Wait until the first LISTEN is in place; False if it was not within `timeout_s`."""
         try:
-            await asyncio.wait_for(self._listening.wait(), timeout_s)
+            async with asyncio.timeout(timeout_s):
+                await self._listening.wait()
         except TimeoutError:
             return False
         return True
 
     async def run(self) -> None:
-        """Listen until cancelled, reconnecting after any failure."""
+        """Listen until cancelled or stopped, reconnecting after any failure."""
         wait_s = self.retry_s[0]
-        while True:
+        while not self._stopping:
             connects = self.connects
             try:
                 await self._listen_once()
@@ -89,11 +107,12 @@ class MapChangeListener:
             # From here on every change is announced; drop what may have changed before.
             self.cache.set_live(True)
             self._listening.set()
-            while True:
+            while not self._stopping:
                 async for note in conn.notifies(timeout=self.ping_s):
                     self._apply(note.payload)
                 # A dead peer that never closed the socket shows here (no answer in ping_s).
-                await asyncio.wait_for(conn.execute("SELECT 1"), self.ping_s)
+                async with asyncio.timeout(self.ping_s):
+                    await conn.execute("SELECT 1")
 
     def _apply(self, payload: str) -> None:
         if payload.isdigit():

@@ -3,6 +3,7 @@ across API instances on one database; the validated fallback; ETag / If-None-Mat
 
 from __future__ import annotations
 
+import asyncio
 import sys
 import time
 from collections.abc import Iterator
@@ -13,7 +14,7 @@ import pytest
 from sqlalchemy import event
 
 from server.geojson_cache import CachedMap, GeojsonCache
-from server.map_listener import APPLICATION_NAME
+from server.map_listener import APPLICATION_NAME, MapChangeListener
 from server.map_query import VersionKey
 from server.settings import Settings
 
@@ -246,6 +247,28 @@ def test_a_dropped_listener_reconnects_and_nothing_stale_is_served(
     assert _status_of(_geojson(other, scene_id), ids[0]) is None
     _heard((other,), lambda: _insert_review(service.url, ids[0], "accept"))  # on the new connection
     assert _status_of(_geojson(other, scene_id), ids[0]) == "accepted"
+
+
+def test_the_listener_stops_even_when_a_cancellation_is_lost(db_url: str) -> None:
+    """On Python 3.11 asyncio.wait_for can swallow a cancellation (the awaited call finishing
+    at the same moment): an API process then hung at shutdown awaiting its listener. stop()
+    flags the stop as well as cancelling, and the flag alone ends the loop."""
+
+    async def main() -> tuple[bool, bool, bool]:
+        flagged = MapChangeListener(db_url, GeojsonCache(max_entries=4), ping_s=0.2)
+        task = asyncio.create_task(flagged.run())
+        assert await flagged.wait_listening(10.0)
+        flagged._stopping = True  # the flag without a cancel: as if the cancel was lost
+        await asyncio.wait({task}, timeout=5.0)
+        ended_by_flag = task.done() and not task.cancelled()
+        listener = MapChangeListener(db_url, GeojsonCache(max_entries=4))
+        task = asyncio.create_task(listener.run())
+        assert await listener.wait_listening(10.0)
+        stopped = await listener.stop(task, timeout_s=5.0)
+        return ended_by_flag, stopped and task.done(), listener.cache.live
+
+    ended_by_flag, stopped, live = asyncio.run(main())
+    assert ended_by_flag and stopped and not live
 
 
 def test_without_the_listener_every_hit_is_validated(
