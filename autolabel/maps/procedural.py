@@ -593,8 +593,9 @@ def with_bike_lanes(specs: list[RoadSpec], rng: np.random.Generator) -> list[Roa
 
 
 def _kind_name(urban: bool, skewed: bool, bike_lanes: bool) -> str:
+    """The map spec kind that loads this world (`load_world("KIND:SEED")`)."""
     if bike_lanes:
-        return "bikelane" if skewed and urban else "bike"
+        return "bikelane"
     return "skewed" if skewed else "urban" if urban else "procedural"
 
 
@@ -621,6 +622,8 @@ def generate_world(
     drawn from a third stream of their own."""
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    if bike_lanes and not (urban and skewed):
+        raise ValueError("bike_lanes is the bikelane style: it needs urban=True and skewed=True")
     rng = np.random.default_rng(int(seed))
     style = sample_style(rng)
     if urban:  # the default 3-12 m curb returns mapped onto 3-6 m

@@ -284,5 +284,7 @@ def test_bad_specs() -> None:
             load_world(spec)
     with pytest.raises(ValueError, match="seed"):
         generate_world(seed=-1)
+    with pytest.raises(ValueError, match="bike_lanes"):
+        generate_world(seed=1, urban=True, bike_lanes=True)
     with pytest.raises(TypeError):
         load_world(3)  # type: ignore[arg-type]
