@@ -21,12 +21,8 @@ from autolabel.elements import GeoOrigin
 from autolabel.maps.geometry import MapFormatError
 from autolabel.world import World
 
-GENERATED_KINDS = (
-    "procedural",
-    "urban",
-    "skewed",
-    "bikelane",
-)  # SEED specs of the procedural generator
+# SEED specs of the procedural generator
+GENERATED_KINDS = ("procedural", "urban", "skewed", "bikelane")
 SPEC_KINDS = (*GENERATED_KINDS, "lanelet2", "av2")
 
 
@@ -69,9 +65,8 @@ def load_world(spec: str, *, seed: int | None = None) -> World:
 
         return load_av2(arg, seed=seed or 0)
     raise ValueError(
-        f"bad map spec {spec!r}: expected procedural[:SEED], urban[:SEED], skewed[:SEED], bikelane[:SEED], "
-        "lanelet2:PATH[@LAT,LON] "
-        "or av2:LOGDIR"
+        f"bad map spec {spec!r}: expected procedural[:SEED], urban[:SEED], skewed[:SEED], "
+        "bikelane[:SEED], lanelet2:PATH[@LAT,LON] or av2:LOGDIR"
     )
 
 
