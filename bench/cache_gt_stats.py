@@ -21,10 +21,11 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from shapely.geometry import LineString, Polygon
+from shapely.geometry import Polygon
 
 from autolabel.dataset import iter_samples
 from autolabel.grid import BOUNDARY, DIVIDER, PED_CROSSING
+from autolabel.maps.geometry import nearest_line_distances
 
 BINS = (0.0, 15.0, 30.0, 45.0, 60.0, 75.0, 90.01)
 TWIN_M = (0.3, 2.5)
@@ -40,15 +41,8 @@ def crossing_axis(points: np.ndarray) -> tuple[float, float]:
 
 def twin_gaps(dividers: list[np.ndarray]) -> tuple[int, list[float]]:
     """(dividers >= 4 m, the distances of those with a twin TWIN_M away) of one keyframe."""
-    lines = [LineString(p) for p in dividers if len(p) >= 2]
-    lines = [ln for ln in lines if ln.length >= 4.0]
-    gaps = []
-    for i, a in enumerate(lines):
-        mid = a.interpolate(0.5, normalized=True)
-        d = min((b.distance(mid) for j, b in enumerate(lines) if j != i), default=np.inf)
-        if TWIN_M[0] <= d <= TWIN_M[1]:
-            gaps.append(float(d))
-    return len(lines), gaps
+    dist = nearest_line_distances(dividers)
+    return len(dist), [d for d in dist if TWIN_M[0] <= d <= TWIN_M[1]]
 
 
 def cache_stats(cache: Path) -> dict:

@@ -11,6 +11,7 @@ from autolabel.maps.geometry import (
     crossing_ring,
     dedupe_polylines,
     merge_polylines,
+    nearest_line_distances,
     orient_along,
     resample_polyline,
 )
@@ -60,3 +61,13 @@ def test_paint() -> None:
     assert len(stripes) == 10 and all(p.area == pytest.approx(0.5 * 4, rel=0.05) for p in stripes)
     with pytest.raises(ValueError, match="pattern"):
         line_paint(line, pattern="dotted")  # type: ignore[arg-type]
+
+
+def test_nearest_line_distances_measures_twins_from_the_midpoint() -> None:
+    a = np.array([[0.0, 0.0], [10.0, 0.0]])
+    twin = np.array([[0.0, 1.5], [10.0, 1.5]])  # a bike-lane line 1.5 m beside it
+    far = np.array([[0.0, 9.0], [10.0, 9.0]])
+    short = np.array([[4.0, 0.5], [6.0, 0.5]])  # under 4 m: neither measured nor a neighbour
+    assert nearest_line_distances([a, twin, far, short]) == pytest.approx([1.5, 1.5, 7.5])
+    assert nearest_line_distances([a]) == [np.inf]
+    assert nearest_line_distances([]) == []

@@ -7,10 +7,11 @@ import collections
 import numpy as np
 import pytest
 import shapely
-from shapely.geometry import LineString, Point, box
+from shapely.geometry import Point, box
 
 from autolabel.grid import BOUNDARY, DIVIDER, PED_CROSSING
 from autolabel.maps import load_world
+from autolabel.maps.geometry import nearest_line_distances
 from autolabel.maps.procedural import (
     BIKE_WIDTH_M,
     SPLIT_YELLOW_GAP_M,
@@ -229,13 +230,8 @@ def test_with_bike_lanes_changes_only_the_markings_it_names() -> None:
 
 def _twin_dividers(world, lo: float, hi: float) -> int:
     """Dividers of 4 m or more whose midpoint lies lo-hi metres from another divider."""
-    lines = [LineString(e.points) for e in world.gt.of_class(DIVIDER) if e.length_m() >= 4.0]
-    n = 0
-    for i, a in enumerate(lines):
-        mid = a.interpolate(0.5, normalized=True)
-        d = min(b.distance(mid) for j, b in enumerate(lines) if j != i)
-        n += lo <= d <= hi
-    return n
+    dist = nearest_line_distances([e.points for e in world.gt.of_class(DIVIDER)])
+    return sum(lo <= d <= hi for d in dist)
 
 
 def test_bikelane_worlds_add_the_pittsburgh_markings_to_the_skewed_ones() -> None:
