@@ -2,7 +2,7 @@
 geometry (simulated LiDAR along the real trajectories; never trained on), the oracle ceiling
 on the same frames, the model / oracle ratio, and the model on the real AV2 LiDAR log.
 
-    .venv/bin/python bench/accuracy.py [--model CKPT ...] [--val data/cache/val_av2] [--real-av2 LOGDIR] [--per-log]
+    .venv/bin/python bench/accuracy.py [--model CKPT ...] [--val data/cache/val_av2 ...] [--real-av2 LOGDIR] [--per-log]
 
 Each model gets the channels it was trained on out of the validation cache (a fused cache from
 `datagen --cameras` serves LiDAR, camera and fused models alike); with several --model flags a
@@ -11,6 +11,9 @@ on it.
 
 The validation cache is made by
     autolabel datagen --map av2:LOGDIR ... --lidar av2 --seconds 30 --seed 900 -o data/cache/val_av2
+Several --val caches are pooled into one set (their channels must agree): two simulations of
+the same drives with different --seed values differ by ~0.02 in mAP (docs/MODEL.md), so
+pooling them halves what the sensor noise alone moves a comparison.
 """
 
 from __future__ import annotations
@@ -39,7 +42,7 @@ def _table(title: str, ap: dict) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--model", type=Path, action="append", help="checkpoint (repeatable; default: the shipped model)")
-    ap.add_argument("--val", type=Path, default=ROOT / "data" / "cache" / "val_av2")
+    ap.add_argument("--val", type=Path, action="append", help="validation cache (repeatable: pooled; default data/cache/val_av2)")
     ap.add_argument("--real-av2", type=Path, default=ROOT.parent / "shared" / "data" / "av2" / "7fab2350-7eaf-3b7e-a39d-6937a4c1bede")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", type=Path, help="also write the figures here")
@@ -52,6 +55,7 @@ def main() -> int:
 
     import torch
 
+    from autolabel.datagen import cache_channels
     from autolabel.dataset import iter_samples
     from autolabel.grid import BevGrid
     from autolabel.metrics import chamfer_ap
@@ -59,7 +63,13 @@ def main() -> int:
 
     torch.set_num_threads(args.threads)
     grid = BevGrid()
-    samples = list(iter_samples(args.val))
+    args.val = args.val or [ROOT / "data" / "cache" / "val_av2"]
+    channels = {cache_channels(v) for v in args.val}
+    if len(channels) > 1:
+        sys.exit(f"the --val caches hold different input channels: {sorted(channels)}")
+    args.channels = channels.pop()
+    args.val_label = " + ".join(str(v) for v in args.val)
+    samples = [s for v in args.val for s in iter_samples(v)]
     oracle = chamfer_ap(
         {s.token: vectorize_instances(s.masks, s.class_ids, np.ones(len(s.class_ids)), grid) for s in samples},
         {s.token: list(s.elements) for s in samples},
@@ -67,7 +77,7 @@ def main() -> int:
     models = args.model or [ROOT / "autolabel" / "assets" / "polymap_default.pt"]
     results = [_one_model(path, samples, oracle, grid, args) for path in models]
     if len(results) > 1:
-        print(f"\nsummary ({len(samples)} keyframes of {args.val})")
+        print(f"\nsummary ({len(samples)} keyframes of {args.val_label})")
         print(f"{'model':<28}{'input':<8}" + "".join(f"{'mAP@{' + s + '}':>20}" for s in SETS) + f"{'ms/kf':>8}")
         for r in results:
             print(f"{r['name']:<28}{r['input']:<8}" + "".join(f"{r['model']['chamfer_ap']['mAP'][s]:>20.3f}" for s in SETS) + f"{r['ms_per_keyframe']:>8.0f}")
@@ -77,7 +87,6 @@ def main() -> int:
 
 
 def _one_model(path: Path, samples: list, oracle: dict, grid, args: argparse.Namespace) -> dict:
-    from autolabel.datagen import cache_channels
     from autolabel.dataset import select_channels
     from autolabel.model_input import channel_indices, model_input_kind
     from autolabel.predict import load_checkpoint
@@ -86,9 +95,9 @@ def _one_model(path: Path, samples: list, oracle: dict, grid, args: argparse.Nam
 
     loaded = load_checkpoint(path)
     kind = model_input_kind(loaded.config.in_channels, loaded.meta)
-    samples = select_channels(samples, channel_indices(cache_channels(args.val), kind))
+    samples = select_channels(samples, channel_indices(args.channels, kind))
     mode = loaded.meta.get("boundary_mode", "polygon")
-    print(f"\nmodel {path} version {loaded.version} ({kind} input, {mode} boundary masks); {len(samples)} validation keyframes from {args.val}")
+    print(f"\nmodel {path} version {loaded.version} ({kind} input, {mode} boundary masks); {len(samples)} validation keyframes from {args.val_label}")
     t0 = time.perf_counter()
     options = options_for_boundary_mode(loaded.meta.get("boundary_mode"))
     res = evaluate(loaded.model, samples, grid, options=options)
@@ -102,7 +111,7 @@ def _one_model(path: Path, samples: list, oracle: dict, grid, args: argparse.Nam
     per_log = _per_log(loaded.model, samples, grid, options) if args.per_log else None
 
     out = {"name": path.parent.name if path.name == "model.pt" else path.name, "input": kind,
-           "model_version": loaded.version, "val": str(args.val), "num_frames": len(samples),
+           "model_version": loaded.version, "val": args.val_label, "num_frames": len(samples),
            "model": res, "oracle": oracle, "ratio": ratio, "ms_per_keyframe": 1000 * dt / len(samples)}
     if per_log is not None:
         out["per_log"] = per_log
