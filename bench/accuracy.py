@@ -12,8 +12,8 @@ on it.
 The validation cache is made by
     autolabel datagen --map av2:LOGDIR ... --lidar av2 --seconds 30 --seed 900 -o data/cache/val_av2
 Several --val caches are pooled into one set (their channels must agree): two simulations of
-the same drives with different --seed values differ by ~0.02 in mAP (docs/MODEL.md), so
-pooling them halves what the sensor noise alone moves a comparison.
+the same drives with different --seed values differ by ~0.02 in mAP (docs/MODEL.md), and
+pooling them averages part of that sensor noise out of a comparison.
 """
 
 from __future__ import annotations

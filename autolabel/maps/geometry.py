@@ -114,8 +114,10 @@ def nearest_line_distances(lines: Sequence[np.ndarray], min_length_m: float = 4.
     out = []
     for i, a in enumerate(long):
         mid = a.interpolate(0.5, normalized=True)
-        out.append(min((b.distance(mid) for j, b in enumerate(long) if j != i), default=np.inf))
-    return [float(d) for d in out]
+        out.append(
+            float(min((b.distance(mid) for j, b in enumerate(long) if j != i), default=np.inf))
+        )
+    return out
 
 
 def dedupe_polylines(lines: Sequence[np.ndarray], tol_m: float = 0.1) -> list[int]:
