@@ -244,11 +244,18 @@ def _claim_channels(out_dir: Path, channels: tuple[str, ...]) -> None:
 def cache_channels(cache: str | Path) -> tuple[str, ...]:
     """The input channel names of a sample cache directory (or of a shard file, from its
     directory): its channels.json; a cache written before channels.json (LiDAR-only) holds
-    the 8 LiDAR channels. ValueError for a manifest that is not one, or a cache without a
-    manifest whose samples are not 8-channel."""
-    from autolabel.dataset import load_shard, shard_paths
+    the 8 LiDAR channels. A mix file (`dataset.mix_parts`): its caches' channels, which must
+    agree. ValueError for a manifest that is not one, a cache without a manifest whose
+    samples are not 8-channel, or a mix of caches with different channels."""
+    from autolabel.dataset import MIX_SUFFIX, load_shard, mix_parts, shard_paths
 
     cache = Path(cache)
+    if cache.suffix == MIX_SUFFIX:
+        found = {part: cache_channels(part) for part, _ in mix_parts(cache)}
+        if len(set(found.values())) > 1:
+            listed = "; ".join(f"{p}: {len(c)} channels {list(c)}" for p, c in found.items())
+            raise ValueError(f"the caches of mix {cache} hold different input channels: {listed}")
+        return next(iter(found.values()))
     d = cache if cache.is_dir() else cache.parent
     path = d / CHANNELS_FILE
     if path.exists():

@@ -15,6 +15,7 @@ npz holding N samples of equal (C, H, W):
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -31,6 +32,7 @@ from autolabel.grid import CLASSES, NUM_CLASSES, BevGrid
 
 SHARD_FORMAT = 1
 SHARD_SUFFIX = ".npz"
+MIX_SUFFIX = ".json"  # a training mix: a list of caches (mix_parts)
 
 
 @dataclass(frozen=True, eq=False)
@@ -157,29 +159,88 @@ def shard_paths(path: str | Path) -> list[Path]:
     return paths
 
 
+def mix_parts(path: str | Path) -> list[tuple[Path, int]]:
+    """The caches that training data names, each with how many times an epoch holds it.
+
+    A cache directory or a shard file is one part, once. A mix file (`*.json`, MIX_SUFFIX)
+    writes a training mix down once, instead of as a directory of links to shards:
+
+        {"caches": [{"path": "urban_a"}, {"path": "skewed_a", "repeat": 3}]}
+
+    Relative paths are resolved against the mix file's directory. ValueError naming the file
+    and the entry for a malformed mix (not JSON, unknown keys, repeat not an integer >= 1, a
+    mix inside a mix); FileNotFoundError for a cache that is not there."""
+    path = Path(path)
+    if path.suffix != MIX_SUFFIX:
+        return [(path, 1)]
+    if not path.is_file():
+        raise FileNotFoundError(f"no mix file at {path}")
+    try:
+        spec = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ValueError(f"mix {path} is not readable JSON: {exc}") from None
+    if not isinstance(spec, dict) or set(spec) != {"caches"}:
+        raise ValueError(f'mix {path} must be an object with one key, "caches"')
+    entries = spec["caches"]
+    if not isinstance(entries, list) or not entries:
+        raise ValueError(f'mix {path}: "caches" must be a non-empty list')
+    parts = []
+    for i, entry in enumerate(entries):
+        where = f"mix {path}, caches[{i}]"
+        if not isinstance(entry, dict) or "path" not in entry or set(entry) - {"path", "repeat"}:
+            raise ValueError(f'{where}: expected {{"path": str, "repeat": int}}, got {entry!r}')
+        if not isinstance(entry["path"], str) or not entry["path"]:
+            raise ValueError(f"{where}: path must be a non-empty string, got {entry['path']!r}")
+        repeat = entry.get("repeat", 1)
+        if not isinstance(repeat, int) or isinstance(repeat, bool) or repeat < 1:
+            raise ValueError(f"{where}: repeat must be an integer >= 1, got {repeat!r}")
+        part = path.parent / entry["path"]
+        if part.suffix == MIX_SUFFIX:
+            raise ValueError(f"{where}: {part} is a mix; a mix lists caches, not mixes")
+        if not part.exists():
+            raise FileNotFoundError(f"{where}: no sample cache at {part}")
+        parts.append((part, repeat))
+    return parts
+
+
 def iter_samples(path: str | Path) -> Iterator[TrainSample]:
-    """Every sample of a shard file or a cache directory, shard by shard."""
-    for p in shard_paths(path):
-        yield from load_shard(p)
+    """Every sample of a shard file, a cache directory or a mix (each part as many times as
+    the mix repeats it), shard by shard."""
+    for part, repeat in mix_parts(path):
+        for _ in range(repeat):
+            for p in shard_paths(part):
+                yield from load_shard(p)
+
+
+def load_samples(path: str | Path) -> list[TrainSample]:
+    """iter_samples as a list, each shard read once: a part a mix repeats is the same
+    TrainSample objects again, not another copy in memory."""
+    out: list[TrainSample] = []
+    for part, repeat in mix_parts(path):
+        samples = [s for p in shard_paths(part) for s in load_shard(p)]
+        out += samples * repeat
+    return out
 
 
 def select_channels(samples: Sequence[TrainSample], channels: Sequence[int]) -> list[TrainSample]:
     """The samples with only these input channels, in this order (e.g. the LiDAR or the
-    camera part of a fused cache: `model_input.channel_indices`)."""
+    camera part of a fused cache: `model_input.channel_indices`). A sample that appears
+    more than once (a part a mix repeats) gives one selected sample, repeated."""
     idx = list(channels)
     out = []
+    done: dict[int, TrainSample] = {}
     for s in samples:
-        if idx and not (min(idx) >= 0 and max(idx) < s.bev.shape[0]):
-            raise ValueError(f"sample {s.token} has {s.bev.shape[0]} channels, asked for {idx}")
-        out.append(
-            TrainSample(
+        if id(s) not in done:
+            if idx and not (min(idx) >= 0 and max(idx) < s.bev.shape[0]):
+                raise ValueError(f"sample {s.token} has {s.bev.shape[0]} channels, asked for {idx}")
+            done[id(s)] = TrainSample(
                 token=s.token,
                 bev=np.ascontiguousarray(s.bev[idx]),
                 masks=s.masks,
                 class_ids=s.class_ids,
                 elements=s.elements,
             )
-        )
+        out.append(done[id(s)])
     return out
 
 
@@ -360,7 +421,8 @@ def widen_dividers(masks: np.ndarray, class_ids: np.ndarray, width_px: int) -> n
 
 
 class SampleDataset(Dataset):
-    """A cache directory (or shard) as a torch Dataset, all samples held in memory.
+    """A cache directory, shard or mix (`mix_parts`) as a torch Dataset, all samples held in
+    memory (a part that a mix repeats, once).
 
     Item i -> {"token": str, "bev": float32 [C, H, W], "labels": int64 [K], "masks": bool
     [K, H, W]}. With an Augmentation, item i of epoch e is augmented with a generator seeded by
@@ -384,7 +446,7 @@ class SampleDataset(Dataset):
         if divider_width_px < 1 or divider_width_px % 2 == 0:
             raise ValueError(f"divider_width_px must be odd and >= 1, got {divider_width_px}")
         self.divider_width_px = divider_width_px
-        self.samples = list(iter_samples(path))
+        self.samples = load_samples(path)
         if channels is not None:
             self.samples = select_channels(self.samples, channels)
         self.grid = grid or BevGrid()

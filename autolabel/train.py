@@ -1,7 +1,8 @@
 """The training loop: fixed seed, periodic checkpoints, exact resume, a validation pass.
 
 Everything a run writes lives in its RUN_DIR:
-  config.json     the TrainConfig and ModelConfig of the run
+  config.json     the TrainConfig and ModelConfig of the run (and, training on a mix file, the
+                  caches it listed)
   last.pt         model + optimizer + schedule + position, rewritten every `checkpoint_every`
                   steps and at each epoch end (atomic rename: a killed run resumes from it)
   epoch-NNN.pt    the model after epoch NNN (no optimizer state), every epoch_checkpoint_every
@@ -27,11 +28,13 @@ import numpy as np
 import torch
 
 from autolabel.dataset import (
+    MIX_SUFFIX,
     Augmentation,
     SampleDataset,
     TrainSample,
     collate,
     iter_samples,
+    mix_parts,
     select_channels,
 )
 from autolabel.grid import CLASSES, BevGrid
@@ -173,6 +176,10 @@ def train(
 
     # the channels stored in every checkpoint: labeling builds these
     cache = cache_channels(cfg.data)
+    # a mix file can change after the run: record the caches it listed then
+    data_mix = None
+    if Path(cfg.data).suffix == MIX_SUFFIX:
+        data_mix = [[str(part), repeat] for part, repeat in mix_parts(cfg.data)]
     kind = cfg.input or input_kind_of_channels(cache)
     channels = INPUT_CHANNELS[kind]
     take = None if channels == cache else channel_indices(cache, kind)
@@ -235,7 +242,9 @@ def train(
         step = int(state["step"])
         log.info("resumed from %s at step %d", last_path, step)
     (out / "config.json").write_text(
-        json.dumps({"train": cfg.to_dict(), "model": model_cfg.to_dict()}, indent=2)
+        json.dumps(
+            {"train": cfg.to_dict(), "model": model_cfg.to_dict(), "data_mix": data_mix}, indent=2
+        )
     )
 
     def checkpoint(path: Path, with_state: bool) -> str:
@@ -250,6 +259,7 @@ def train(
             "step": step,
             "seed": cfg.seed,
             "data": str(cfg.data),
+            "data_mix": data_mix,
             "dilation_px": cfg.dilation_px,
             "dilation_op": "max",  # the matcher's dilate(); checkpoints without it: summing conv
             "divider_width_px": cfg.divider_width_px,

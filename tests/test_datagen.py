@@ -18,7 +18,7 @@ from autolabel.datagen import (
     cache_channels,
     scene_samples,
 )
-from autolabel.dataset import load_shard
+from autolabel.dataset import TrainSample, load_shard, save_shard
 from autolabel.elements import MapElement, Pose, VectorMap
 from autolabel.model_input import INPUT_CHANNELS
 from autolabel.world import World
@@ -132,6 +132,20 @@ def test_cache_records_its_channels_and_refuses_to_mix(world: World, tmp_path: P
     with pytest.raises(ValueError, match="none of the input settings"):
         cache_channels(tmp_path)
     assert load_shard(paths[0])[0].bev.shape[0] == 8
+
+
+def test_a_mix_has_its_caches_channels_and_they_must_agree(tmp_path: Path) -> None:
+    for name, kind in (("lidar_a", "lidar"), ("lidar_b", "lidar"), ("cam", "camera")):
+        channels = INPUT_CHANNELS[kind]
+        sample = TrainSample("t", np.zeros((len(channels), 4, 4)), np.zeros((0, 4, 4)), [])
+        save_shard(tmp_path / name / "s0", [sample])
+        (tmp_path / name / CHANNELS_FILE).write_text(json.dumps({"channels": list(channels)}))
+    mix = tmp_path / "mix.json"
+    mix.write_text(json.dumps({"caches": [{"path": "lidar_a"}, {"path": "lidar_b", "repeat": 2}]}))
+    assert cache_channels(mix) == INPUT_CHANNELS["lidar"]
+    mix.write_text(json.dumps({"caches": [{"path": "lidar_a"}, {"path": "cam"}]}))
+    with pytest.raises(ValueError, match=r"mix .*mix.json hold different input channels.*cam: 5"):
+        cache_channels(mix)
 
 
 def test_datagen_cli_rejects_a_bad_camera_size() -> None:

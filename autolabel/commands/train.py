@@ -12,7 +12,10 @@ log = logging.getLogger(__name__)
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--data", required=True, type=Path, help="training-sample cache (dir of .npz shards)"
+        "--data",
+        required=True,
+        type=Path,
+        help="training-sample cache (dir of .npz shards), or a mix file (*.json) listing caches",
     )
     parser.add_argument("--out", required=True, type=Path, help="run directory (checkpoints, logs)")
     parser.add_argument(

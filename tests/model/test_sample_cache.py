@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -13,7 +15,9 @@ from autolabel.dataset import (
     augment_sample,
     collate,
     iter_samples,
+    load_samples,
     load_shard,
+    mix_parts,
     save_shard,
     widen_dividers,
 )
@@ -78,6 +82,63 @@ def test_cache_dir_order_and_errors(tmp_path):
         list(iter_samples(tmp_path / "absent"))
     with pytest.raises(ValueError, match="class_ids"):
         TrainSample(token="t", bev=np.zeros((1, 4, 4)), masks=np.zeros((1, 4, 4)), class_ids=[3])
+
+
+def _write_mix(path, entries) -> None:
+    path.write_text(json.dumps({"caches": entries}))
+
+
+def test_mix_file_lists_caches_with_repeats(tmp_path):
+    rng = np.random.default_rng(2)
+    save_shard(tmp_path / "a" / "s0", [_sample(rng, "a0", 1), _sample(rng, "a1", 2)])
+    save_shard(tmp_path / "b" / "s0", [_sample(rng, "b0", 1)])
+    (tmp_path / "mixes").mkdir()
+    mix = tmp_path / "mixes" / "m.json"
+    _write_mix(mix, [{"path": "../a"}, {"path": "../b", "repeat": 3}])  # relative to the file
+    assert mix_parts(mix) == [(mix.parent / "../a", 1), (mix.parent / "../b", 3)]
+    assert mix_parts(tmp_path / "a") == [(tmp_path / "a", 1)]
+    tokens = ["a0", "a1", "b0", "b0", "b0"]
+    assert [s.token for s in iter_samples(mix)] == tokens
+    samples = load_samples(mix)
+    assert [s.token for s in samples] == tokens
+    assert samples[2] is samples[3] is samples[4]  # a repeated part is held once
+    ds = SampleDataset(mix, grid=GRID, augmentation=Augmentation(), seed=0)
+    assert len(ds) == 5
+    # each repeat of a sample is augmented with its own draw
+    items = [ds[i]["bev"] for i in (2, 3)]
+    assert not torch.equal(items[0], items[1])
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("not json", "not readable JSON"),
+        ('{"cache": []}', 'one key, "caches"'),
+        ('{"caches": []}', "non-empty list"),
+        ('{"caches": [{"path": "a", "repeats": 2}]}', r"caches\[0\]: expected"),
+        ('{"caches": [{"path": "a", "repeat": 0}]}', "repeat must be an integer >= 1"),
+        ('{"caches": [{"path": "a", "repeat": 1.5}]}', "repeat must be an integer >= 1"),
+        ('{"caches": [{"path": ""}]}', "non-empty string"),
+        ('{"caches": [{"path": "a"}, {"path": "other.json"}]}', r"caches\[1\].*a mix lists caches"),
+    ],
+)
+def test_bad_mix_file_is_named(tmp_path, text, match):
+    rng = np.random.default_rng(3)
+    save_shard(tmp_path / "a" / "s0", [_sample(rng, "a0", 1)])
+    mix = tmp_path / "m.json"
+    mix.write_text(text)
+    with pytest.raises(ValueError, match=match):
+        mix_parts(mix)
+    assert mix.read_text() == text  # the file is left as it was
+
+
+def test_mix_with_a_missing_cache_or_file(tmp_path):
+    mix = tmp_path / "m.json"
+    _write_mix(mix, [{"path": "absent"}])
+    with pytest.raises(FileNotFoundError, match=r"caches\[0\]: no sample cache at .*absent"):
+        list(iter_samples(mix))
+    with pytest.raises(FileNotFoundError, match="no mix file"):
+        mix_parts(tmp_path / "nope.json")
 
 
 def _coded_sample() -> TrainSample:

@@ -184,6 +184,21 @@ def test_cli_train(cache, capsys):
     assert load_checkpoint(out / "model.pt").version == summary["model_version"]
     rc = main(["train", "--data", str(cache / "absent"), "--out", str(out), "--no-progress"])
     assert rc == 2
+    # a mix file: its caches as it lists them, recorded in the run
+    mix = cache / "mix.json"
+    mix.write_text(json.dumps({"caches": [{"path": "train", "repeat": 2}]}))
+    args = ["--out", str(cache / "mix-run"), "--model-config", str(cfg_path), "--max-steps", "1"]
+    args += ["--no-augment", "--no-progress", "--threads", "1"]
+    assert main(["train", "--data", str(mix), *args]) == 0
+    capsys.readouterr()
+    recorded = json.loads((cache / "mix-run" / "config.json").read_text())
+    assert recorded["data_mix"] == [[str(cache / "train"), 2]]
+    assert load_checkpoint(cache / "mix-run" / "model.pt").meta["data_mix"] == [
+        [str(cache / "train"), 2]
+    ]
+    mix.write_text(json.dumps({"caches": [{"path": "train", "repeat": -1}]}))
+    assert main(["train", "--data", str(mix), *args]) == 2
+    assert "repeat must be an integer >= 1" in capsys.readouterr().err
 
 
 def _fused_cache(root, n: int, seed: int):
