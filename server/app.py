@@ -6,7 +6,6 @@ The database must already be migrated (the CLI and the test session run `server.
 
 from __future__ import annotations
 
-import asyncio
 import gc
 import logging
 from collections.abc import AsyncIterator
@@ -55,7 +54,8 @@ def create_app(settings: Settings, *, database_url: str | None = None) -> FastAP
         storage.remove_dead_partial_uploads(settings.upload_dir)
         listener = MapChangeListener(url, cache) if settings.geojson_listen else None
         app.state.map_listener = listener
-        task = asyncio.create_task(listener.run()) if listener is not None else None
+        if listener is not None:
+            listener.start()
         if listener is not None and not await listener.wait_listening(LISTEN_WAIT_S):
             log.warning(
                 "map change listener not up after %.0f s: cached GeoJSON is validated per request",
@@ -71,8 +71,8 @@ def create_app(settings: Settings, *, database_url: str | None = None) -> FastAP
             with queue.open():
                 yield
         finally:
-            if listener is not None and task is not None:
-                await listener.stop(task)
+            if listener is not None:
+                await listener.stop()
             engine.dispose()
 
     app = FastAPI(

@@ -50,13 +50,24 @@ class MapChangeListener:
         self.notifications = 0
         self._listening = asyncio.Event()
         self._stopping = False
+        self._task: asyncio.Task[None] | None = None
 
-    async def stop(self, task: asyncio.Task[None], *, timeout_s: float = 5.0) -> bool:
-        """End `task` (the one running `run`): flag the stop, then cancel until it has ended
-        (a cancellation can be lost in a race on Python 3.11: asyncio.wait_for swallows it
-        when the awaited call finishes at the same moment; the flag ends the loop then).
-        False if it had not ended within `timeout_s`."""
+    def start(self) -> asyncio.Task[None]:
+        """Run the listener as a task of the running loop (`run`); `stop` ends it."""
+        if self._task is not None:
+            raise RuntimeError("the map change listener is already started")
+        self._task = asyncio.create_task(self.run(), name="map-change-listener")
+        return self._task
+
+    async def stop(self, *, timeout_s: float = 5.0) -> bool:
+        """End the task `start` made: flag the stop, then cancel until it has ended (a
+        cancellation can be lost in a race on Python 3.11: asyncio.wait_for swallows it when
+        the awaited call finishes at the same moment; the flag ends the loop then). False if
+        it had not ended within `timeout_s`; True at once when it was never started."""
         self._stopping = True
+        task = self._task
+        if task is None:
+            return True
         loop = asyncio.get_running_loop()
         deadline = loop.time() + timeout_s
         while not task.done() and loop.time() < deadline:

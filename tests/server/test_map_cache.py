@@ -256,16 +256,19 @@ def test_the_listener_stops_even_when_a_cancellation_is_lost(db_url: str) -> Non
 
     async def main() -> tuple[bool, bool, bool]:
         flagged = MapChangeListener(db_url, GeojsonCache(max_entries=4), ping_s=0.2)
-        task = asyncio.create_task(flagged.run())
+        task = flagged.start()
         assert await flagged.wait_listening(10.0)
         flagged._stopping = True  # the flag without a cancel: as if the cancel was lost
         await asyncio.wait({task}, timeout=5.0)
         ended_by_flag = task.done() and not task.cancelled()
         listener = MapChangeListener(db_url, GeojsonCache(max_entries=4))
-        task = asyncio.create_task(listener.run())
+        task = listener.start()
+        with pytest.raises(RuntimeError, match="already started"):
+            listener.start()
         assert await listener.wait_listening(10.0)
-        stopped = await listener.stop(task, timeout_s=5.0)
-        return ended_by_flag, stopped and task.done(), listener.cache.live
+        stopped = await listener.stop(timeout_s=5.0)
+        never_started = await MapChangeListener(db_url, GeojsonCache(max_entries=4)).stop()
+        return ended_by_flag, stopped and task.done() and never_started, listener.cache.live
 
     ended_by_flag, stopped, live = asyncio.run(main())
     assert ended_by_flag and stopped and not live
