@@ -167,7 +167,8 @@ def mix_parts(path: str | Path) -> list[tuple[Path, int]]:
 
         {"caches": [{"path": "urban_a"}, {"path": "skewed_a", "repeat": 3}]}
 
-    Relative paths are resolved against the mix file's directory. ValueError naming the file
+    Relative paths are resolved against the mix file's directory (and normalised: a mix in
+    bench/mixes/ naming ../../data/cache/urban_a gives data/cache/urban_a). ValueError naming the file
     and the entry for a malformed mix (not JSON, unknown keys, repeat not an integer >= 1, a
     mix inside a mix); FileNotFoundError for a cache that is not there."""
     path = Path(path)
@@ -194,7 +195,7 @@ def mix_parts(path: str | Path) -> list[tuple[Path, int]]:
         repeat = entry.get("repeat", 1)
         if not isinstance(repeat, int) or isinstance(repeat, bool) or repeat < 1:
             raise ValueError(f"{where}: repeat must be an integer >= 1, got {repeat!r}")
-        part = path.parent / entry["path"]
+        part = Path(os.path.normpath(path.parent / entry["path"]))
         if part.suffix == MIX_SUFFIX:
             raise ValueError(f"{where}: {part} is a mix; a mix lists caches, not mixes")
         if not part.exists():

@@ -95,7 +95,7 @@ def test_mix_file_lists_caches_with_repeats(tmp_path):
     (tmp_path / "mixes").mkdir()
     mix = tmp_path / "mixes" / "m.json"
     _write_mix(mix, [{"path": "../a"}, {"path": "../b", "repeat": 3}])  # relative to the file
-    assert mix_parts(mix) == [(mix.parent / "../a", 1), (mix.parent / "../b", 3)]
+    assert mix_parts(mix) == [(tmp_path / "a", 1), (tmp_path / "b", 3)]
     assert mix_parts(tmp_path / "a") == [(tmp_path / "a", 1)]
     tokens = ["a0", "a1", "b0", "b0", "b0"]
     assert [s.token for s in iter_samples(mix)] == tokens
