@@ -30,7 +30,8 @@ from autolabel.grid import BOUNDARY, DIVIDER, NUM_CLASSES, BevGrid
 _PROB = slice(0, NUM_CLASSES)  # summed per-class probability
 _HITS = slice(NUM_CLASSES, 2 * NUM_CLASSES)  # keyframes where the class prob > 0.5
 _COVER = 2 * NUM_CLASSES  # keyframes whose patch covered the cell
-_NUM_CH = 2 * NUM_CLASSES + 1
+_WEIGHT = 2 * NUM_CLASSES + 1  # summed weights of those keyframes (= _COVER without range_scale_m)
+_NUM_CH = 2 * NUM_CLASSES + 2
 
 
 @dataclass(frozen=True)
@@ -45,12 +46,18 @@ class FusionConfig:
     # fraction of a pixel spreads it below the threshold and breaks it into fragments. Widening
     # it by this many pixels first keeps it whole; the centerline rule finds its middle again.
     divider_widen_px: int = 1
+    # Weight of a keyframe's vote on a cell by the cell's distance d from the ego:
+    # 1 / (1 + (d / range_scale_m)^2), so the frames that saw a stretch from close by outvote
+    # those that saw it at the edge of their patch (0: every covering keyframe counts the same).
+    range_scale_m: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0 < self.threshold < 1:
             raise ValueError(f"threshold must be in (0, 1), got {self.threshold}")
         if self.min_coverage < 1:
             raise ValueError(f"min_coverage must be >= 1, got {self.min_coverage}")
+        if not self.range_scale_m >= 0:
+            raise ValueError(f"range_scale_m must be >= 0, got {self.range_scale_m}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,6 +146,7 @@ class MapCanvas:
         ox, oy = (np.round(np.asarray(origin_xy_m, float)[:2] / res) * res).tolist()
         self.grid = BevGrid(ox - half, ox + half, oy - half, oy + half, res)
         self._tiles: dict[tuple[int, int], np.ndarray] = {}
+        self._weights: dict[BevGrid, np.ndarray] = {}
 
     @property
     def num_tiles(self) -> int:
@@ -153,6 +161,21 @@ class MapCanvas:
         ego = ego_pose.inverse_apply_2d(self.grid.to_m(canvas_uv))
         src = grid.to_px(ego) - 0.5
         return cv2.getAffineTransform(dst.astype(np.float32), src.astype(np.float32))
+
+    def _weight(self, grid: BevGrid) -> np.ndarray:
+        """Each ego cell's vote weight (FusionConfig.range_scale_m), cached per grid."""
+        cached = self._weights.get(grid)
+        if cached is None:
+            h, w = grid.shape
+            if self.cfg.range_scale_m <= 0:
+                cached = np.ones((h, w), np.float32)
+            else:
+                rows, cols = np.mgrid[0:h, 0:w]
+                uv = np.stack([cols.ravel() + 0.5, rows.ravel() + 0.5], axis=1).astype(float)
+                d = np.hypot(*grid.to_m(uv).T).reshape(h, w)
+                cached = (1.0 / (1.0 + (d / self.cfg.range_scale_m) ** 2)).astype(np.float32)
+            self._weights[grid] = cached
+        return cached
 
     def _touched_tiles(self, ego_pose: Pose, grid: BevGrid) -> list[tuple[int, int]]:
         corners = np.array(
@@ -186,8 +209,14 @@ class MapCanvas:
             k = 2 * self.cfg.divider_widen_px + 1
             class_prob = class_prob.copy()
             class_prob[DIVIDER] = cv2.dilate(class_prob[DIVIDER], np.ones((k, k), np.uint8))
+        weight = self._weight(grid)
         src = np.concatenate(
-            [class_prob, (class_prob > 0.5).astype(np.float32), np.ones((1, h, w), np.float32)]
+            [
+                class_prob * weight,
+                (class_prob > 0.5).astype(np.float32),
+                np.ones((1, h, w), np.float32),
+                weight[None],
+            ]
         ).astype(np.float32)
         t = self.cfg.tile_px
         for key in self._touched_tiles(ego_pose, grid):
@@ -200,7 +229,11 @@ class MapCanvas:
                         src[c],
                         m,
                         (t, t),
-                        flags=(cv2.INTER_LINEAR if c < NUM_CLASSES else cv2.INTER_NEAREST)
+                        flags=(
+                            cv2.INTER_LINEAR
+                            if c < NUM_CLASSES or c == _WEIGHT
+                            else cv2.INTER_NEAREST
+                        )
                         | cv2.WARP_INVERSE_MAP,
                         borderMode=cv2.BORDER_CONSTANT,
                         borderValue=0.0,
@@ -236,10 +269,11 @@ class MapCanvas:
         crop = _sub_grid(self.grid, i0 * t, i1 * t, j0 * t, j1 * t)
         cover = canvas[_COVER]
         covered = cover >= cfg.min_coverage
+        weight = canvas[_WEIGHT]
         h, w = cover.shape
         out = []
         for c in range(NUM_CLASSES):
-            mean = np.where(covered, canvas[c] / np.maximum(cover, 1.0), 0.0)
+            mean = np.where(covered, canvas[c] / np.maximum(weight, 1e-6), 0.0)
             on = (mean >= cfg.threshold).astype(np.uint8)
             n, labels, stats, _ = cv2.connectedComponentsWithStats(on, connectivity=8)
             for k in range(1, n):

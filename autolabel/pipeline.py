@@ -177,11 +177,20 @@ def evaluate_scene(
     1.0 m, was already matched by a higher-scored element)."""
     from autolabel.metrics import chamfer_ap
 
-    pred = {t: _patch_elements(scene_map, p, grid) for t, p in poses.items()}
-    gt = {t: _patch_elements(gt_map, p, grid) for t, p in poses.items()}
+    pred, gt = scene_patches(scene_map, gt_map, poses, grid)
     result = chamfer_ap(pred, gt).to_dict()
     result["duplicate_rate"] = duplicate_rate(pred, gt)
     return result
+
+
+def scene_patches(
+    scene_map: VectorMap, gt_map: VectorMap, poses: dict[str, Pose], grid: BevGrid
+) -> tuple[dict[str, list[MapElement]], dict[str, list[MapElement]]]:
+    """Protocol 2's frames: the fused map and the GT map cut to each keyframe's ego patch
+    (token -> elements), ready for the per-frame AP code (several scenes pool by token)."""
+    pred = {t: _patch_elements(scene_map, p, grid) for t, p in poses.items()}
+    gt = {t: _patch_elements(gt_map, p, grid) for t, p in poses.items()}
+    return pred, gt
 
 
 def _patch_elements(

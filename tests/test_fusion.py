@@ -4,7 +4,7 @@ import pytest
 
 from autolabel.elements import MapElement, Pose
 from autolabel.fusion import FusionConfig, MapCanvas, drop_uncovered_runs
-from autolabel.grid import BOUNDARY, DIVIDER, NUM_CLASSES, BevGrid
+from autolabel.grid import BOUNDARY, DIVIDER, NUM_CLASSES, PED_CROSSING, BevGrid
 
 
 def _frame_prob(pose: Pose, grid: BevGrid) -> np.ndarray:
@@ -102,3 +102,31 @@ def test_closed_outline_is_cut_once_whatever_its_start():
     pieces = drop_uncovered_runs(MapElement(BOUNDARY, ring), fused.uncovered, fused.grid)
     assert len(pieces) == 1
     assert pieces[0].length_m() > 80
+
+
+def test_range_weighting_lets_the_near_frames_outvote_the_far_ones():
+    """A crossing at map x = 0 that the model finds when it passes close by (|dx| < 8 m) and
+    misses from further away: with equal votes the far frames outnumber the near ones and
+    the fused mean stays under the threshold; weighted by range the near frames carry it."""
+    grid = BevGrid()
+    square = np.array([[-2.0, 96.0], [2.0, 96.0], [2.0, 104.0], [-2.0, 104.0]])
+
+    def fused_crossings(cfg: FusionConfig) -> list:
+        canvas = MapCanvas(np.array([0.0, 100.0]), cfg)
+        for x in np.arange(-28.0, 29.0, 4.0):
+            pose = Pose.from_xy_yaw(x, 100.0, 0.0)
+            prob = np.zeros((NUM_CLASSES, *grid.shape), np.float32)
+            if abs(x) < 8:
+                cv2.fillPoly(
+                    prob[PED_CROSSING], [grid.to_cv2_px(pose.inverse().apply(square))], 0.9
+                )
+            canvas.add_frame(prob, pose, grid)
+        return [i for i in canvas.fuse().instances if i.class_id == PED_CROSSING]
+
+    assert fused_crossings(FusionConfig()) == []
+    (inst,) = fused_crossings(FusionConfig(range_scale_m=5.0))
+    rows, cols = np.nonzero(inst.mask)
+    xy = inst.grid.to_m(np.stack([cols + 0.5, rows + 0.5], 1))
+    assert np.allclose(xy.min(0), [-2, 96], atol=0.6) and np.allclose(xy.max(0), [2, 104], atol=0.6)
+    with pytest.raises(ValueError, match="range_scale_m"):
+        FusionConfig(range_scale_m=-1.0)
