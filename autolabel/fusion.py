@@ -24,7 +24,7 @@ import shapely
 from shapely.geometry import LineString
 
 from autolabel.elements import MapElement, Pose
-from autolabel.grid import BOUNDARY, DIVIDER, NUM_CLASSES, BevGrid
+from autolabel.grid import BOUNDARY, DIVIDER, NUM_CLASSES, PED_CROSSING, BevGrid
 
 # Channels of a canvas tile.
 _PROB = slice(0, NUM_CLASSES)  # summed per-class probability
@@ -38,7 +38,7 @@ _NUM_CH = 2 * NUM_CLASSES + 2
 class FusionConfig:
     resolution_m: float = 0.3
     tile_px: int = 256
-    threshold: float = 0.5  # fused probability that makes a cell part of an instance
+    threshold: float = 0.4  # fused probability that makes a cell part of an instance
     min_coverage: int = 1  # keyframes that must have covered a cell before it counts
     min_area_px: int = 6  # drop fused specks smaller than this
     extent_m: float = 20_000.0  # half-size of the (lazily allocated) canvas around the start
@@ -49,7 +49,21 @@ class FusionConfig:
     # Weight of a keyframe's vote on a cell by the cell's distance d from the ego:
     # 1 / (1 + (d / range_scale_m)^2), so the frames that saw a stretch from close by outvote
     # those that saw it at the edge of their patch (0: every covering keyframe counts the same).
-    range_scale_m: float = 0.0
+    # The default and the threshold's were chosen on simulated drives of four generator styles
+    # (range scale 5-40 m x threshold 0.3-0.5, docs/PIPELINE.md), never on the AV2 drives.
+    range_scale_m: float = 10.0
+    # Classes fused per instance (tracks) rather than per class: crossings overlap at a
+    # junction's corners and twin dividers run 0.4-0.8 m apart, and one per-class canvas melts
+    # each group into one blob (the oracle's fused crossing AP on the AV2 drives: 0.48).
+    # A keyframe's instance joins the track of its class that it overlaps most (|A & B| over
+    # the smaller, both dilated by match_dilate_px) if that is >= match_overlap, else it starts
+    # a track; after fusion a track lying mostly (nms_overlap of its cells) on higher-scored
+    # ones is dropped: a duplicate, where the matching failed. Twin dividers overlap less
+    # (two widened 1-px lines 0.4-0.8 m apart share about half their cells) and stay.
+    tracked_classes: tuple[int, ...] = (DIVIDER, PED_CROSSING)
+    match_overlap: float = 0.3
+    match_dilate_px: int = 1
+    nms_overlap: float = 0.8
 
     def __post_init__(self) -> None:
         if not 0 < self.threshold < 1:
@@ -58,6 +72,11 @@ class FusionConfig:
             raise ValueError(f"min_coverage must be >= 1, got {self.min_coverage}")
         if not self.range_scale_m >= 0:
             raise ValueError(f"range_scale_m must be >= 0, got {self.range_scale_m}")
+        if not all(0 <= c < NUM_CLASSES for c in self.tracked_classes):
+            raise ValueError(f"tracked_classes must be class ids, got {self.tracked_classes}")
+        for name in ("match_overlap", "nms_overlap"):
+            if not 0 < getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -136,6 +155,59 @@ def _sub_grid(grid: BevGrid, r0: int, r1: int, c0: int, c1: int) -> BevGrid:
     )
 
 
+class _Track:
+    """One fused instance being built: summed weighted probability and the keyframes whose
+    instance covered each cell, on a canvas window that grows as the track does."""
+
+    def __init__(
+        self, class_id: int, r0: int, c0: int, prob: np.ndarray, support: np.ndarray
+    ) -> None:
+        self.class_id, self.r0, self.c0 = class_id, r0, c0
+        self.prob, self.support = prob, support
+        self.frames = 0
+
+    @property
+    def r1(self) -> int:
+        return self.r0 + self.prob.shape[0]
+
+    @property
+    def c1(self) -> int:
+        return self.c0 + self.prob.shape[1]
+
+    def intersects(self, r0: int, c0: int, r1: int, c1: int) -> bool:
+        return r0 < self.r1 and self.r0 < r1 and c0 < self.c1 and self.c0 < c1
+
+    def support_in(self, r0: int, c0: int, r1: int, c1: int) -> np.ndarray:
+        """The support on canvas window [r0, r1) x [c0, c1) (zero outside the track)."""
+        out = np.zeros((r1 - r0, c1 - c0), np.uint16)
+        a0, a1 = max(r0, self.r0), min(r1, self.r1)
+        b0, b1 = max(c0, self.c0), min(c1, self.c1)
+        if a0 < a1 and b0 < b1:
+            out[a0 - r0 : a1 - r0, b0 - c0 : b1 - c0] = self.support[
+                a0 - self.r0 : a1 - self.r0, b0 - self.c0 : b1 - self.c0
+            ]
+        return out
+
+    def add(self, r0: int, c0: int, prob: np.ndarray, foot: np.ndarray) -> None:
+        r1, c1 = r0 + prob.shape[0], c0 + prob.shape[1]
+        if self.prob.size == 0:
+            self.r0, self.c0 = r0, c0
+            self.prob = np.zeros(prob.shape, np.float32)
+            self.support = np.zeros(prob.shape, np.uint16)
+        elif not (self.r0 <= r0 and self.c0 <= c0 and r1 <= self.r1 and c1 <= self.c1):
+            n0, m0 = min(r0, self.r0), min(c0, self.c0)
+            n1, m1 = max(r1, self.r1), max(c1, self.c1)
+            grown_p = np.zeros((n1 - n0, m1 - m0), np.float32)
+            grown_s = np.zeros((n1 - n0, m1 - m0), np.uint16)
+            sl = np.s_[self.r0 - n0 : self.r1 - n0, self.c0 - m0 : self.c1 - m0]
+            grown_p[sl], grown_s[sl] = self.prob, self.support
+            self.r0, self.c0, self.prob, self.support = n0, m0, grown_p, grown_s
+        sl = np.s_[r0 - self.r0 : r1 - self.r0, c0 - self.c0 : c1 - self.c0]
+        self.prob[sl] += prob
+        self.support[sl] += foot
+        self.frames += 1
+
+
 class MapCanvas:
     """Accumulates per-keyframe class probabilities in the map frame."""
 
@@ -147,17 +219,17 @@ class MapCanvas:
         self.grid = BevGrid(ox - half, ox + half, oy - half, oy + half, res)
         self._tiles: dict[tuple[int, int], np.ndarray] = {}
         self._weights: dict[BevGrid, np.ndarray] = {}
+        self._tracks: list[_Track] = []
 
     @property
     def num_tiles(self) -> int:
         return len(self._tiles)
 
-    def _tile_affine(self, key: tuple[int, int], ego_pose: Pose, grid: BevGrid) -> np.ndarray:
-        """2x3 matrix taking tile pixel centres to source (ego raster) pixel centres, cv2-style."""
-        t = self.cfg.tile_px
-        i, j = key
+    def _window_affine(self, r0: int, c0: int, ego_pose: Pose, grid: BevGrid) -> np.ndarray:
+        """2x3 matrix taking the pixel centres of a canvas window whose corner is canvas pixel
+        (r0, c0) to source (ego raster) pixel centres, cv2-style."""
         dst = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]], dtype=np.float64)
-        canvas_uv = dst + 0.5 + np.array([j * t, i * t])
+        canvas_uv = dst + 0.5 + np.array([c0, r0])
         ego = ego_pose.inverse_apply_2d(self.grid.to_m(canvas_uv))
         src = grid.to_px(ego) - 0.5
         return cv2.getAffineTransform(dst.astype(np.float32), src.astype(np.float32))
@@ -198,17 +270,41 @@ class MapCanvas:
         j1, i1 = np.floor(uv.max(axis=0) / t).astype(int)
         return [(i, j) for i in range(i0, i1 + 1) for j in range(j0, j1 + 1)]
 
-    def add_frame(self, class_prob: np.ndarray, ego_pose: Pose, grid: BevGrid) -> None:
-        """Add one keyframe: class_prob float32 [NUM_CLASSES, H, W] on the ego `grid`."""
-        if class_prob.shape != (NUM_CLASSES, *grid.shape):
-            raise ValueError(
-                f"class_prob must be {(NUM_CLASSES, *grid.shape)}, got {class_prob.shape}"
-            )
+    def add_frame(
+        self,
+        masks: np.ndarray,
+        class_ids: np.ndarray,
+        scores: np.ndarray,
+        ego_pose: Pose,
+        grid: BevGrid,
+    ) -> None:
+        """Add one keyframe's instances: masks bool [K, H, W] on the ego `grid`, their class
+        ids [K] and scores [K] (a cell's class probability is the best score covering it)."""
+        masks = np.asarray(masks, bool)
         h, w = grid.shape
+        k_inst = len(class_ids)
+        if masks.shape != (k_inst, h, w) or len(scores) != k_inst:
+            raise ValueError(
+                f"masks {masks.shape}, class_ids ({k_inst},) and scores ({len(scores)},) "
+                f"must be [K, {h}, {w}], [K] and [K]"
+            )
+        if k_inst and not np.all(
+            (np.asarray(class_ids) >= 0) & (np.asarray(class_ids) < NUM_CLASSES)
+        ):
+            raise ValueError(f"class_ids must lie in [0, {NUM_CLASSES}), got {class_ids}")
         if self.cfg.divider_widen_px > 0:
-            k = 2 * self.cfg.divider_widen_px + 1
-            class_prob = class_prob.copy()
-            class_prob[DIVIDER] = cv2.dilate(class_prob[DIVIDER], np.ones((k, k), np.uint8))
+            kernel = np.ones((2 * self.cfg.divider_widen_px + 1,) * 2, np.uint8)
+            masks = np.array(
+                [
+                    cv2.dilate(m.view(np.uint8), kernel).view(bool) if c == DIVIDER else m
+                    for m, c in zip(masks, class_ids, strict=True)
+                ]
+            ).reshape(k_inst, h, w)
+        class_prob = np.zeros((NUM_CLASSES, h, w), np.float32)
+        for m, c, sc in zip(masks, class_ids, scores, strict=True):
+            np.maximum(
+                class_prob[c], np.where(m, np.float32(sc), np.float32(0.0)), out=class_prob[c]
+            )
         weight = self._weight(grid)
         src = np.concatenate(
             [
@@ -220,7 +316,7 @@ class MapCanvas:
         ).astype(np.float32)
         t = self.cfg.tile_px
         for key in self._touched_tiles(ego_pose, grid):
-            m = self._tile_affine(key, ego_pose, grid)
+            m = self._window_affine(key[0] * t, key[1] * t, ego_pose, grid)
             tile = self._tiles.get(key)
             # warpAffine handles at most 4 channels at a time; nearest for counts keeps them whole
             warped = np.stack(
@@ -247,6 +343,75 @@ class MapCanvas:
                 self._tiles[key] = warped
             else:
                 tile += warped
+        for c in self.cfg.tracked_classes:
+            warped = [
+                self._warp_instance(m, float(sc), weight, ego_pose, grid)
+                for m, ci, sc in zip(masks, class_ids, scores, strict=True)
+                if ci == c and m.any()
+            ]
+            self._assign(c, [w for w in warped if w is not None])
+
+    def _warp_instance(
+        self, mask: np.ndarray, score: float, weight: np.ndarray, ego_pose: Pose, grid: BevGrid
+    ) -> tuple[int, int, np.ndarray, np.ndarray] | None:
+        """One instance on the canvas: (r0, c0) of its window, its weighted probability and its
+        footprint (bool) there; None when nothing of it lands on a canvas cell."""
+        rows, cols = np.nonzero(mask)
+        corners_uv = np.array(
+            [[c, r] for c in (cols.min(), cols.max() + 1) for r in (rows.min(), rows.max() + 1)],
+            float,
+        )
+        uv = self.grid.to_px(ego_pose.apply(grid.to_m(corners_uv)))
+        pad = 2 + self.cfg.match_dilate_px
+        c0, r0 = np.floor(uv.min(axis=0)).astype(int) - pad
+        c1, r1 = np.ceil(uv.max(axis=0)).astype(int) + pad
+        src = np.dstack([mask * (score * weight), mask.astype(np.float32)]).astype(np.float32)
+        warped = cv2.warpAffine(
+            src,
+            self._window_affine(r0, c0, ego_pose, grid),
+            (c1 - c0, r1 - r0),
+            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=0.0,
+        )
+        foot = warped[..., 1] > 0.5
+        return (r0, c0, warped[..., 0], foot) if foot.any() else None
+
+    def _assign(self, class_id: int, warped: list[tuple[int, int, np.ndarray, np.ndarray]]) -> None:
+        """One keyframe's instances of a class -> tracks, one to one: pairs by descending
+        overlap (|A & B| over the smaller, both dilated), at least match_overlap; the rest
+        start tracks of their own."""
+        kernel = np.ones((2 * self.cfg.match_dilate_px + 1,) * 2, np.uint8)
+        pairs = []
+        for i, (r0, c0, _, foot) in enumerate(warped):
+            r1, c1 = r0 + foot.shape[0], c0 + foot.shape[1]
+            foot_d = cv2.dilate(foot.view(np.uint8), kernel) > 0
+            for j, tr in enumerate(self._tracks):
+                if tr.class_id != class_id or not tr.intersects(r0, c0, r1, c1):
+                    continue
+                seen = tr.support_in(r0, c0, r1, c1) > 0
+                if not seen.any():
+                    continue
+                seen_d = cv2.dilate(seen.view(np.uint8), kernel) > 0
+                overlap = (foot_d & seen_d).sum() / min(foot_d.sum(), seen_d.sum())
+                if overlap >= self.cfg.match_overlap:
+                    pairs.append((overlap, i, j))
+        taken_i: set[int] = set()
+        taken_j: set[int] = set()
+        target: dict[int, _Track] = {}
+        for _, i, j in sorted(pairs, key=lambda p: -p[0]):
+            if i not in taken_i and j not in taken_j:
+                taken_i.add(i)
+                taken_j.add(j)
+                target[i] = self._tracks[j]
+        for i, (r0, c0, prob, foot) in enumerate(warped):
+            tr = target.get(i)
+            if tr is None:
+                tr = _Track(
+                    class_id, r0, c0, np.zeros((0, 0), np.float32), np.zeros((0, 0), np.uint16)
+                )
+                self._tracks.append(tr)
+            tr.add(r0, c0, prob, foot)
 
     def fuse(self, *, margin_px: int = 4) -> FusedInstances:
         """Threshold the averaged canvas and split it into instances per class."""
@@ -271,8 +436,10 @@ class MapCanvas:
         covered = cover >= cfg.min_coverage
         weight = canvas[_WEIGHT]
         h, w = cover.shape
-        out = []
+        out = self._fused_tracks(covered, weight, crop, (i0 * t, j0 * t), margin_px)
         for c in range(NUM_CLASSES):
+            if c in cfg.tracked_classes:
+                continue
             mean = np.where(covered, canvas[c] / np.maximum(weight, 1e-6), 0.0)
             on = (mean >= cfg.threshold).astype(np.uint8)
             n, labels, stats, _ = cv2.connectedComponentsWithStats(on, connectivity=8)
@@ -294,6 +461,56 @@ class MapCanvas:
                 )
         hits = np.minimum(canvas[_HITS], np.iinfo(np.uint16).max).astype(np.uint16)
         return FusedInstances(crop, tuple(out), ~covered, hits)
+
+    def _fused_tracks(
+        self,
+        covered: np.ndarray,
+        weight: np.ndarray,
+        crop: BevGrid,
+        base: tuple[int, int],
+        margin_px: int,
+    ) -> list[FusedInstance]:
+        """Each track's mean probability (over every keyframe that covered a cell, as the
+        per-class canvas has it) thresholded into one instance; then, per class and by
+        descending score, a track lying mostly on the kept ones is dropped."""
+        cfg = self.cfg
+        h, w = covered.shape
+        candidates = []
+        for tr in self._tracks:
+            a0, a1 = max(tr.r0 - base[0], 0), min(tr.r1 - base[0], h)
+            b0, b1 = max(tr.c0 - base[1], 0), min(tr.c1 - base[1], w)
+            if a0 >= a1 or b0 >= b1:
+                continue
+            r, c = a0 + base[0] - tr.r0, b0 + base[1] - tr.c0
+            p = tr.prob[r : r + a1 - a0, c : c + b1 - b0]
+            mean = np.where(covered[a0:a1, b0:b1], p / np.maximum(weight[a0:a1, b0:b1], 1e-6), 0.0)
+            m = mean >= cfg.threshold
+            if m.sum() < cfg.min_area_px:
+                continue
+            candidates.append((float(mean[m].mean()), tr, a0, b0, m))
+        candidates.sort(key=lambda x: -x[0])
+        occupied = {c: np.zeros((h, w), bool) for c in cfg.tracked_classes}
+        out = []
+        for score, tr, a0, b0, m in candidates:
+            occ = occupied[tr.class_id][a0 : a0 + m.shape[0], b0 : b0 + m.shape[1]]
+            if (m & occ).sum() > cfg.nms_overlap * m.sum():
+                continue
+            occ |= m
+            rows, cols = np.nonzero(m)
+            r0, r1 = max(a0 + rows.min() - margin_px, 0), min(a0 + rows.max() + 1 + margin_px, h)
+            c0, c1 = max(b0 + cols.min() - margin_px, 0), min(b0 + cols.max() + 1 + margin_px, w)
+            mask = np.zeros((r1 - r0, c1 - c0), bool)
+            mask[a0 + rows - r0, b0 + cols - c0] = True
+            out.append(
+                FusedInstance(
+                    class_id=tr.class_id,
+                    score=score,
+                    frames_seen=tr.frames,
+                    grid=_sub_grid(crop, r0, r1, c0, c1),
+                    mask=mask,
+                )
+            )
+        return out
 
 
 def _densify(points_m: np.ndarray, step_m: float) -> np.ndarray:

@@ -113,16 +113,6 @@ class _Timer:
             yield item
 
 
-def _class_prob(
-    masks: np.ndarray, class_ids: np.ndarray, scores: np.ndarray, shape: tuple[int, int]
-) -> np.ndarray:
-    """Per-class probability raster [NUM_CLASSES, H, W]: the best instance score covering a cell."""
-    prob = np.zeros((NUM_CLASSES, *shape), np.float32)
-    for m, c, s in zip(masks, class_ids, scores, strict=True):
-        np.maximum(prob[c], np.where(m, np.float32(s), np.float32(0.0)), out=prob[c])
-    return prob
-
-
 def _oracle_instances(
     gt_map: VectorMap, pose: Pose, grid: BevGrid
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -369,7 +359,7 @@ def label_scene(
                     assert gt_map is not None
                     gt_frames[token] = list(clip_to_patch(gt_map, pose, grid))
                 t3 = time.perf_counter()
-                canvas.add_frame(_class_prob(masks, class_ids, scores, grid.shape), pose, grid)
+                canvas.add_frame(masks, class_ids, scores, pose, grid)
                 timer.add("fusion", time.perf_counter() - t3)
                 if rec is not None:
                     from autolabel import rerun_log

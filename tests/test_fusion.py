@@ -7,17 +7,17 @@ from autolabel.fusion import FusionConfig, MapCanvas, drop_uncovered_runs
 from autolabel.grid import BOUNDARY, DIVIDER, NUM_CLASSES, PED_CROSSING, BevGrid
 
 
-def _frame_prob(pose: Pose, grid: BevGrid) -> np.ndarray:
-    """Per-class probabilities of a frame seeing a divider along map y = 102 and off-road y < 94."""
-    prob = np.zeros((NUM_CLASSES, *grid.shape), np.float32)
+def _frame_instances(pose: Pose, grid: BevGrid) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A frame's instances: a divider along map y = 102 (score 0.9) and off-road y < 94 (0.8)."""
+    masks = np.zeros((2, *grid.shape), np.uint8)
     inv = pose.inverse()
     line = inv.apply(np.array([[-1000.0, 102.0], [1000.0, 102.0]]))
-    cv2.polylines(prob[DIVIDER], [grid.to_cv2_px(line)], False, 0.9, thickness=2)
+    cv2.polylines(masks[0], [grid.to_cv2_px(line)], False, 1, thickness=2)
     off = inv.apply(
         np.array([[-1000.0, 94.0], [1000.0, 94.0], [1000.0, -1000.0], [-1000.0, -1000.0]])
     )
-    cv2.fillPoly(prob[BOUNDARY], [grid.to_cv2_px(off)], 0.8)
-    return prob
+    cv2.fillPoly(masks[1], [grid.to_cv2_px(off)], 1)
+    return masks.astype(bool), np.array([DIVIDER, BOUNDARY]), np.array([0.9, 0.8])
 
 
 def test_fused_divider_appears_once_at_full_length():
@@ -25,7 +25,7 @@ def test_fused_divider_appears_once_at_full_length():
     canvas = MapCanvas(np.array([0.0, 100.0]))
     for k in range(20):  # drive 5 m per keyframe along +x at y = 100, slight heading jitter
         pose = Pose.from_xy_yaw(5.0 * k, 100.0, 0.02 * np.sin(k))
-        canvas.add_frame(_frame_prob(pose, grid), pose, grid)
+        canvas.add_frame(*_frame_instances(pose, grid), pose, grid)
     fused = canvas.fuse()
     div = [k for k, inst in enumerate(fused.instances) if inst.class_id == DIVIDER]
     assert len(div) == 1
@@ -51,7 +51,7 @@ def test_uncovered_edges_do_not_become_curbs():
     canvas = MapCanvas(np.array([0.0, 100.0]))
     for k in range(10):
         pose = Pose.from_xy_yaw(5.0 * k, 100.0, 0.0)
-        canvas.add_frame(_frame_prob(pose, grid), pose, grid)
+        canvas.add_frame(*_frame_instances(pose, grid), pose, grid)
     fused = canvas.fuse()
     # keyframes x in [0, 45] cover x in [-30, 75]: a curb polyline running on to x = 100 is
     # cut where the covered area ends, and a run along the bottom edge (y = 85) is dropped
@@ -70,7 +70,7 @@ def test_memory_grows_with_area_not_time():
     canvas = MapCanvas(np.array([0.0, 0.0]), FusionConfig(tile_px=128))
     pose = Pose.from_xy_yaw(3.0, 4.0, 0.3)
     for _ in range(30):  # parked: the same patch over and over
-        canvas.add_frame(_frame_prob(pose, grid), pose, grid)
+        canvas.add_frame(*_frame_instances(pose, grid), pose, grid)
     tiles = canvas.num_tiles
     assert tiles <= 9
     assert len(canvas.fuse()) >= 1
@@ -79,10 +79,19 @@ def test_memory_grows_with_area_not_time():
 def test_bad_inputs():
     canvas = MapCanvas(np.zeros(2), FusionConfig(extent_m=100.0))
     grid = BevGrid()
-    with pytest.raises(ValueError, match="class_prob"):
-        canvas.add_frame(np.zeros((2, 10, 10), np.float32), Pose.identity(), grid)
+    one = np.ones((1, *grid.shape), bool)
+    with pytest.raises(ValueError, match="masks"):
+        canvas.add_frame(np.zeros((1, 10, 10), bool), [DIVIDER], [0.9], Pose.identity(), grid)
+    with pytest.raises(ValueError, match="scores"):
+        canvas.add_frame(one, [DIVIDER], [0.9, 0.8], Pose.identity(), grid)
+    with pytest.raises(ValueError, match="class_ids"):
+        canvas.add_frame(one, [NUM_CLASSES], [0.9], Pose.identity(), grid)
     with pytest.raises(ValueError, match="outside the fusion canvas"):
-        canvas.add_frame(np.zeros((3, *grid.shape), np.float32), Pose.from_xy_yaw(1e4, 0, 0), grid)
+        canvas.add_frame(one, [DIVIDER], [0.9], Pose.from_xy_yaw(1e4, 0, 0), grid)
+    with pytest.raises(ValueError, match="tracked_classes"):
+        FusionConfig(tracked_classes=(7,))
+    with pytest.raises(ValueError, match="match_overlap"):
+        FusionConfig(match_overlap=0.0)
     with pytest.raises(ValueError, match="threshold"):
         FusionConfig(threshold=1.5)
     assert len(canvas.fuse()) == 0
@@ -93,7 +102,7 @@ def test_closed_outline_is_cut_once_whatever_its_start():
     canvas = MapCanvas(np.array([0.0, 100.0]))
     for k in range(10):
         pose = Pose.from_xy_yaw(5.0 * k, 100.0, 0.0)
-        canvas.add_frame(_frame_prob(pose, grid), pose, grid)
+        canvas.add_frame(*_frame_instances(pose, grid), pose, grid)
     fused = canvas.fuse()
     # a ring round the off-road region, starting in the middle of the curb side (y = 94)
     ring = np.array(
@@ -115,18 +124,75 @@ def test_range_weighting_lets_the_near_frames_outvote_the_far_ones():
         canvas = MapCanvas(np.array([0.0, 100.0]), cfg)
         for x in np.arange(-28.0, 29.0, 4.0):
             pose = Pose.from_xy_yaw(x, 100.0, 0.0)
-            prob = np.zeros((NUM_CLASSES, *grid.shape), np.float32)
+            mask = np.zeros((1, *grid.shape), np.uint8)
             if abs(x) < 8:
-                cv2.fillPoly(
-                    prob[PED_CROSSING], [grid.to_cv2_px(pose.inverse().apply(square))], 0.9
-                )
-            canvas.add_frame(prob, pose, grid)
+                cv2.fillPoly(mask[0], [grid.to_cv2_px(pose.inverse().apply(square))], 1)
+            canvas.add_frame(mask.astype(bool), [PED_CROSSING], [0.9], pose, grid)
         return [i for i in canvas.fuse().instances if i.class_id == PED_CROSSING]
 
-    assert fused_crossings(FusionConfig()) == []
+    assert fused_crossings(FusionConfig(range_scale_m=0.0)) == []
     (inst,) = fused_crossings(FusionConfig(range_scale_m=5.0))
     rows, cols = np.nonzero(inst.mask)
     xy = inst.grid.to_m(np.stack([cols + 0.5, rows + 0.5], 1))
     assert np.allclose(xy.min(0), [-2, 96], atol=0.6) and np.allclose(xy.max(0), [2, 104], atol=0.6)
     with pytest.raises(ValueError, match="range_scale_m"):
         FusionConfig(range_scale_m=-1.0)
+
+
+def _drive(cfg: FusionConfig, instances) -> list:
+    """Keyframes every 4 m along map y = 100; `instances(pose)` gives each one's (masks, class
+    ids, scores); the fused instances come back."""
+    grid = BevGrid()
+    canvas = MapCanvas(np.array([0.0, 100.0]), cfg)
+    for x in np.arange(-20.0, 21.0, 4.0):
+        pose = Pose.from_xy_yaw(x, 100.0, 0.02 * np.sin(x))
+        canvas.add_frame(*instances(pose, grid), pose, grid)
+    return list(canvas.fuse().instances)
+
+
+def _polys(pose: Pose, grid: BevGrid, polys: list[np.ndarray], cls: int):
+    masks = np.zeros((len(polys), *grid.shape), np.uint8)
+    for m, poly in zip(masks, polys, strict=True):
+        cv2.fillPoly(m, [grid.to_cv2_px(pose.inverse().apply(poly))], 1)
+    return masks.astype(bool), np.full(len(polys), cls), np.full(len(polys), 0.9)
+
+
+def test_overlapping_crossings_stay_apart():
+    """Two crossings of a junction corner overlap in a 3 x 3 m square; per class they melt
+    into one blob, tracked per instance they come out as the two they are."""
+    a = np.array([[0.0, 95.0], [3.0, 95.0], [3.0, 110.0], [0.0, 110.0]])  # across the road
+    b = np.array([[0.0, 107.0], [12.0, 107.0], [12.0, 110.0], [0.0, 110.0]])  # along it
+
+    def frame(pose, grid):
+        return _polys(pose, grid, [a, b], PED_CROSSING)
+
+    tracked = _drive(FusionConfig(), frame)
+    assert [i.class_id for i in tracked].count(PED_CROSSING) == 2
+    areas = sorted(i.mask.sum() * 0.09 for i in tracked if i.class_id == PED_CROSSING)
+    assert np.allclose(areas, [36.0, 45.0], rtol=0.15)
+    merged = _drive(FusionConfig(tracked_classes=()), frame)
+    assert [i.class_id for i in merged].count(PED_CROSSING) == 1
+
+
+def test_twin_dividers_stay_apart_and_one_divider_stays_one():
+    """A double yellow centre line (two dividers 0.6 m apart) gives two fused dividers; one
+    divider seen by every keyframe gives one, not a duplicate per keyframe that missed the
+    matching."""
+    grid_lines = [np.array([[-60.0, y], [60.0, y]]) for y in (101.0, 101.6)]
+
+    def frame(pose, grid, lines=grid_lines):
+        masks = np.zeros((len(lines), *grid.shape), np.uint8)
+        for m, line in zip(masks, lines, strict=True):
+            cv2.polylines(m, [grid.to_cv2_px(pose.inverse().apply(line))], False, 1)
+        return masks.astype(bool), np.full(len(lines), DIVIDER), np.full(len(lines), 0.9)
+
+    twins = [i for i in _drive(FusionConfig(), frame) if i.class_id == DIVIDER]
+    assert len(twins) == 2
+    merged = [i for i in _drive(FusionConfig(tracked_classes=()), frame) if i.class_id == DIVIDER]
+    assert len(merged) == 1  # per class, the widened twins touch
+    one = [
+        i
+        for i in _drive(FusionConfig(), lambda p, g: frame(p, g, grid_lines[:1]))
+        if i.class_id == DIVIDER
+    ]
+    assert len(one) == 1 and one[0].frames_seen == 11
