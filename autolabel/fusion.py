@@ -62,8 +62,18 @@ class FusionConfig:
     # (two widened 1-px lines 0.4-0.8 m apart share about half their cells) and stay.
     tracked_classes: tuple[int, ...] = (DIVIDER, PED_CROSSING)
     match_overlap: float = 0.3
+    # dividers: a keyframe's piece of a long line may share only a short stretch with the
+    # track seen so far (one-to-one matching keeps twin lines apart)
+    divider_match_overlap: float = 0.1
+    # a divider instance that also lies on another divider track (this share of the smaller)
+    # that no other instance of its keyframe took joins the two: one line seen in pieces
+    divider_merge_overlap: float = 0.8
     match_dilate_px: int = 1
     nms_overlap: float = 0.8
+    # The per-class canvas says where the class is; a track takes the cells where its own
+    # evidence is at least this share of the class's (duplicates of one element in a keyframe
+    # split the evidence between tracks, the class canvas keeps the best of them).
+    split_share: float = 0.5
 
     def __post_init__(self) -> None:
         if not 0 < self.threshold < 1:
@@ -74,7 +84,13 @@ class FusionConfig:
             raise ValueError(f"range_scale_m must be >= 0, got {self.range_scale_m}")
         if not all(0 <= c < NUM_CLASSES for c in self.tracked_classes):
             raise ValueError(f"tracked_classes must be class ids, got {self.tracked_classes}")
-        for name in ("match_overlap", "nms_overlap"):
+        for name in (
+            "match_overlap",
+            "divider_match_overlap",
+            "divider_merge_overlap",
+            "nms_overlap",
+            "split_share",
+        ):
             if not 0 < getattr(self, name) <= 1:
                 raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)}")
 
@@ -189,6 +205,17 @@ class _Track:
         return out
 
     def add(self, r0: int, c0: int, prob: np.ndarray, foot: np.ndarray) -> None:
+        """One keyframe's instance, on the canvas window whose corner is (r0, c0)."""
+        self._accumulate(r0, c0, prob, foot)
+        self.frames += 1
+
+    def absorb(self, other: _Track) -> None:
+        """Take over another track's evidence (two pieces of one element)."""
+        if other.prob.size:
+            self._accumulate(other.r0, other.c0, other.prob, other.support)
+        self.frames = max(self.frames, other.frames)
+
+    def _accumulate(self, r0: int, c0: int, prob: np.ndarray, support: np.ndarray) -> None:
         r1, c1 = r0 + prob.shape[0], c0 + prob.shape[1]
         if self.prob.size == 0:
             self.r0, self.c0 = r0, c0
@@ -204,8 +231,7 @@ class _Track:
             self.r0, self.c0, self.prob, self.support = n0, m0, grown_p, grown_s
         sl = np.s_[r0 - self.r0 : r1 - self.r0, c0 - self.c0 : c1 - self.c0]
         self.prob[sl] += prob
-        self.support[sl] += foot
-        self.frames += 1
+        self.support[sl] += support
 
 
 class MapCanvas:
@@ -382,6 +408,7 @@ class MapCanvas:
         overlap (|A & B| over the smaller, both dilated), at least match_overlap; the rest
         start tracks of their own."""
         kernel = np.ones((2 * self.cfg.match_dilate_px + 1,) * 2, np.uint8)
+        need = self.cfg.divider_match_overlap if class_id == DIVIDER else self.cfg.match_overlap
         pairs = []
         for i, (r0, c0, _, foot) in enumerate(warped):
             r1, c1 = r0 + foot.shape[0], c0 + foot.shape[1]
@@ -394,7 +421,7 @@ class MapCanvas:
                     continue
                 seen_d = cv2.dilate(seen.view(np.uint8), kernel) > 0
                 overlap = (foot_d & seen_d).sum() / min(foot_d.sum(), seen_d.sum())
-                if overlap >= self.cfg.match_overlap:
+                if overlap >= need:
                     pairs.append((overlap, i, j))
         taken_i: set[int] = set()
         taken_j: set[int] = set()
@@ -404,6 +431,16 @@ class MapCanvas:
                 taken_i.add(i)
                 taken_j.add(j)
                 target[i] = self._tracks[j]
+        if class_id == DIVIDER:
+            # a line seen in pieces, now whole: the pieces' tracks that no other instance of
+            # this keyframe took and that lie almost wholly on it are that line
+            merged = set()
+            for overlap, i, j in pairs:
+                if i in target and j not in taken_j and overlap >= self.cfg.divider_merge_overlap:
+                    target[i].absorb(self._tracks[j])
+                    taken_j.add(j)
+                    merged.add(j)
+            self._tracks = [tr for j, tr in enumerate(self._tracks) if j not in merged]
         for i, (r0, c0, prob, foot) in enumerate(warped):
             tr = target.get(i)
             if tr is None:
@@ -436,13 +473,25 @@ class MapCanvas:
         covered = cover >= cfg.min_coverage
         weight = canvas[_WEIGHT]
         h, w = cover.shape
-        out = self._fused_tracks(covered, weight, crop, (i0 * t, j0 * t), margin_px)
+        out: list[FusedInstance] = []
+        kernel = np.ones((3, 3), np.uint8)
         for c in range(NUM_CLASSES):
-            if c in cfg.tracked_classes:
-                continue
             mean = np.where(covered, canvas[c] / np.maximum(weight, 1e-6), 0.0)
-            on = (mean >= cfg.threshold).astype(np.uint8)
-            n, labels, stats, _ = cv2.connectedComponentsWithStats(on, connectivity=8)
+            on = mean >= cfg.threshold
+            if c in cfg.tracked_classes:
+                split, claimed = self._split_by_tracks(
+                    c, mean, on, weight, crop, (i0 * t, j0 * t), margin_px
+                )
+                out += split
+                # what no track claimed stays only as a region of its own, not as the
+                # slivers along a claimed one
+                near = cv2.dilate(claimed.view(np.uint8), kernel) > 0
+                on &= ~claimed
+            else:
+                near = None
+            n, labels, stats, _ = cv2.connectedComponentsWithStats(
+                on.view(np.uint8), connectivity=8
+            )
             for k in range(1, n):
                 x, y, bw, bh, area = stats[k]
                 if area < cfg.min_area_px:
@@ -450,6 +499,8 @@ class MapCanvas:
                 r0, r1 = max(y - margin_px, 0), min(y + bh + margin_px, h)
                 c0, c1 = max(x - margin_px, 0), min(x + bw + margin_px, w)
                 m = labels[r0:r1, c0:c1] == k
+                if near is not None and (m & near[r0:r1, c0:c1]).any():
+                    continue
                 out.append(
                     FusedInstance(
                         class_id=c,
@@ -462,40 +513,46 @@ class MapCanvas:
         hits = np.minimum(canvas[_HITS], np.iinfo(np.uint16).max).astype(np.uint16)
         return FusedInstances(crop, tuple(out), ~covered, hits)
 
-    def _fused_tracks(
+    def _split_by_tracks(
         self,
-        covered: np.ndarray,
+        class_id: int,
+        mean: np.ndarray,
+        on: np.ndarray,
         weight: np.ndarray,
         crop: BevGrid,
         base: tuple[int, int],
         margin_px: int,
-    ) -> list[FusedInstance]:
-        """Each track's mean probability (over every keyframe that covered a cell, as the
-        per-class canvas has it) thresholded into one instance; then, per class and by
-        descending score, a track lying mostly on the kept ones is dropped."""
+    ) -> tuple[list[FusedInstance], np.ndarray]:
+        """The class's fused cells (`on`: mean >= threshold) split among its tracks: a track
+        takes the cells where its own mean holds at least split_share of the class mean (so
+        a cell can belong to two overlapping instances); by descending score, a track whose
+        cells lie mostly (nms_overlap) on those already taken is a duplicate and dropped.
+        Scores are the class mean over the instance, as for an untracked class. Returns the
+        instances and the cells they took."""
         cfg = self.cfg
-        h, w = covered.shape
+        h, w = on.shape
         candidates = []
         for tr in self._tracks:
+            if tr.class_id != class_id:
+                continue
             a0, a1 = max(tr.r0 - base[0], 0), min(tr.r1 - base[0], h)
             b0, b1 = max(tr.c0 - base[1], 0), min(tr.c1 - base[1], w)
             if a0 >= a1 or b0 >= b1:
                 continue
             r, c = a0 + base[0] - tr.r0, b0 + base[1] - tr.c0
-            p = tr.prob[r : r + a1 - a0, c : c + b1 - b0]
-            mean = np.where(covered[a0:a1, b0:b1], p / np.maximum(weight[a0:a1, b0:b1], 1e-6), 0.0)
-            m = mean >= cfg.threshold
+            own = tr.prob[r : r + a1 - a0, c : c + b1 - b0] / np.maximum(weight[a0:a1, b0:b1], 1e-6)
+            m = on[a0:a1, b0:b1] & (own >= cfg.split_share * mean[a0:a1, b0:b1])
             if m.sum() < cfg.min_area_px:
                 continue
-            candidates.append((float(mean[m].mean()), tr, a0, b0, m))
+            candidates.append((float(mean[a0:a1, b0:b1][m].mean()), tr, a0, b0, m))
         candidates.sort(key=lambda x: -x[0])
-        occupied = {c: np.zeros((h, w), bool) for c in cfg.tracked_classes}
+        claimed = np.zeros((h, w), bool)
         out = []
         for score, tr, a0, b0, m in candidates:
-            occ = occupied[tr.class_id][a0 : a0 + m.shape[0], b0 : b0 + m.shape[1]]
-            if (m & occ).sum() > cfg.nms_overlap * m.sum():
+            taken = claimed[a0 : a0 + m.shape[0], b0 : b0 + m.shape[1]]
+            if (m & taken).sum() > cfg.nms_overlap * m.sum():
                 continue
-            occ |= m
+            taken |= m
             rows, cols = np.nonzero(m)
             r0, r1 = max(a0 + rows.min() - margin_px, 0), min(a0 + rows.max() + 1 + margin_px, h)
             c0, c1 = max(b0 + cols.min() - margin_px, 0), min(b0 + cols.max() + 1 + margin_px, w)
@@ -503,14 +560,14 @@ class MapCanvas:
             mask[a0 + rows - r0, b0 + cols - c0] = True
             out.append(
                 FusedInstance(
-                    class_id=tr.class_id,
+                    class_id=class_id,
                     score=score,
                     frames_seen=tr.frames,
                     grid=_sub_grid(crop, r0, r1, c0, c1),
                     mask=mask,
                 )
             )
-        return out
+        return out, claimed
 
 
 def _densify(points_m: np.ndarray, step_m: float) -> np.ndarray:

@@ -51,6 +51,7 @@ def main() -> int:
     ap.add_argument("--keyframe-hz", type=float, default=2.0, help="keyframes per second (label's default 2)")
     ap.add_argument("--fusion-threshold", type=float, help="fused probability that makes an instance cell (default FusionConfig's)")
     ap.add_argument("--range-scale", type=float, help="fusion vote weight 1 / (1 + (d / M)^2) by distance d from the ego (default FusionConfig's)")
+    ap.add_argument("--tracked", help="classes fused per instance, comma-separated names or 'none' (default FusionConfig's)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--per-log", action="store_true", help="also each log's figures apart")
     ap.add_argument("--json", type=Path, help="also write the figures here")
@@ -68,13 +69,18 @@ def main() -> int:
     cfg = LabelConfig(write_recording=False, keyframe_hz=args.keyframe_hz, oracle=args.oracle)
     if args.fusion_threshold is not None:
         cfg = replace(cfg, fusion=replace(cfg.fusion, threshold=args.fusion_threshold))
+    if args.tracked is not None:
+        from autolabel.grid import class_id
+
+        names = [] if args.tracked == "none" else args.tracked.split(",")
+        cfg = replace(cfg, fusion=replace(cfg.fusion, tracked_classes=tuple(class_id(n) for n in names)))
     if args.range_scale is not None:
         cfg = replace(cfg, fusion=replace(cfg.fusion, range_scale_m=args.range_scale))
     loaded = None
     if not args.oracle:
         loaded = load_checkpoint(args.model or ROOT / "autolabel" / "assets" / "polymap_default.pt")
     who_label = "oracle" if args.oracle else f"model {loaded.version}"
-    print(f"{who_label}, {len(logs)} logs, keyframes at {cfg.keyframe_hz} Hz, fusion threshold {cfg.fusion.threshold}, range scale {cfg.fusion.range_scale_m} m")
+    print(f"{who_label}, {len(logs)} logs, keyframes at {cfg.keyframe_hz} Hz, fusion threshold {cfg.fusion.threshold}, range scale {cfg.fusion.range_scale_m} m, tracked classes {cfg.fusion.tracked_classes}")
 
     per_frame: tuple[dict, dict] = ({}, {})
     fused: tuple[dict, dict] = ({}, {})

@@ -196,3 +196,28 @@ def test_twin_dividers_stay_apart_and_one_divider_stays_one():
         if i.class_id == DIVIDER
     ]
     assert len(one) == 1 and one[0].frames_seen == 11
+
+
+def test_a_divider_seen_in_pieces_then_whole_is_one_line():
+    """The first keyframes see a divider broken in two at a junction (two instances), later
+    ones see it whole: the two pieces' tracks join into one fused divider."""
+    grid = BevGrid()
+    pieces = [np.array([[-60.0, 101.0], [-2.0, 101.0]]), np.array([[2.0, 101.0], [60.0, 101.0]])]
+    whole = [np.array([[-60.0, 101.0], [60.0, 101.0]])]
+
+    def frame(pose, grid, x):
+        lines = pieces if x < 0 else whole
+        masks = np.zeros((len(lines), *grid.shape), np.uint8)
+        for m, line in zip(masks, lines, strict=True):
+            cv2.polylines(m, [grid.to_cv2_px(pose.inverse().apply(line))], False, 1)
+        return masks.astype(bool), np.full(len(lines), DIVIDER), np.full(len(lines), 0.9)
+
+    canvas = MapCanvas(np.array([0.0, 100.0]))
+    for x in np.arange(-20.0, 21.0, 4.0):
+        pose = Pose.from_xy_yaw(x, 100.0, 0.0)
+        canvas.add_frame(*frame(pose, grid, x), pose, grid)
+    divs = [i for i in canvas.fuse().instances if i.class_id == DIVIDER]
+    assert len(divs) == 1
+    rows, cols = np.nonzero(divs[0].mask)
+    xy = divs[0].grid.to_m(np.stack([cols + 0.5, rows + 0.5], 1))
+    assert xy[:, 0].min() < -45 and xy[:, 0].max() > 45
