@@ -7,6 +7,12 @@ into a map-frame canvas and averaged over the keyframes whose patch covered the 
 canvas is thresholded, split into connected instances and vectorized with the same per-class
 rules as a single frame. Each real element then comes out once, at full length.
 
+Classes whose elements overlap or lie side by side (crossings at a junction's corners; twin
+dividers, when tracked) would melt into one blob there, so their instances are also followed
+as tracks: each keyframe's instances are matched one to one to the tracks they overlap, and
+the class canvas's cells are split among the tracks that hold their evidence. Keyframe
+votes are weighted by the cell's distance from the ego (the model sees best close by).
+
 The canvas is a BevGrid laid over the map frame (rows along -x, columns along -y: the grid's own
 convention, so the vectorizer's metre <-> pixel arithmetic applies unchanged), allocated lazily
 in square tiles: memory grows with the area the drive covers, not with the log's duration.
@@ -54,13 +60,15 @@ class FusionConfig:
     range_scale_m: float = 10.0
     # Classes fused per instance (tracks) rather than per class: crossings overlap at a
     # junction's corners and twin dividers run 0.4-0.8 m apart, and one per-class canvas melts
-    # each group into one blob (the oracle's fused crossing AP on the AV2 drives: 0.48).
-    # A keyframe's instance joins the track of its class that it overlaps most (|A & B| over
-    # the smaller, both dilated by match_dilate_px) if that is >= match_overlap, else it starts
-    # a track; after fusion a track lying mostly (nms_overlap of its cells) on higher-scored
-    # ones is dropped: a duplicate, where the matching failed. Twin dividers overlap less
-    # (two widened 1-px lines 0.4-0.8 m apart share about half their cells) and stay.
-    tracked_classes: tuple[int, ...] = (DIVIDER, PED_CROSSING)
+    # each group into one blob (the oracle's fused crossing AP on the AV2 drives: 0.48; 1.00
+    # tracked). A keyframe's instance joins the track of its class that it overlaps most
+    # (|A & B| over the smaller, both dilated by match_dilate_px) if that is >= match_overlap,
+    # else it starts a track; after fusion a track lying mostly (nms_overlap of its cells) on
+    # higher-scored ones is dropped: a duplicate, where the matching failed. Twin dividers
+    # overlap less (two widened 1-px lines 0.4-0.8 m apart share about half their cells).
+    # Dividers are not tracked by default: on the model's dividers the tracks cost AP
+    # (docs/PIPELINE.md, "Fusion per instance"); the oracle's gain from tracking them is there.
+    tracked_classes: tuple[int, ...] = (PED_CROSSING,)
     match_overlap: float = 0.3
     # dividers: a keyframe's piece of a long line may share only a short stretch with the
     # track seen so far (one-to-one matching keeps twin lines apart)
@@ -74,6 +82,9 @@ class FusionConfig:
     # evidence is at least this share of the class's (duplicates of one element in a keyframe
     # split the evidence between tracks, the class canvas keeps the best of them).
     split_share: float = 0.5
+    # Tracks whose cells touch are one element unless both took an instance of the same
+    # keyframe in at least this share of the shorter-lived one's keyframes.
+    together_share: float = 0.5
 
     def __post_init__(self) -> None:
         if not 0 < self.threshold < 1:
@@ -90,6 +101,7 @@ class FusionConfig:
             "divider_merge_overlap",
             "nms_overlap",
             "split_share",
+            "together_share",
         ):
             if not 0 < getattr(self, name) <= 1:
                 raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)}")
@@ -175,11 +187,10 @@ class _Track:
     """One fused instance being built: summed weighted probability and the keyframes whose
     instance covered each cell, on a canvas window that grows as the track does."""
 
-    def __init__(
-        self, class_id: int, r0: int, c0: int, prob: np.ndarray, support: np.ndarray
-    ) -> None:
-        self.class_id, self.r0, self.c0 = class_id, r0, c0
-        self.prob, self.support = prob, support
+    def __init__(self, ident: int, class_id: int) -> None:
+        self.ident, self.class_id, self.r0, self.c0 = ident, class_id, 0, 0
+        self.prob = np.zeros((0, 0), np.float32)
+        self.support = np.zeros((0, 0), np.uint16)
         self.frames = 0
 
     @property
@@ -234,6 +245,17 @@ class _Track:
         self.support[sl] += support
 
 
+@dataclass(frozen=True, eq=False)
+class _Merged:
+    """Tracks fused into one instance (one element that different keyframes saw apart)."""
+
+    tracks: list[_Track]
+
+    @property
+    def frames(self) -> int:
+        return max(t.frames for t in self.tracks)
+
+
 class MapCanvas:
     """Accumulates per-keyframe class probabilities in the map frame."""
 
@@ -246,6 +268,9 @@ class MapCanvas:
         self._tiles: dict[tuple[int, int], np.ndarray] = {}
         self._weights: dict[BevGrid, np.ndarray] = {}
         self._tracks: list[_Track] = []
+        # (ident a, ident b), a < b -> keyframes in which both tracks took an instance
+        self._together: dict[tuple[int, int], int] = {}
+        self._last_ident = -1
 
     @property
     def num_tiles(self) -> int:
@@ -437,18 +462,38 @@ class MapCanvas:
             merged = set()
             for overlap, i, j in pairs:
                 if i in target and j not in taken_j and overlap >= self.cfg.divider_merge_overlap:
-                    target[i].absorb(self._tracks[j])
+                    self._join(target[i], self._tracks[j])
                     taken_j.add(j)
                     merged.add(j)
             self._tracks = [tr for j, tr in enumerate(self._tracks) if j not in merged]
+        seen_now = []
         for i, (r0, c0, prob, foot) in enumerate(warped):
             tr = target.get(i)
             if tr is None:
-                tr = _Track(
-                    class_id, r0, c0, np.zeros((0, 0), np.float32), np.zeros((0, 0), np.uint16)
-                )
+                tr = _Track(self._new_ident(), class_id)
                 self._tracks.append(tr)
             tr.add(r0, c0, prob, foot)
+            seen_now.append(tr.ident)
+        for a_i, a in enumerate(seen_now):
+            for b in seen_now[a_i + 1 :]:
+                if a != b:
+                    key = (min(a, b), max(a, b))
+                    self._together[key] = self._together.get(key, 0) + 1
+
+    def _new_ident(self) -> int:
+        self._last_ident += 1
+        return self._last_ident
+
+    def _join(self, keep: _Track, gone: _Track) -> None:
+        """Track `gone` is part of `keep`: its evidence and its keyframe pairings move over."""
+        keep.absorb(gone)
+        for (a, b), n in list(self._together.items()):
+            if gone.ident in (a, b):
+                del self._together[(a, b)]
+                other = b if a == gone.ident else a
+                if other != keep.ident:
+                    key = (min(other, keep.ident), max(other, keep.ident))
+                    self._together[key] = self._together.get(key, 0) + n
 
     def fuse(self, *, margin_px: int = 4) -> FusedInstances:
         """Threshold the averaged canvas and split it into instances per class."""
@@ -532,19 +577,13 @@ class MapCanvas:
         cfg = self.cfg
         h, w = on.shape
         candidates = []
-        for tr in self._tracks:
-            if tr.class_id != class_id:
+        for group in self._groups(class_id, mean, on, weight, base):
+            got = self._territory(group, mean, on, weight, base)
+            if got is None or got[2].sum() < cfg.min_area_px:
                 continue
-            a0, a1 = max(tr.r0 - base[0], 0), min(tr.r1 - base[0], h)
-            b0, b1 = max(tr.c0 - base[1], 0), min(tr.c1 - base[1], w)
-            if a0 >= a1 or b0 >= b1:
-                continue
-            r, c = a0 + base[0] - tr.r0, b0 + base[1] - tr.c0
-            own = tr.prob[r : r + a1 - a0, c : c + b1 - b0] / np.maximum(weight[a0:a1, b0:b1], 1e-6)
-            m = on[a0:a1, b0:b1] & (own >= cfg.split_share * mean[a0:a1, b0:b1])
-            if m.sum() < cfg.min_area_px:
-                continue
-            candidates.append((float(mean[a0:a1, b0:b1][m].mean()), tr, a0, b0, m))
+            a0, b0, m = got
+            score = float(mean[a0 : a0 + m.shape[0], b0 : b0 + m.shape[1]][m].mean())
+            candidates.append((score, _Merged(group), a0, b0, m))
         candidates.sort(key=lambda x: -x[0])
         claimed = np.zeros((h, w), bool)
         out = []
@@ -568,6 +607,88 @@ class MapCanvas:
                 )
             )
         return out, claimed
+
+    def _territory(
+        self,
+        tracks: list[_Track],
+        mean: np.ndarray,
+        on: np.ndarray,
+        weight: np.ndarray,
+        base: tuple[int, int],
+    ) -> tuple[int, int, np.ndarray] | None:
+        """The cells of the stitched canvas that `tracks` together take: (a0, b0, mask) with
+        the mask's corner at stitched cell (a0, b0); None when they lie outside it."""
+        h, w = on.shape
+        a0 = max(min(t.r0 for t in tracks) - base[0], 0)
+        a1 = min(max(t.r1 for t in tracks) - base[0], h)
+        b0 = max(min(t.c0 for t in tracks) - base[1], 0)
+        b1 = min(max(t.c1 for t in tracks) - base[1], w)
+        if a0 >= a1 or b0 >= b1:
+            return None
+        own = np.zeros((a1 - a0, b1 - b0), np.float32)
+        for t in tracks:
+            r0, r1 = max(t.r0 - base[0], a0), min(t.r1 - base[0], a1)
+            c0, c1 = max(t.c0 - base[1], b0), min(t.c1 - base[1], b1)
+            if r0 < r1 and c0 < c1:
+                own[r0 - a0 : r1 - a0, c0 - b0 : c1 - b0] += t.prob[
+                    r0 + base[0] - t.r0 : r1 + base[0] - t.r0,
+                    c0 + base[1] - t.c0 : c1 + base[1] - t.c0,
+                ]
+        own /= np.maximum(weight[a0:a1, b0:b1], 1e-6)
+        return a0, b0, on[a0:a1, b0:b1] & (own >= self.cfg.split_share * mean[a0:a1, b0:b1])
+
+    def _groups(
+        self,
+        class_id: int,
+        mean: np.ndarray,
+        on: np.ndarray,
+        weight: np.ndarray,
+        base: tuple[int, int],
+    ) -> list[list[_Track]]:
+        """The class's tracks grouped into elements: two tracks whose cells touch are one
+        element seen by different keyframes unless the keyframes saw them apart, as two
+        instances at once, in at least together_share of the frames of the shorter-lived one
+        (twin lines, crossings overlapping at a corner)."""
+        tracks = [t for t in self._tracks if t.class_id == class_id]
+        kernel = np.ones((3, 3), np.uint8)
+        terr = []
+        for t in tracks:
+            got = self._territory([t], mean, on, weight, base)
+            if got is not None and got[2].any():
+                a0, b0, m = got
+                terr.append((a0, b0, cv2.dilate(m.view(np.uint8), kernel) > 0))
+            else:
+                terr.append(None)
+        parent = list(range(len(tracks)))
+
+        def root(i: int) -> int:
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return i
+
+        for i, ti in enumerate(terr):
+            for j in range(i + 1, len(tracks)):
+                tj = terr[j]
+                if ti is None or tj is None:
+                    continue
+                r0, r1 = max(ti[0], tj[0]), min(ti[0] + ti[2].shape[0], tj[0] + tj[2].shape[0])
+                c0, c1 = max(ti[1], tj[1]), min(ti[1] + ti[2].shape[1], tj[1] + tj[2].shape[1])
+                if r0 >= r1 or c0 >= c1:
+                    continue
+                touch = (
+                    ti[2][r0 - ti[0] : r1 - ti[0], c0 - ti[1] : c1 - ti[1]]
+                    & tj[2][r0 - tj[0] : r1 - tj[0], c0 - tj[1] : c1 - tj[1]]
+                ).any()
+                a, b = tracks[i].ident, tracks[j].ident
+                together = self._together.get((min(a, b), max(a, b)), 0)
+                shorter = min(tracks[i].frames, tracks[j].frames)
+                if touch and together < self.cfg.together_share * shorter:
+                    parent[root(j)] = root(i)
+        groups: dict[int, list[_Track]] = {}
+        for i, t in enumerate(tracks):
+            groups.setdefault(root(i), []).append(t)
+        return list(groups.values())
 
 
 def _densify(points_m: np.ndarray, step_m: float) -> np.ndarray:

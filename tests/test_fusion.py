@@ -175,7 +175,8 @@ def test_overlapping_crossings_stay_apart():
 
 
 def test_twin_dividers_stay_apart_and_one_divider_stays_one():
-    """A double yellow centre line (two dividers 0.6 m apart) gives two fused dividers; one
+    """Dividers tracked (not the default): a double yellow centre line (two dividers 0.6 m
+    apart) gives two fused dividers; one
     divider seen by every keyframe gives one, not a duplicate per keyframe that missed the
     matching."""
     grid_lines = [np.array([[-60.0, y], [60.0, y]]) for y in (101.0, 101.6)]
@@ -186,13 +187,14 @@ def test_twin_dividers_stay_apart_and_one_divider_stays_one():
             cv2.polylines(m, [grid.to_cv2_px(pose.inverse().apply(line))], False, 1)
         return masks.astype(bool), np.full(len(lines), DIVIDER), np.full(len(lines), 0.9)
 
-    twins = [i for i in _drive(FusionConfig(), frame) if i.class_id == DIVIDER]
+    tracked = FusionConfig(tracked_classes=(DIVIDER, PED_CROSSING))
+    twins = [i for i in _drive(tracked, frame) if i.class_id == DIVIDER]
     assert len(twins) == 2
     merged = [i for i in _drive(FusionConfig(tracked_classes=()), frame) if i.class_id == DIVIDER]
     assert len(merged) == 1  # per class, the widened twins touch
     one = [
         i
-        for i in _drive(FusionConfig(), lambda p, g: frame(p, g, grid_lines[:1]))
+        for i in _drive(tracked, lambda p, g: frame(p, g, grid_lines[:1]))
         if i.class_id == DIVIDER
     ]
     assert len(one) == 1 and one[0].frames_seen == 11
@@ -212,7 +214,7 @@ def test_a_divider_seen_in_pieces_then_whole_is_one_line():
             cv2.polylines(m, [grid.to_cv2_px(pose.inverse().apply(line))], False, 1)
         return masks.astype(bool), np.full(len(lines), DIVIDER), np.full(len(lines), 0.9)
 
-    canvas = MapCanvas(np.array([0.0, 100.0]))
+    canvas = MapCanvas(np.array([0.0, 100.0]), FusionConfig(tracked_classes=(DIVIDER,)))
     for x in np.arange(-20.0, 21.0, 4.0):
         pose = Pose.from_xy_yaw(x, 100.0, 0.0)
         canvas.add_frame(*frame(pose, grid, x), pose, grid)
