@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 
@@ -88,11 +89,13 @@ def test_geojson_is_rfc7946_wgs84(service, labeled, tmp_path) -> None:  # type: 
         assert feat["properties"]["review_status"] == "pending"
         assert feat["properties"]["frames_seen"] >= 1
     # An independent reader (GDAL) agrees on the feature count.
+    if shutil.which("ogrinfo") is None:
+        pytest.skip("GDAL's ogrinfo is not installed (.ci/run installs gdal-bin)")
     path = tmp_path / "map.geojson"
     path.write_text(resp.text)
     out = subprocess.run(["ogrinfo", "-ro", "-al", "-so", str(path)], capture_output=True, text=True)
-    if out.returncode == 0:
-        assert "Feature Count: 5" in out.stdout
+    assert out.returncode == 0, out.stderr
+    assert "Feature Count: 5" in out.stdout
 
 
 def test_geojson_local_crs(service, labeled) -> None:  # type: ignore[no-untyped-def]
