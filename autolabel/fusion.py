@@ -7,11 +7,12 @@ into a map-frame canvas and averaged over the keyframes whose patch covered the 
 canvas is thresholded, split into connected instances and vectorized with the same per-class
 rules as a single frame. Each real element then comes out once, at full length.
 
-Classes whose elements overlap or lie side by side (crossings at a junction's corners; twin
-dividers, when tracked) would melt into one blob there, so their instances are also followed
-as tracks: each keyframe's instances are matched one to one to the tracks they overlap, and
-the class canvas's cells are split among the tracks that hold their evidence. Keyframe
-votes are weighted by the cell's distance from the ego (the model sees best close by).
+Elements of a class that overlap or lie side by side (crossings at a junction's corners,
+twin dividers) melt into one blob there; `FusionConfig.tracked_classes` also follows those
+classes' instances as tracks: each keyframe's instances are matched one to one to the tracks
+they overlap, and the class canvas's cells are split among the tracks that hold their
+evidence (off by default: it helps on GT masks, not yet on the model's). Keyframe votes are
+weighted by the cell's distance from the ego (the model sees best close by).
 
 The canvas is a BevGrid laid over the map frame (rows along -x, columns along -y: the grid's own
 convention, so the vectorizer's metre <-> pixel arithmetic applies unchanged), allocated lazily
@@ -30,7 +31,7 @@ import shapely
 from shapely.geometry import LineString
 
 from autolabel.elements import MapElement, Pose
-from autolabel.grid import BOUNDARY, DIVIDER, NUM_CLASSES, PED_CROSSING, BevGrid
+from autolabel.grid import BOUNDARY, DIVIDER, NUM_CLASSES, BevGrid
 
 # Channels of a canvas tile.
 _PROB = slice(0, NUM_CLASSES)  # summed per-class probability
@@ -58,7 +59,7 @@ class FusionConfig:
     # The default and the threshold's were chosen on simulated drives of four generator styles
     # (range scale 5-40 m x threshold 0.3-0.5, docs/PIPELINE.md), never on the AV2 drives.
     range_scale_m: float = 10.0
-    # Classes fused per instance (tracks) rather than per class: crossings overlap at a
+    # Classes fused per instance (tracks) as well as per class: crossings overlap at a
     # junction's corners and twin dividers run 0.4-0.8 m apart, and one per-class canvas melts
     # each group into one blob (the oracle's fused crossing AP on the AV2 drives: 0.48; 1.00
     # tracked). A keyframe's instance joins the track of its class that it overlaps most
@@ -66,9 +67,10 @@ class FusionConfig:
     # else it starts a track; after fusion a track lying mostly (nms_overlap of its cells) on
     # higher-scored ones is dropped: a duplicate, where the matching failed. Twin dividers
     # overlap less (two widened 1-px lines 0.4-0.8 m apart share about half their cells).
-    # Dividers are not tracked by default: on the model's dividers the tracks cost AP
-    # (docs/PIPELINE.md, "Fusion per instance"); the oracle's gain from tracking them is there.
-    tracked_classes: tuple[int, ...] = (PED_CROSSING,)
+    # Off by default: the model's instances change from keyframe to keyframe, and the tracks
+    # keep the pieces that the class canvas averages into one (docs/PIPELINE.md, "Fusion per
+    # instance"); on GT masks they gain. (DIVIDER, PED_CROSSING) turns them on.
+    tracked_classes: tuple[int, ...] = ()
     match_overlap: float = 0.3
     # dividers: a keyframe's piece of a long line may share only a short stretch with the
     # track seen so far (one-to-one matching keeps twin lines apart)

@@ -158,19 +158,19 @@ def _polys(pose: Pose, grid: BevGrid, polys: list[np.ndarray], cls: int):
 
 
 def test_overlapping_crossings_stay_apart():
-    """Two crossings of a junction corner overlap in a 3 x 3 m square; per class they melt
-    into one blob, tracked per instance they come out as the two they are."""
+    """Two crossings of a junction corner overlap in a 3 x 3 m square; per class (the
+    default) they melt into one blob, tracked per instance they come out as the two they are."""
     a = np.array([[0.0, 95.0], [3.0, 95.0], [3.0, 110.0], [0.0, 110.0]])  # across the road
     b = np.array([[0.0, 107.0], [12.0, 107.0], [12.0, 110.0], [0.0, 110.0]])  # along it
 
     def frame(pose, grid):
         return _polys(pose, grid, [a, b], PED_CROSSING)
 
-    tracked = _drive(FusionConfig(), frame)
+    tracked = _drive(FusionConfig(tracked_classes=(PED_CROSSING,)), frame)
     assert [i.class_id for i in tracked].count(PED_CROSSING) == 2
     areas = sorted(i.mask.sum() * 0.09 for i in tracked if i.class_id == PED_CROSSING)
     assert np.allclose(areas, [36.0, 45.0], rtol=0.15)
-    merged = _drive(FusionConfig(tracked_classes=()), frame)
+    merged = _drive(FusionConfig(), frame)  # the default: per class
     assert [i.class_id for i in merged].count(PED_CROSSING) == 1
 
 
