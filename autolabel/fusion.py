@@ -87,6 +87,9 @@ class FusionConfig:
     # Tracks whose cells touch are one element unless both took an instance of the same
     # keyframe in at least this share of the shorter-lived one's keyframes.
     together_share: float = 0.5
+    # A keyframe's instances of a tracked class lying on one another by this share of the
+    # smaller are one element (the model's pieces and duplicates of it).
+    same_overlap: float = 0.5
 
     def __post_init__(self) -> None:
         if not 0 < self.threshold < 1:
@@ -104,6 +107,7 @@ class FusionConfig:
             "nms_overlap",
             "split_share",
             "together_share",
+            "same_overlap",
         ):
             if not 0 < getattr(self, name) <= 1:
                 raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)}")
@@ -345,6 +349,7 @@ class MapCanvas:
             (np.asarray(class_ids) >= 0) & (np.asarray(class_ids) < NUM_CLASSES)
         ):
             raise ValueError(f"class_ids must lie in [0, {NUM_CLASSES}), got {class_ids}")
+        raw = masks
         if self.cfg.divider_widen_px > 0:
             kernel = np.ones((2 * self.cfg.divider_widen_px + 1,) * 2, np.uint8)
             masks = np.array(
@@ -397,18 +402,57 @@ class MapCanvas:
             else:
                 tile += warped
         for c in self.cfg.tracked_classes:
-            warped = [
-                self._warp_instance(m, float(sc), weight, ego_pose, grid)
-                for m, ci, sc in zip(masks, class_ids, scores, strict=True)
+            own = [
+                k
+                for k, (m, ci) in enumerate(zip(raw, class_ids, strict=True))
                 if ci == c and m.any()
+            ]
+            warped = [
+                self._warp_instance(mask, prob, weight, ego_pose, grid)
+                for mask, prob in self._one_per_element(
+                    [raw[k] for k in own], [masks[k] for k in own], [float(scores[k]) for k in own]
+                )
             ]
             self._assign(c, [w for w in warped if w is not None])
 
+    def _one_per_element(
+        self, raw: list[np.ndarray], masks: list[np.ndarray], scores: list[float]
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """One keyframe's instances of a class, those that lie mostly on one another (a share
+        >= same_overlap of the smaller, on the unwidened masks) united: the model's pieces
+        and duplicates of one element. Distinct elements that touch overlap less (crossings
+        at a corner ~0.1, twin lines 0). Returns (mask, probability raster) per element."""
+        n = len(raw)
+        parent = list(range(n))
+
+        def root(i: int) -> int:
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return i
+
+        areas = [int(m.sum()) for m in raw]
+        for i in range(n):
+            for j in range(i + 1, n):
+                inter = int(np.count_nonzero(raw[i] & raw[j]))
+                if inter and inter >= self.cfg.same_overlap * min(areas[i], areas[j]):
+                    parent[root(j)] = root(i)
+        groups: dict[int, list[int]] = {}
+        for i in range(n):
+            groups.setdefault(root(i), []).append(i)
+        out = []
+        for idx in groups.values():
+            mask = np.logical_or.reduce([masks[k] for k in idx])
+            prob = np.max([masks[k] * np.float32(scores[k]) for k in idx], axis=0)
+            out.append((mask, prob.astype(np.float32)))
+        return out
+
     def _warp_instance(
-        self, mask: np.ndarray, score: float, weight: np.ndarray, ego_pose: Pose, grid: BevGrid
+        self, mask: np.ndarray, prob: np.ndarray, weight: np.ndarray, ego_pose: Pose, grid: BevGrid
     ) -> tuple[int, int, np.ndarray, np.ndarray] | None:
-        """One instance on the canvas: (r0, c0) of its window, its weighted probability and its
-        footprint (bool) there; None when nothing of it lands on a canvas cell."""
+        """One instance (mask, probability raster) on the canvas: (r0, c0) of its window, its
+        weighted probability and its footprint (bool) there; None when nothing of it lands on
+        a canvas cell."""
         rows, cols = np.nonzero(mask)
         corners_uv = np.array(
             [[c, r] for c in (cols.min(), cols.max() + 1) for r in (rows.min(), rows.max() + 1)],
@@ -418,7 +462,7 @@ class MapCanvas:
         pad = 2 + self.cfg.match_dilate_px
         c0, r0 = np.floor(uv.min(axis=0)).astype(int) - pad
         c1, r1 = np.ceil(uv.max(axis=0)).astype(int) + pad
-        src = np.dstack([mask * (score * weight), mask.astype(np.float32)]).astype(np.float32)
+        src = np.dstack([prob * weight, mask.astype(np.float32)]).astype(np.float32)
         warped = cv2.warpAffine(
             src,
             self._window_affine(r0, c0, ego_pose, grid),
