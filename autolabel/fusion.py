@@ -23,6 +23,7 @@ uncovered cells are dropped, as the single-frame rule drops the image edges.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -422,26 +423,14 @@ class MapCanvas:
         >= same_overlap of the smaller, on the unwidened masks) united: the model's pieces
         and duplicates of one element. Distinct elements that touch overlap less (crossings
         at a corner ~0.1, twin lines 0). Returns (mask, probability raster) per element."""
-        n = len(raw)
-        parent = list(range(n))
-
-        def root(i: int) -> int:
-            while parent[i] != i:
-                parent[i] = parent[parent[i]]
-                i = parent[i]
-            return i
-
         areas = [int(m.sum()) for m in raw]
-        for i in range(n):
-            for j in range(i + 1, n):
-                inter = int(np.count_nonzero(raw[i] & raw[j]))
-                if inter and inter >= self.cfg.same_overlap * min(areas[i], areas[j]):
-                    parent[root(j)] = root(i)
-        groups: dict[int, list[int]] = {}
-        for i in range(n):
-            groups.setdefault(root(i), []).append(i)
+
+        def same(i: int, j: int) -> bool:
+            inter = int(np.count_nonzero(raw[i] & raw[j]))
+            return inter > 0 and inter >= self.cfg.same_overlap * min(areas[i], areas[j])
+
         out = []
-        for idx in groups.values():
+        for idx in _groups_of(len(raw), same):
             mask = np.logical_or.reduce([masks[k] for k in idx])
             prob = np.max([masks[k] * np.float32(scores[k]) for k in idx], axis=0)
             out.append((mask, prob.astype(np.float32)))
@@ -705,36 +694,46 @@ class MapCanvas:
                 terr.append((a0, b0, cv2.dilate(m.view(np.uint8), kernel) > 0))
             else:
                 terr.append(None)
-        parent = list(range(len(tracks)))
 
-        def root(i: int) -> int:
-            while parent[i] != i:
-                parent[i] = parent[parent[i]]
-                i = parent[i]
-            return i
+        def one(i: int, j: int) -> bool:
+            ti, tj = terr[i], terr[j]
+            if ti is None or tj is None:
+                return False
+            r0, r1 = max(ti[0], tj[0]), min(ti[0] + ti[2].shape[0], tj[0] + tj[2].shape[0])
+            c0, c1 = max(ti[1], tj[1]), min(ti[1] + ti[2].shape[1], tj[1] + tj[2].shape[1])
+            if r0 >= r1 or c0 >= c1:
+                return False
+            touch = (
+                ti[2][r0 - ti[0] : r1 - ti[0], c0 - ti[1] : c1 - ti[1]]
+                & tj[2][r0 - tj[0] : r1 - tj[0], c0 - tj[1] : c1 - tj[1]]
+            ).any()
+            a, b = tracks[i].ident, tracks[j].ident
+            together = self._together.get((min(a, b), max(a, b)), 0)
+            return bool(touch) and together < self.cfg.together_share * min(
+                tracks[i].frames, tracks[j].frames
+            )
 
-        for i, ti in enumerate(terr):
-            for j in range(i + 1, len(tracks)):
-                tj = terr[j]
-                if ti is None or tj is None:
-                    continue
-                r0, r1 = max(ti[0], tj[0]), min(ti[0] + ti[2].shape[0], tj[0] + tj[2].shape[0])
-                c0, c1 = max(ti[1], tj[1]), min(ti[1] + ti[2].shape[1], tj[1] + tj[2].shape[1])
-                if r0 >= r1 or c0 >= c1:
-                    continue
-                touch = (
-                    ti[2][r0 - ti[0] : r1 - ti[0], c0 - ti[1] : c1 - ti[1]]
-                    & tj[2][r0 - tj[0] : r1 - tj[0], c0 - tj[1] : c1 - tj[1]]
-                ).any()
-                a, b = tracks[i].ident, tracks[j].ident
-                together = self._together.get((min(a, b), max(a, b)), 0)
-                shorter = min(tracks[i].frames, tracks[j].frames)
-                if touch and together < self.cfg.together_share * shorter:
-                    parent[root(j)] = root(i)
-        groups: dict[int, list[_Track]] = {}
-        for i, t in enumerate(tracks):
-            groups.setdefault(root(i), []).append(t)
-        return list(groups.values())
+        return [[tracks[k] for k in idx] for idx in _groups_of(len(tracks), one)]
+
+
+def _groups_of(n: int, joined: Callable[[int, int], bool]) -> list[list[int]]:
+    """0..n-1 split into the groups that `joined(i, j)` (i < j) links, transitively."""
+    parent = list(range(n))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i in range(n):
+        for j in range(i + 1, n):
+            if root(i) != root(j) and joined(i, j):
+                parent[root(j)] = root(i)
+    groups: dict[int, list[int]] = {}
+    for i in range(n):
+        groups.setdefault(root(i), []).append(i)
+    return list(groups.values())
 
 
 def _densify(points_m: np.ndarray, step_m: float) -> np.ndarray:
