@@ -113,7 +113,8 @@ def main() -> int:
     print(f"\n{'logs':<24}{'protocol':<11}{'frames':>7}" + "".join(f"{'mAP@{' + s + '}':>18}" for s in SETS) + "   AP divider / crossing / boundary {" + SETS[0] + "}")
     rows = [("all", out)] + (list(logs_out.items()) if args.per_log else [])
     for name, r in rows:
-        short = name.removeprefix("av2-")[:22]
+        short = name.removeprefix("av2-")
+        short = short if len(short) <= 22 else f"{short[:14]}..{short[-6:]}"  # keep the seed
         print(_row(short, "per frame", len([t for t in per_frame[0] if name == "all" or t.startswith(name + "/")]), r["per_frame"]))
         print(_row(short, "fused", len([t for t in fused[0] if name == "all" or t.startswith(name + "/")]), r["fused"]))
     if args.json:
