@@ -190,6 +190,21 @@ def _sub_grid(grid: BevGrid, r0: int, r1: int, c0: int, c1: int) -> BevGrid:
     )
 
 
+def _window_overlap(
+    a: tuple[int, int, tuple[int, ...]], b: tuple[int, int, tuple[int, ...]]
+) -> tuple[tuple[slice, slice], tuple[slice, slice]] | None:
+    """Two arrays placed on one canvas, each as (row, col of its corner, shape): the slices
+    of each that cover their common cells, or None when they share none."""
+    r0, r1 = max(a[0], b[0]), min(a[0] + a[2][0], b[0] + b[2][0])
+    c0, c1 = max(a[1], b[1]), min(a[1] + a[2][1], b[1] + b[2][1])
+    if r0 >= r1 or c0 >= c1:
+        return None
+    return (
+        (slice(r0 - a[0], r1 - a[0]), slice(c0 - a[1], c1 - a[1])),
+        (slice(r0 - b[0], r1 - b[0]), slice(c0 - b[1], c1 - b[1])),
+    )
+
+
 class _Track:
     """One fused instance being built: summed weighted probability and the keyframes whose
     instance covered each cell, on a canvas window that grows as the track does."""
@@ -214,12 +229,9 @@ class _Track:
     def support_in(self, r0: int, c0: int, r1: int, c1: int) -> np.ndarray:
         """The support on canvas window [r0, r1) x [c0, c1) (zero outside the track)."""
         out = np.zeros((r1 - r0, c1 - c0), np.uint16)
-        a0, a1 = max(r0, self.r0), min(r1, self.r1)
-        b0, b1 = max(c0, self.c0), min(c1, self.c1)
-        if a0 < a1 and b0 < b1:
-            out[a0 - r0 : a1 - r0, b0 - c0 : b1 - c0] = self.support[
-                a0 - self.r0 : a1 - self.r0, b0 - self.c0 : b1 - self.c0
-            ]
+        common = _window_overlap((r0, c0, out.shape), (self.r0, self.c0, self.support.shape))
+        if common is not None:
+            out[common[0]] = self.support[common[1]]
         return out
 
     def add(self, r0: int, c0: int, prob: np.ndarray, foot: np.ndarray) -> None:
@@ -250,17 +262,6 @@ class _Track:
         sl = np.s_[r0 - self.r0 : r1 - self.r0, c0 - self.c0 : c1 - self.c0]
         self.prob[sl] += prob
         self.support[sl] += support
-
-
-@dataclass(frozen=True, eq=False)
-class _Merged:
-    """Tracks fused into one instance (one element that different keyframes saw apart)."""
-
-    tracks: list[_Track]
-
-    @property
-    def frames(self) -> int:
-        return max(t.frames for t in self.tracks)
 
 
 class MapCanvas:
@@ -611,18 +612,26 @@ class MapCanvas:
         instances and the cells they took."""
         cfg = self.cfg
         h, w = on.shape
+        tracks = [t for t in self._tracks if t.class_id == class_id]
+        singles = []
+        for t in tracks:
+            got = self._territory([t], mean, on, weight, base)
+            singles.append(got if got is not None and got[2].any() else None)
         candidates = []
-        for group in self._groups(class_id, mean, on, weight, base):
-            got = self._territory(group, mean, on, weight, base)
+        for idx in self._groups(tracks, singles):
+            group = [tracks[k] for k in idx]
+            got = (
+                singles[idx[0]] if len(idx) == 1 else self._territory(group, mean, on, weight, base)
+            )
             if got is None or got[2].sum() < cfg.min_area_px:
                 continue
             a0, b0, m = got
             score = float(mean[a0 : a0 + m.shape[0], b0 : b0 + m.shape[1]][m].mean())
-            candidates.append((score, _Merged(group), a0, b0, m))
+            candidates.append((score, max(t.frames for t in group), a0, b0, m))
         candidates.sort(key=lambda x: -x[0])
         claimed = np.zeros((h, w), bool)
         out = []
-        for score, tr, a0, b0, m in candidates:
+        for score, frames, a0, b0, m in candidates:
             taken = claimed[a0 : a0 + m.shape[0], b0 : b0 + m.shape[1]]
             if (m & taken).sum() > cfg.nms_overlap * m.sum():
                 continue
@@ -636,7 +645,7 @@ class MapCanvas:
                 FusedInstance(
                     class_id=class_id,
                     score=score,
-                    frames_seen=tr.frames,
+                    frames_seen=frames,
                     grid=_sub_grid(crop, r0, r1, c0, c1),
                     mask=mask,
                 )
@@ -662,58 +671,41 @@ class MapCanvas:
             return None
         own = np.zeros((a1 - a0, b1 - b0), np.float32)
         for t in tracks:
-            r0, r1 = max(t.r0 - base[0], a0), min(t.r1 - base[0], a1)
-            c0, c1 = max(t.c0 - base[1], b0), min(t.c1 - base[1], b1)
-            if r0 < r1 and c0 < c1:
-                own[r0 - a0 : r1 - a0, c0 - b0 : c1 - b0] += t.prob[
-                    r0 + base[0] - t.r0 : r1 + base[0] - t.r0,
-                    c0 + base[1] - t.c0 : c1 + base[1] - t.c0,
-                ]
+            common = _window_overlap(
+                (a0, b0, own.shape), (t.r0 - base[0], t.c0 - base[1], t.prob.shape)
+            )
+            if common is not None:
+                own[common[0]] += t.prob[common[1]]
         own /= np.maximum(weight[a0:a1, b0:b1], 1e-6)
         return a0, b0, on[a0:a1, b0:b1] & (own >= self.cfg.split_share * mean[a0:a1, b0:b1])
 
     def _groups(
         self,
-        class_id: int,
-        mean: np.ndarray,
-        on: np.ndarray,
-        weight: np.ndarray,
-        base: tuple[int, int],
-    ) -> list[list[_Track]]:
-        """The class's tracks grouped into elements: two tracks whose cells touch are one
-        element seen by different keyframes unless the keyframes saw them apart, as two
-        instances at once, in at least together_share of the frames of the shorter-lived one
-        (twin lines, crossings overlapping at a corner)."""
-        tracks = [t for t in self._tracks if t.class_id == class_id]
+        tracks: list[_Track],
+        terr: list[tuple[int, int, np.ndarray] | None],
+    ) -> list[list[int]]:
+        """A class's tracks (their territories `terr`) grouped into elements, as indices:
+        two tracks whose cells touch are one element seen by different keyframes unless the
+        keyframes saw them apart, as two instances at once, in at least together_share of the
+        frames of the shorter-lived one (twin lines, crossings overlapping at a corner)."""
         kernel = np.ones((3, 3), np.uint8)
-        terr = []
-        for t in tracks:
-            got = self._territory([t], mean, on, weight, base)
-            if got is not None and got[2].any():
-                a0, b0, m = got
-                terr.append((a0, b0, cv2.dilate(m.view(np.uint8), kernel) > 0))
-            else:
-                terr.append(None)
+        grown = [
+            None if t is None else (t[0], t[1], cv2.dilate(t[2].view(np.uint8), kernel) > 0)
+            for t in terr
+        ]
 
         def one(i: int, j: int) -> bool:
-            ti, tj = terr[i], terr[j]
+            ti, tj = grown[i], grown[j]
             if ti is None or tj is None:
                 return False
-            r0, r1 = max(ti[0], tj[0]), min(ti[0] + ti[2].shape[0], tj[0] + tj[2].shape[0])
-            c0, c1 = max(ti[1], tj[1]), min(ti[1] + ti[2].shape[1], tj[1] + tj[2].shape[1])
-            if r0 >= r1 or c0 >= c1:
+            common = _window_overlap((ti[0], ti[1], ti[2].shape), (tj[0], tj[1], tj[2].shape))
+            if common is None or not (ti[2][common[0]] & tj[2][common[1]]).any():
                 return False
-            touch = (
-                ti[2][r0 - ti[0] : r1 - ti[0], c0 - ti[1] : c1 - ti[1]]
-                & tj[2][r0 - tj[0] : r1 - tj[0], c0 - tj[1] : c1 - tj[1]]
-            ).any()
             a, b = tracks[i].ident, tracks[j].ident
             together = self._together.get((min(a, b), max(a, b)), 0)
-            return bool(touch) and together < self.cfg.together_share * min(
-                tracks[i].frames, tracks[j].frames
-            )
+            return together < self.cfg.together_share * min(tracks[i].frames, tracks[j].frames)
 
-        return [[tracks[k] for k in idx] for idx in _groups_of(len(tracks), one)]
+        return _groups_of(len(tracks), one)
 
 
 def _groups_of(n: int, joined: Callable[[int, int], bool]) -> list[list[int]]:
