@@ -39,7 +39,8 @@ _PROB = slice(0, NUM_CLASSES)  # summed per-class probability
 _HITS = slice(NUM_CLASSES, 2 * NUM_CLASSES)  # keyframes where the class prob > 0.5
 _COVER = 2 * NUM_CLASSES  # keyframes whose patch covered the cell
 _WEIGHT = 2 * NUM_CLASSES + 1  # summed weights of those keyframes (= _COVER without range_scale_m)
-_NUM_CH = 2 * NUM_CLASSES + 2
+_SEAM = 2 * NUM_CLASSES + 2  # weighted votes for a seam between two boundary regions
+_NUM_CH = 2 * NUM_CLASSES + 3
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,21 @@ class FusionConfig:
     # fraction of a pixel spreads it below the threshold and breaks it into fragments. Widening
     # it by this many pixels first keeps it whole; the centerline rule finds its middle again.
     divider_widen_px: int = 1
+    # The edge of the covered area is not a curb, but a curb can lie within a cell or two of
+    # it (the far side of the road at the edge of every patch). Each off-road region is
+    # carried this many cells past the covered edge (each cell joins its nearest covered
+    # cell's region) before it is traced, so its outline leaves the covered area across the
+    # edge instead of turning along it: the single-frame tracer's edge replication, on the
+    # scene canvas.
+    boundary_fill_px: int = 4
+    # a fused curb point this many cells or fewer from an uncovered cell is dropped
+    uncovered_margin_px: int = 1
+    # Two off-road regions often meet along a curb (a sidewalk and a parking strip, a median's
+    # two sides): each keyframe's instances keep them apart by a one-cell seam, which the
+    # averaged class canvas fills in, so the curb between them vanishes. A keyframe votes for
+    # a seam where two of its boundary instances come within a cell of each other; canvas
+    # cells whose mean seam vote reaches this are cut out of the boundary regions (0: off).
+    boundary_seam_share: float = 0.25
     # Weight of a keyframe's vote on a cell by the cell's distance d from the ego:
     # 1 / (1 + (d / range_scale_m)^2), so the frames that saw a stretch from close by outvote
     # those that saw it at the edge of their patch (0: every covering keyframe counts the same).
@@ -95,6 +111,10 @@ class FusionConfig:
     def __post_init__(self) -> None:
         if not 0 < self.threshold < 1:
             raise ValueError(f"threshold must be in (0, 1), got {self.threshold}")
+        if not 0 <= self.boundary_seam_share < 1:
+            raise ValueError(
+                f"boundary_seam_share must be in [0, 1), got {self.boundary_seam_share}"
+            )
         if self.min_coverage < 1:
             raise ValueError(f"min_coverage must be >= 1, got {self.min_coverage}")
         if not self.range_scale_m >= 0:
@@ -372,6 +392,7 @@ class MapCanvas:
                 (class_prob > 0.5).astype(np.float32),
                 np.ones((1, h, w), np.float32),
                 weight[None],
+                (_boundary_seam(masks, class_ids) * weight)[None],
             ]
         ).astype(np.float32)
         t = self.cfg.tile_px
@@ -387,7 +408,7 @@ class MapCanvas:
                         (t, t),
                         flags=(
                             cv2.INTER_LINEAR
-                            if c < NUM_CLASSES or c == _WEIGHT
+                            if c < NUM_CLASSES or c in (_WEIGHT, _SEAM)
                             else cv2.INTER_NEAREST
                         )
                         | cv2.WARP_INVERSE_MAP,
@@ -559,6 +580,8 @@ class MapCanvas:
         for c in range(NUM_CLASSES):
             mean = np.where(covered, canvas[c] / np.maximum(weight, 1e-6), 0.0)
             on = mean >= cfg.threshold
+            if c == BOUNDARY and cfg.boundary_seam_share > 0:
+                on &= ~(covered & (canvas[_SEAM] >= cfg.boundary_seam_share * weight))
             if c in cfg.tracked_classes:
                 split, claimed = self._split_by_tracks(
                     c, mean, on, weight, crop, (i0 * t, j0 * t), margin_px
@@ -573,6 +596,9 @@ class MapCanvas:
             n, labels, stats, _ = cv2.connectedComponentsWithStats(
                 on.view(np.uint8), connectivity=8
             )
+            if c == BOUNDARY and cfg.boundary_fill_px > 0 and n > 1:
+                labels = _extend_labels(labels, covered, cfg.boundary_fill_px)
+                stats = _grown_boxes(labels, stats)
             for k in range(1, n):
                 x, y, bw, bh, area = stats[k]
                 if area < cfg.min_area_px:
@@ -585,7 +611,7 @@ class MapCanvas:
                 out.append(
                     FusedInstance(
                         class_id=c,
-                        score=float(mean[r0:r1, c0:c1][m].mean()),
+                        score=float(mean[r0:r1, c0:c1][m & covered[r0:r1, c0:c1]].mean()),
                         frames_seen=int(canvas[NUM_CLASSES + c, r0:r1, c0:c1][m].max()),
                         grid=_sub_grid(crop, r0, r1, c0, c1),
                         mask=m,
@@ -728,6 +754,52 @@ def _groups_of(n: int, joined: Callable[[int, int], bool]) -> list[list[int]]:
     return list(groups.values())
 
 
+def _boundary_seam(masks: np.ndarray, class_ids: np.ndarray) -> np.ndarray:
+    """float32 [H, W]: 1 where two of a keyframe's boundary instances come within a cell of
+    each other (the one-cell line between two off-road regions that meet along a curb)."""
+    kernel = np.ones((3, 3), np.uint8)
+    near = np.zeros(masks.shape[1:], np.int32)
+    for m, c in zip(masks, class_ids, strict=True):
+        if c == BOUNDARY and m.any():
+            near += cv2.dilate(m.view(np.uint8), kernel).astype(np.int32)
+    return (near >= 2).astype(np.float32)
+
+
+def _extend_labels(labels: np.ndarray, covered: np.ndarray, band_px: int) -> np.ndarray:
+    """`labels` (int32 [H, W]) with each uncovered cell within `band_px` of a covered one
+    given its nearest covered cell's label: regions carried past the covered edge, never
+    joined there."""
+    if covered.all() or not covered.any():
+        return labels
+    dist, nearest = cv2.distanceTransformWithLabels(
+        (~covered).view(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
+    )
+    lut = np.zeros(int(nearest.max()) + 1, labels.dtype)
+    lut[nearest[covered]] = labels[covered]
+    band = ~covered & (dist <= band_px)
+    out = labels.copy()
+    out[band] = lut[nearest[band]]
+    return out
+
+
+def _grown_boxes(labels: np.ndarray, stats: np.ndarray) -> np.ndarray:
+    """cv2's component stats (x, y, w, h, area per label) with each box grown to hold the
+    label's cells in `labels`; areas as they were."""
+    rows, cols = np.nonzero(labels)
+    lab = labels[rows, cols]
+    n = len(stats)
+    lo_r, lo_c = np.full(n, labels.shape[0]), np.full(n, labels.shape[1])
+    hi_r, hi_c = np.full(n, -1), np.full(n, -1)
+    np.minimum.at(lo_r, lab, rows)
+    np.minimum.at(lo_c, lab, cols)
+    np.maximum.at(hi_r, lab, rows)
+    np.maximum.at(hi_c, lab, cols)
+    out = stats.copy()
+    out[1:, 0], out[1:, 1] = lo_c[1:], lo_r[1:]
+    out[1:, 2], out[1:, 3] = hi_c[1:] - lo_c[1:] + 1, hi_r[1:] - lo_r[1:] + 1
+    return out
+
+
 def _densify(points_m: np.ndarray, step_m: float) -> np.ndarray:
     """Insert points along each segment so that none is longer than `step_m`."""
     out = [points_m[:1]]
@@ -742,7 +814,7 @@ def drop_uncovered_runs(
     uncovered: np.ndarray,
     grid: BevGrid,
     *,
-    margin_px: int = 2,
+    margin_px: int = 1,
     min_length_m: float = 1.0,
     simplify_m: float = 0.05,
 ) -> list[MapElement]:

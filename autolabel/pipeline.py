@@ -148,7 +148,9 @@ def _vectorize_fused(
             options=options,
         )
         for el in els:
-            for piece in drop_uncovered_runs(el, fused.uncovered, fused.grid):
+            for piece in drop_uncovered_runs(
+                el, fused.uncovered, fused.grid, margin_px=cfg.fusion.uncovered_margin_px
+            ):
                 out.append(_with_attrs(piece, frames_seen=str(fused.frames_seen(piece))))
     return [_with_attrs(el, element_id=f"{scene_id}/{i:05d}") for i, el in enumerate(out)]
 

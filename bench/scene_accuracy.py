@@ -52,6 +52,8 @@ def main() -> int:
     ap.add_argument("--fusion-threshold", type=float, help="fused probability that makes an instance cell (default FusionConfig's)")
     ap.add_argument("--range-scale", type=float, help="fusion vote weight 1 / (1 + (d / M)^2) by distance d from the ego (default FusionConfig's)")
     ap.add_argument("--tracked", help="classes fused per instance, comma-separated names or 'none' (default FusionConfig's)")
+    ap.add_argument("--fusion", action="append", default=[], metavar="FIELD=VALUE",
+                    help="set any FusionConfig field (numbers only; repeatable), e.g. --fusion boundary_seam_share=0")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--per-log", action="store_true", help="also each log's figures apart")
     ap.add_argument("--json", type=Path, help="also write the figures here")
@@ -76,11 +78,17 @@ def main() -> int:
         cfg = replace(cfg, fusion=replace(cfg.fusion, tracked_classes=tuple(class_id(n) for n in names)))
     if args.range_scale is not None:
         cfg = replace(cfg, fusion=replace(cfg.fusion, range_scale_m=args.range_scale))
+    for item in args.fusion:
+        field, _, value = item.partition("=")
+        current = getattr(cfg.fusion, field, None)
+        if not isinstance(current, (int, float)) or not value:
+            sys.exit(f"--fusion {item!r}: expected FIELD=VALUE with a numeric FusionConfig field")
+        cfg = replace(cfg, fusion=replace(cfg.fusion, **{field: type(current)(float(value))}))
     loaded = None
     if not args.oracle:
         loaded = load_checkpoint(args.model or ROOT / "autolabel" / "assets" / "polymap_default.pt")
     who_label = "oracle" if args.oracle else f"model {loaded.version}"
-    print(f"{who_label}, {len(logs)} logs, keyframes at {cfg.keyframe_hz} Hz, fusion threshold {cfg.fusion.threshold}, range scale {cfg.fusion.range_scale_m} m, tracked classes {cfg.fusion.tracked_classes}")
+    print(f"{who_label}, {len(logs)} logs, keyframes at {cfg.keyframe_hz} Hz, fusion threshold {cfg.fusion.threshold}, range scale {cfg.fusion.range_scale_m} m, tracked classes {cfg.fusion.tracked_classes}" + "".join(f", {a}" for a in args.fusion))
 
     per_frame: tuple[dict, dict] = ({}, {})
     fused: tuple[dict, dict] = ({}, {})

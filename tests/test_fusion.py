@@ -223,3 +223,60 @@ def test_a_divider_seen_in_pieces_then_whole_is_one_line():
     rows, cols = np.nonzero(divs[0].mask)
     xy = divs[0].grid.to_m(np.stack([cols + 0.5, rows + 0.5], 1))
     assert xy[:, 0].min() < -45 and xy[:, 0].max() > 45
+
+
+def _curbs_fused(cfg: FusionConfig, curbs_y: list[float], *, heading: float = 0.4):
+    """Keyframes every 4 m along a straight road through a map of curbs parallel to it, at
+    lateral offsets `curbs_y` (the road's frame: the drive runs along x at y = 100; the map
+    holds that frame turned by `heading`, so the lines run across the grid's cells), each
+    keyframe's boundary instances rasterized from the map by Algorithm 1. Returns the canvas
+    and the fused scene's boundary polylines in the road's frame."""
+    from autolabel.elements import VectorMap, clip_to_patch
+    from autolabel.pipeline import LabelConfig, _vectorize_fused
+    from autolabel.raster import rasterize_instances
+    from autolabel.tracing.vectorize import VectorizeOptions
+
+    rot = np.array([[np.cos(heading), -np.sin(heading)], [np.sin(heading), np.cos(heading)]])
+    grid = BevGrid()
+    vmap = VectorMap(
+        tuple(MapElement(BOUNDARY, np.array([[-200.0, y], [200.0, y]]) @ rot.T) for y in curbs_y)
+    )
+    canvas = MapCanvas(rot @ np.array([0.0, 100.0]), cfg)
+    for x in np.arange(-20.0, 21.0, 4.0):
+        pose = Pose.from_xy_yaw(*(rot @ np.array([x, 100.0 + 0.1 * np.sin(x)])), heading)
+        inst = rasterize_instances(clip_to_patch(vmap, pose, grid), grid)
+        canvas.add_frame(inst.masks, inst.class_ids, np.full(len(inst.class_ids), 0.9), pose, grid)
+    els = _vectorize_fused(canvas, LabelConfig(fusion=cfg), "s", VectorizeOptions())
+    return canvas, [e.with_points(e.points @ rot) for e in els if e.class_id == BOUNDARY]
+
+
+def _curb_near(curbs: list[MapElement], y: float, *, tol_m: float = 0.35) -> float:
+    """Length (m) of the fused boundary polylines lying along y (within tol_m)."""
+    return sum(e.length_m() for e in curbs if np.abs(e.points[:, 1] - y).max() < tol_m)
+
+
+def test_a_curb_between_two_offroad_regions_survives_fusion():
+    """A sidewalk (y 90-94) next to a parking strip (y < 90): two off-road regions meeting
+    along the curb at y = 90. Each keyframe keeps them apart by a one-cell seam; without the
+    seam vote the averaged canvas fills most of it in (one region, the curb traced as the
+    outlines of the holes left along it)."""
+    canvas, curbs = _curbs_fused(FusionConfig(), [94.0, 90.0])
+    regions = [i for i in canvas.fuse().instances if i.class_id == BOUNDARY]
+    assert len(regions) == 2
+    # keyframes x in [-20, 20] cover x in [-50, 50]; both curbs run most of it, each once
+    assert _curb_near(curbs, 94.0) > 85.0
+    assert _curb_near(curbs, 90.0) > 85.0
+    # no doubled outline, and none along the covered area's edge (y = 85)
+    assert sum(e.length_m() for e in curbs) < 2 * 100.0 + 10.0
+    assert _curb_near(curbs, 85.0, tol_m=0.2) == 0.0
+    merged, _ = _curbs_fused(FusionConfig(boundary_seam_share=0.0), [94.0, 90.0])
+    assert [i.class_id for i in merged.fuse().instances].count(BOUNDARY) == 1
+
+
+def test_a_curb_at_the_edge_of_the_covered_area_is_kept():
+    """The drive's patches reach 15 m to either side: a curb 14.4 m to the left of every
+    keyframe lies two cells inside the covered edge, and is kept whole."""
+    _, curbs = _curbs_fused(FusionConfig(), [85.6, 114.4])
+    assert _curb_near(curbs, 85.6) > 85.0
+    assert _curb_near(curbs, 114.4) > 85.0
+    assert sum(e.length_m() for e in curbs) < 2 * 100.0 + 10.0
