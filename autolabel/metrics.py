@@ -386,9 +386,16 @@ class ChamferAP:
         """Class AP = mean over `thresholds` (each must have been evaluated)."""
         return {c: float(np.mean([self.ap[c][float(t)] for t in thresholds])) for c in self.ap}
 
-    def mean_ap(self, thresholds: Sequence[float]) -> float:
-        """mAP = mean over classes of the class AP."""
-        return float(np.mean(list(self.class_ap(thresholds).values())))
+    def mean_ap(self, thresholds: Sequence[float], *, classes_with_gt: bool = False) -> float:
+        """mAP = mean over classes of the class AP: MapTR's reported figure, in which a class
+        without GT scores AP 0 and counts. With `classes_with_gt` only the classes holding GT
+        count (mmdet's per-threshold rule; 0.0 when none does): the figure for a subset, such
+        as one log, that lacks a class."""
+        per = self.class_ap(thresholds)
+        if classes_with_gt:
+            held = [v for c, v in per.items() if self.num_gt[c] > 0]
+            return float(np.mean(held)) if held else 0.0
+        return float(np.mean(list(per.values())))
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: ap[class][str(t)], class_ap[set][class], mAP[set], counts, options."""
@@ -400,9 +407,26 @@ class ChamferAP:
             "ap": {c: {str(t): v for t, v in per.items()} for c, per in self.ap.items()},
             "class_ap": {key(ts): self.class_ap(ts) for ts in self.threshold_sets},
             "mAP": {key(ts): self.mean_ap(ts) for ts in self.threshold_sets},
+            "mAP_classes_with_gt": {
+                key(ts): self.mean_ap(ts, classes_with_gt=True) for ts in self.threshold_sets
+            },
             "counts": {"gt": dict(self.num_gt), "pred": dict(self.num_pred)},
             "options": {"num_points": self.num_points, "buffer_prefilter": self.buffer_prefilter},
         }
+
+
+def ap_row_cells(result: Mapping[str, Any], sets: Sequence[str]) -> tuple[list[str], str]:
+    """Table cells of a `ChamferAP.to_dict()` result: the mAP per threshold set and the class
+    APs of the first set ("divider / crossing / boundary"). A class without GT shows "-", and
+    the mAP beside it then counts only the classes with GT, marked "*"."""
+    missing = {c for c, n in result["counts"]["gt"].items() if n == 0}
+    key = "mAP_classes_with_gt" if missing and len(missing) < len(result["counts"]["gt"]) else "mAP"
+    mark = "*" if key != "mAP" else " "
+    maps = [f"{result[key][s]:.3f}{mark}" for s in sets]
+    cls = " / ".join(
+        "  -  " if c in missing else f"{v:.3f}" for c, v in result["class_ap"][sets[0]].items()
+    )
+    return maps, cls
 
 
 def chamfer_ap(

@@ -135,6 +135,7 @@ def _one_model(path: Path, samples: list, oracle: dict, grid, args: argparse.Nam
 
 def _per_log(model, samples: list, grid, options) -> dict:
     """The model's figures on each source's keyframes apart (an AV2 log, a simulated world)."""
+    from autolabel.metrics import ap_row_cells
     from autolabel.train import evaluate
 
     groups: dict[str, list] = {}
@@ -142,11 +143,16 @@ def _per_log(model, samples: list, grid, options) -> dict:
         groups.setdefault(s.token.split("/")[0], []).append(s)
     print(f"\nper log{'':<34}{'frames':>7}" + "".join(f"{'mAP@{' + s + '}':>20}" for s in SETS) + "   AP divider / crossing / boundary {" + SETS[0] + "}")
     out = {}
+    lacking = False
     for name, group in sorted(groups.items()):
         res = evaluate(model, group, grid, options=options)["chamfer_ap"]
-        cls = res["class_ap"][SETS[0]]
-        print(f"{name[:41]:<41}{len(group):>7}" + "".join(f"{res['mAP'][s]:>20.3f}" for s in SETS) + "   " + " / ".join(f"{v:.3f}" for v in cls.values()))
-        out[name] = {"num_frames": len(group), "mAP": res["mAP"], "class_ap": res["class_ap"]}
+        maps, cls = ap_row_cells(res, SETS)
+        lacking |= "*" in maps[0]
+        print(f"{name[:41]:<41}{len(group):>7}" + "".join(f"{m:>21}" for m in maps) + "  " + cls)
+        out[name] = {"num_frames": len(group), "mAP": res["mAP"], "mAP_classes_with_gt": res["mAP_classes_with_gt"],
+                     "class_ap": res["class_ap"], "counts": res["counts"]}
+    if lacking:
+        print("(-: no GT of the class on those frames; *: mAP over the classes with GT, where MapTR's rule counts such a class as AP 0)")
     return out
 
 

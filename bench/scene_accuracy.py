@@ -38,8 +38,10 @@ def _logs(paths: list[Path]) -> list[Path]:
 
 
 def _row(name: str, protocol: str, n: int, ap: dict) -> str:
-    cls = " / ".join(f"{v:.3f}" for v in ap["class_ap"][SETS[0]].values())
-    return f"{name[:24]:<24}{protocol:<11}{n:>7}" + "".join(f"{ap['mAP'][s]:>18.3f}" for s in SETS) + f"   {cls}"
+    from autolabel.metrics import ap_row_cells
+
+    maps, cls = ap_row_cells(ap, SETS)
+    return f"{name[:24]:<24}{protocol:<11}{n:>7}" + "".join(f"{m:>19}" for m in maps) + f"  {cls}"
 
 
 def main() -> int:
@@ -125,6 +127,8 @@ def main() -> int:
         short = short if len(short) <= 22 else f"{short[:14]}..{short[-6:]}"  # keep the seed
         print(_row(short, "per frame", len([t for t in per_frame[0] if name == "all" or t.startswith(name + "/")]), r["per_frame"]))
         print(_row(short, "fused", len([t for t in fused[0] if name == "all" or t.startswith(name + "/")]), r["fused"]))
+    if any(n == 0 for _, r in rows for n in r["per_frame"]["counts"]["gt"].values()):
+        print("(-: no GT of the class on those frames; *: mAP over the classes with GT, where MapTR's rule counts such a class as AP 0)")
     if args.json:
         args.json.write_text(json.dumps(out, indent=2))
     return 0

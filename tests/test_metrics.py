@@ -13,6 +13,7 @@ from shapely.geometry import LineString
 from autolabel.elements import MapElement
 from autolabel.grid import BOUNDARY, DIVIDER, PED_CROSSING
 from autolabel.metrics import (
+    ap_row_cells,
     average_precision,
     buffers_intersect,
     chamfer_ap,
@@ -160,7 +161,18 @@ def test_class_without_gt_scores_zero_and_counts_are_reported():
     res = chamfer_ap({"s": [line(0.0, score=0.5)]}, {"s": [line(0.0)]})
     assert res.ap["ped_crossing"][0.5] == 0.0
     assert res.num_gt == {"divider": 1, "ped_crossing": 0, "boundary": 0}
-    assert res.to_dict()["mAP"]["0.5,1.0,1.5"] == pytest.approx(1 / 3)
+    assert res.to_dict()["mAP"]["0.5,1.0,1.5"] == pytest.approx(1 / 3)  # MapTR's figure
+    # a subset lacking classes (one log) also gets the mean over the classes it holds
+    assert res.to_dict()["mAP_classes_with_gt"]["0.5,1.0,1.5"] == pytest.approx(1.0)
+    maps, cls = ap_row_cells(res.to_dict(), ["0.5,1.0,1.5"])
+    assert maps == ["1.000*"] and cls == "1.000 /   -   /   -  "
+    # with every class present the row is MapTR's mAP, unmarked
+    held = [
+        MapElement(c, [[0.0, 0.0], [4.0, 0.0], [4.0, 3.0]])
+        for c in (DIVIDER, PED_CROSSING, BOUNDARY)
+    ]
+    full = chamfer_ap({"s": [line(0.0, score=0.5)]}, {"s": held}).to_dict()
+    assert ap_row_cells(full, ["0.5,1.0,1.5"])[0] == [f"{full['mAP']['0.5,1.0,1.5']:.3f} "]
 
 
 def test_bad_thresholds_rejected():
