@@ -67,8 +67,9 @@ class FusionConfig:
     # Two off-road regions often meet along a curb (a sidewalk and a parking strip, a median's
     # two sides): each keyframe's instances keep them apart by a one-cell seam, which the
     # averaged class canvas fills in, so the curb between them vanishes. A keyframe votes for
-    # a seam where two of its boundary instances come within a cell of each other; canvas
-    # cells whose mean seam vote reaches this are cut out of the boundary regions (0: off).
+    # a seam on its cells that lie in none of its boundary instances but within a cell of two
+    # of them; canvas cells whose mean seam vote reaches this are cut out of the boundary
+    # regions (0: off).
     boundary_seam_share: float = 0.25
     # Weight of a keyframe's vote on a cell by the cell's distance d from the ego:
     # 1 / (1 + (d / range_scale_m)^2), so the frames that saw a stretch from close by outvote
@@ -755,14 +756,17 @@ def _groups_of(n: int, joined: Callable[[int, int], bool]) -> list[list[int]]:
 
 
 def _boundary_seam(masks: np.ndarray, class_ids: np.ndarray) -> np.ndarray:
-    """float32 [H, W]: 1 where two of a keyframe's boundary instances come within a cell of
-    each other (the one-cell line between two off-road regions that meet along a curb)."""
+    """float32 [H, W]: 1 on the cells of a keyframe that lie in none of its boundary instances
+    but within a cell of two of them: the one-cell line between two off-road regions that meet
+    along a curb. (Instances lying on one another, the model's duplicates, make no seam.)"""
     kernel = np.ones((3, 3), np.uint8)
     near = np.zeros(masks.shape[1:], np.int32)
+    inside = np.zeros(masks.shape[1:], bool)
     for m, c in zip(masks, class_ids, strict=True):
         if c == BOUNDARY and m.any():
             near += cv2.dilate(m.view(np.uint8), kernel).astype(np.int32)
-    return (near >= 2).astype(np.float32)
+            inside |= m
+    return ((near >= 2) & ~inside).astype(np.float32)
 
 
 def _extend_labels(labels: np.ndarray, covered: np.ndarray, band_px: int) -> np.ndarray:

@@ -280,3 +280,26 @@ def test_a_curb_at_the_edge_of_the_covered_area_is_kept():
     assert _curb_near(curbs, 85.6) > 85.0
     assert _curb_near(curbs, 114.4) > 85.0
     assert sum(e.length_m() for e in curbs) < 2 * 100.0 + 10.0
+
+
+def test_duplicate_boundary_instances_make_no_seam():
+    """The model often predicts one off-road region twice, a cell or two apart: that is one
+    region, not two meeting along a curb, and the fused region stays whole."""
+    grid = BevGrid()
+    canvas = MapCanvas(np.array([0.0, 100.0]))
+    for k in range(10):
+        pose = Pose.from_xy_yaw(4.0 * k, 100.0, 0.02 * np.sin(k))
+        masks, ids, scores = _frame_instances(pose, grid)
+        off = masks[ids == BOUNDARY][0]
+        dup = np.zeros_like(off)
+        dup[:, 2:] = off[:, :-2]  # the same region, two cells off
+        canvas.add_frame(
+            np.stack([off, dup]), np.array([BOUNDARY, BOUNDARY]), np.array([0.8, 0.6]), pose, grid
+        )
+    regions = [i for i in canvas.fuse().instances if i.class_id == BOUNDARY]
+    assert len(regions) == 1
+    # y in [85, 94] over the covered x in [-30, 66] at least, and nothing cut out of it
+    m = regions[0].mask.astype(np.uint8)
+    assert m.sum() * 0.09 > 9.0 * 96.0
+    _, hierarchy = cv2.findContours(m, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    assert (hierarchy[0][:, 3] >= 0).sum() == 0  # no holes
