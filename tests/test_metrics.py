@@ -190,6 +190,13 @@ def elements(draw, cls: int) -> MapElement:
     n = draw(st.integers(3 if cls == PED_CROSSING else 2, 6))
     pts = np.array(draw(st.lists(st.tuples(coord, coord), min_size=n, max_size=n)))
     assume(np.hypot(*np.diff(pts, axis=0).T).min() > 0.5)
+    if cls == PED_CROSSING:
+        # the canonical ring order is defined for distinct vertices and a nonzero area: a ring
+        # through one point twice, or a flat one, has no unique start vertex or direction
+        gaps = np.hypot(*(pts[:, None] - pts[None]).transpose(2, 0, 1))
+        assume(gaps[np.triu_indices(n, 1)].min() > 0.5)
+        x, y = pts.T
+        assume(abs(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y)) > 2.0)
     return MapElement(cls, pts, score=draw(st.floats(0.01, 1.0)))
 
 
