@@ -68,9 +68,12 @@ class FusionConfig:
     # two sides): each keyframe's instances keep them apart by a one-cell seam, which the
     # averaged class canvas fills in, so the curb between them vanishes. A keyframe votes for
     # a seam on its cells that lie in none of its boundary instances but within a cell of two
-    # of them; canvas cells whose mean seam vote reaches this are cut out of the boundary
+    # distinct ones; canvas cells whose mean seam vote reaches this are cut out of the boundary
     # regions (0: off).
-    boundary_seam_share: float = 0.25
+    boundary_seam_share: float = 0.15
+    # two instances sharing more than this share of the smaller's cells are one region seen
+    # twice (the model's duplicates): the cells along their common edge are no seam
+    boundary_seam_max_overlap: float = 0.05
     # Weight of a keyframe's vote on a cell by the cell's distance d from the ego:
     # 1 / (1 + (d / range_scale_m)^2), so the frames that saw a stretch from close by outvote
     # those that saw it at the edge of their patch (0: every covering keyframe counts the same).
@@ -122,6 +125,10 @@ class FusionConfig:
             raise ValueError(f"range_scale_m must be >= 0, got {self.range_scale_m}")
         if not all(0 <= c < NUM_CLASSES for c in self.tracked_classes):
             raise ValueError(f"tracked_classes must be class ids, got {self.tracked_classes}")
+        if not 0 <= self.boundary_seam_max_overlap < 1:
+            raise ValueError(
+                f"boundary_seam_max_overlap must be in [0, 1), got {self.boundary_seam_max_overlap}"
+            )
         for name in (
             "match_overlap",
             "divider_match_overlap",
@@ -393,7 +400,9 @@ class MapCanvas:
                 (class_prob > 0.5).astype(np.float32),
                 np.ones((1, h, w), np.float32),
                 weight[None],
-                (_boundary_seam(masks, class_ids) * weight)[None],
+                (_boundary_seam(masks, class_ids, self.cfg.boundary_seam_max_overlap) * weight)[
+                    None
+                ],
             ]
         ).astype(np.float32)
         t = self.cfg.tile_px
@@ -755,18 +764,28 @@ def _groups_of(n: int, joined: Callable[[int, int], bool]) -> list[list[int]]:
     return list(groups.values())
 
 
-def _boundary_seam(masks: np.ndarray, class_ids: np.ndarray) -> np.ndarray:
+def _boundary_seam(masks: np.ndarray, class_ids: np.ndarray, max_overlap: float) -> np.ndarray:
     """float32 [H, W]: 1 on the cells of a keyframe that lie in none of its boundary instances
-    but within a cell of two of them: the one-cell line between two off-road regions that meet
-    along a curb. (Instances lying on one another, the model's duplicates, make no seam.)"""
+    but within a cell of two distinct ones (sharing at most `max_overlap` of the smaller's
+    cells): the one-cell line between two off-road regions that meet along a curb. The model's
+    duplicates of one region lie on one another, and the cells along their common edge are no
+    seam."""
     kernel = np.ones((3, 3), np.uint8)
-    near = np.zeros(masks.shape[1:], np.int32)
-    inside = np.zeros(masks.shape[1:], bool)
-    for m, c in zip(masks, class_ids, strict=True):
-        if c == BOUNDARY and m.any():
-            near += cv2.dilate(m.view(np.uint8), kernel).astype(np.int32)
-            inside |= m
-    return ((near >= 2) & ~inside).astype(np.float32)
+    own = [m for m, c in zip(masks, class_ids, strict=True) if c == BOUNDARY and m.any()]
+    seam = np.zeros(masks.shape[1:], bool)
+    if len(own) < 2:
+        return seam.astype(np.float32)
+    inside = np.logical_or.reduce(own)
+    grown = [cv2.dilate(m.view(np.uint8), kernel).view(bool) for m in own]
+    sizes = [int(m.sum()) for m in own]
+    for i in range(len(own)):
+        for j in range(i + 1, len(own)):
+            meet = grown[i] & grown[j]
+            if not meet.any():
+                continue
+            if (own[i] & own[j]).sum() <= max_overlap * min(sizes[i], sizes[j]):
+                seam |= meet
+    return (seam & ~inside).astype(np.float32)
 
 
 def _extend_labels(labels: np.ndarray, covered: np.ndarray, band_px: int) -> np.ndarray:

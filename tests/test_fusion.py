@@ -282,24 +282,54 @@ def test_a_curb_at_the_edge_of_the_covered_area_is_kept():
     assert sum(e.length_m() for e in curbs) < 2 * 100.0 + 10.0
 
 
-def test_duplicate_boundary_instances_make_no_seam():
-    """The model often predicts one off-road region twice, a cell or two apart: that is one
-    region, not two meeting along a curb, and the fused region stays whole."""
+def _duplicated_offroad(cfg: FusionConfig) -> list:
+    """Keyframes each giving the off-road region twice (the model's duplicates of one region):
+    the region ends at y = 94 or, by turns, two cells farther; the copy shares that edge on
+    half the patch and falls two cells short of it on the other half."""
     grid = BevGrid()
-    canvas = MapCanvas(np.array([0.0, 100.0]))
+    canvas = MapCanvas(np.array([0.0, 100.0]), cfg)
+    rows, cols = np.mgrid[0 : grid.rows, 0 : grid.cols]
     for k in range(10):
-        pose = Pose.from_xy_yaw(4.0 * k, 100.0, 0.02 * np.sin(k))
-        masks, ids, scores = _frame_instances(pose, grid)
-        off = masks[ids == BOUNDARY][0]
-        dup = np.zeros_like(off)
-        dup[:, 2:] = off[:, :-2]  # the same region, two cells off
+        pose = Pose.from_xy_yaw(4.0 * k, 100.0, 0.0)
+        uv = np.stack([cols.ravel() + 0.5, rows.ravel() + 0.5], axis=1).astype(float)
+        y = pose.apply(grid.to_m(uv))[:, 1].reshape(grid.shape)
+        edge = 94.0 + (0.6 if k % 2 else 0.0)
+        off = y < edge
+        dup = off.copy()
+        dup[: grid.rows // 2] &= y[: grid.rows // 2] < edge - 0.6
         canvas.add_frame(
             np.stack([off, dup]), np.array([BOUNDARY, BOUNDARY]), np.array([0.8, 0.6]), pose, grid
         )
-    regions = [i for i in canvas.fuse().instances if i.class_id == BOUNDARY]
+    return [i for i in canvas.fuse().instances if i.class_id == BOUNDARY]
+
+
+def test_duplicate_boundary_instances_make_no_seam():
+    """Duplicates of one region are not two regions meeting along a curb: the fused region
+    stays whole, with nothing cut out along its edge."""
+
+    def holes(region) -> int:
+        _, hierarchy = cv2.findContours(
+            region.mask.astype(np.uint8), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE
+        )
+        return int((hierarchy[0][:, 3] >= 0).sum())
+
+    regions = _duplicated_offroad(FusionConfig())
     assert len(regions) == 1
-    # y in [85, 94] over the covered x in [-30, 66] at least, and nothing cut out of it
-    m = regions[0].mask.astype(np.uint8)
-    assert m.sum() * 0.09 > 9.0 * 96.0
-    _, hierarchy = cv2.findContours(m, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
-    assert (hierarchy[0][:, 3] >= 0).sum() == 0  # no holes
+    assert regions[0].mask.sum() * 0.09 > 9.0 * 96.0  # y in [85, 94] over x in [-30, 66]
+    assert holes(regions[0]) == 0
+
+
+def test_seam_votes_between_distinct_regions_only():
+    from autolabel.fusion import _boundary_seam
+
+    a = np.zeros((20, 30), bool)
+    a[:, :10] = True
+    b = np.zeros_like(a)
+    b[:, 11:] = True  # a and b: two regions, one cell apart
+    seam = _boundary_seam(np.stack([a, b]), np.array([BOUNDARY, BOUNDARY]), 0.05)
+    assert seam[:, 10].all() and seam.sum() == 20
+    dup = np.zeros_like(a)
+    dup[5:, :10] = True  # a's duplicate, sharing its edge
+    assert _boundary_seam(np.stack([a, dup]), np.array([BOUNDARY, BOUNDARY]), 0.05).sum() == 0
+    # other classes never vote
+    assert _boundary_seam(np.stack([a, b]), np.array([BOUNDARY, PED_CROSSING]), 0.05).sum() == 0
