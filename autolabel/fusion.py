@@ -17,8 +17,10 @@ weighted by the cell's distance from the ego (the model sees best close by).
 The canvas is a BevGrid laid over the map frame (rows along -x, columns along -y: the grid's own
 convention, so the vectorizer's metre <-> pixel arithmetic applies unchanged), allocated lazily
 in square tiles: memory grows with the area the drive covers, not with the log's duration.
-Cells near the edge of the covered area are not evidence of a curb: boundary outlines lying on
-uncovered cells are dropped, as the single-frame rule drops the image edges.
+Cells near the edge of the covered area are not evidence of a curb: off-road regions are carried
+a few cells past it and their outlines there dropped, as the single-frame rule replicates and
+drops the image edges. Two off-road regions meeting along a curb are kept apart by the seam
+their keyframes' instances leave between them (averaging alone would fill it in).
 """
 
 from __future__ import annotations
