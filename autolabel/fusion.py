@@ -57,6 +57,12 @@ class FusionConfig:
     # fraction of a pixel spreads it below the threshold and breaks it into fragments. Widening
     # it by this many pixels first keeps it whole; the centerline rule finds its middle again.
     divider_widen_px: int = 1
+    # Dividers that cross or fork (inside a junction) melt into one fused mask: with this > 0
+    # its skeleton is split where it branches, each branch at least this long a divider of its
+    # own (VectorizeOptions.divider_min_branch_m). Off by default: on GT masks it recovers
+    # Karlsruhe's junction lines, but it splits the AV2 twin lines and costs the model's
+    # dividers on the tuning drives (docs/PIPELINE.md, "Dividers that cross").
+    divider_branch_m: float = 0.0
     # The edge of the covered area is not a curb, but a curb can lie within a cell or two of
     # it (the far side of the road at the edge of every patch). Each off-road region is
     # carried this many cells past the covered edge (each cell joins its nearest covered
@@ -117,6 +123,8 @@ class FusionConfig:
     def __post_init__(self) -> None:
         if not 0 < self.threshold < 1:
             raise ValueError(f"threshold must be in (0, 1), got {self.threshold}")
+        if not self.divider_branch_m >= 0:
+            raise ValueError(f"divider_branch_m must be >= 0, got {self.divider_branch_m}")
         if not 0 <= self.boundary_seam_share < 1:
             raise ValueError(
                 f"boundary_seam_share must be in [0, 1), got {self.boundary_seam_share}"

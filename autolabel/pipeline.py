@@ -13,7 +13,7 @@ import json
 import logging
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -131,6 +131,7 @@ def _vectorize_fused(
     from autolabel.tracing.vectorize import vectorize_instances
 
     fused = canvas.fuse()
+    options = replace(options, divider_min_branch_m=canvas.cfg.divider_branch_m)
     groups = [[k] for k, inst in enumerate(fused.instances) if inst.class_id != BOUNDARY]
     boundaries = [k for k, inst in enumerate(fused.instances) if inst.class_id == BOUNDARY]
     if boundaries:
@@ -156,8 +157,6 @@ def _vectorize_fused(
 
 
 def _with_attrs(el: MapElement, *, element_id: str | None = None, **attrs: str) -> MapElement:
-    from dataclasses import replace
-
     return replace(el, element_id=element_id or el.element_id, attrs={**el.attrs, **attrs})
 
 

@@ -333,3 +333,37 @@ def test_seam_votes_between_distinct_regions_only():
     assert _boundary_seam(np.stack([a, dup]), np.array([BOUNDARY, BOUNDARY]), 0.05).sum() == 0
     # other classes never vote
     assert _boundary_seam(np.stack([a, b]), np.array([BOUNDARY, PED_CROSSING]), 0.05).sum() == 0
+
+
+def test_crossing_dividers_come_out_as_two_lines_when_branches_are_split():
+    """Two painted lines crossing in a junction melt into one fused divider mask; with
+    divider_branch_m the fused map traces them as the two lines, not as one V."""
+    from autolabel.pipeline import LabelConfig, _vectorize_fused
+    from autolabel.tracing.vectorize import VectorizeOptions
+
+    lines = [np.array([[-25.0, 96.0], [25.0, 104.0]]), np.array([[-25.0, 104.0], [25.0, 96.0]])]
+
+    def run(cfg: FusionConfig) -> list[MapElement]:
+        grid = BevGrid()
+        canvas = MapCanvas(np.array([0.0, 100.0]), cfg)
+        for x in np.arange(-8.0, 9.0, 4.0):
+            pose = Pose.from_xy_yaw(x, 100.0, 0.02 * np.sin(x))
+            masks = np.zeros((2, *grid.shape), np.uint8)
+            for m, line in zip(masks, lines, strict=True):
+                cv2.polylines(m, [grid.to_cv2_px(pose.inverse().apply(line))], False, 1, 1)
+            canvas.add_frame(
+                masks.astype(bool), np.array([DIVIDER] * 2), np.full(2, 0.9), pose, grid
+            )
+        els = _vectorize_fused(canvas, LabelConfig(fusion=cfg), "s", VectorizeOptions())
+        return [e for e in els if e.class_id == DIVIDER]
+
+    split = run(FusionConfig(divider_branch_m=3.0))
+    assert len(split) == 2
+    for truth in lines:
+        best = min(split, key=lambda e: np.abs(e.points[[0, -1]] - truth).sum())
+        assert (
+            np.abs(best.points[[0, -1]] - truth).max() < 1.5
+            or np.abs(best.points[[-1, 0]] - truth).max() < 1.5
+        )
+    # the default traces the network's longest path: half of each line
+    assert len(run(FusionConfig())) == 1

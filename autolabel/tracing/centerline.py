@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 from numba import njit
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.csgraph import connected_components, dijkstra
 from skimage.morphology import thin
 
 
@@ -115,16 +115,120 @@ def _loop_path(rc: np.ndarray, graph) -> np.ndarray | None:
     return np.asarray([0, *best[1], 0])
 
 
-def _fragment_path_px(skel: np.ndarray) -> np.ndarray:
-    """Centre coordinates [N, 2] (u, v) of the longest path (or closed loop) of one fragment."""
+def _fragment_path_px(skel: np.ndarray, min_branch_px: float = 0.0) -> list[np.ndarray]:
+    """Centre coordinates [N, 2] (u, v) of the longest path (or closed loop) of one fragment,
+    or (with `min_branch_px` > 0, when its skeleton branches) of its straight-through lines
+    (_branch_lines), longest first."""
     rc, graph = _skeleton_graph(skel)
     order = None
     if len(rc) > 8 and _endpoint_count(skel) == 0:
         order = _loop_path(rc, graph)
     if order is None:
         order = _longest_path(rc, graph)
-    pts = rc[order]
-    return np.stack([pts[:, 1] + 0.5, pts[:, 0] + 0.5], axis=1).astype(np.float64)
+    lines = [rc[np.asarray(order)].astype(np.float64)]
+    if min_branch_px > 0:
+        branched = _branch_lines(rc, graph, min_branch_px)
+        if branched:
+            first, *more = sorted(branched, key=lambda p: -polyline_length_px(p))
+            lines = [first] + [p for p in more if polyline_length_px(p) >= min_branch_px]
+    return [np.stack([p[:, 1] + 0.5, p[:, 0] + 0.5], axis=1) for p in lines]
+
+
+def _branch_lines(rc: np.ndarray, graph, min_branch_px: float) -> list[np.ndarray] | None:
+    """A branching skeleton as straight-through lines ([N, 2] (row, col) pixel indices, float),
+    or None when it does not branch. The skeleton is cut at its junctions (clusters of pixels
+    with 3+ neighbours) into edges; an edge with a free end shorter than `min_branch_px` is a spur and dropped; at
+    each junction the edges are paired by how straight they continue one another (cos <
+    -0.7, most opposite first), and paired edges are followed through it into one line."""
+    degree = np.diff(graph.indptr)
+    junction = degree >= 3
+    if not junction.any():
+        return None
+    jn = np.flatnonzero(junction)
+    _, jcomp = connected_components(graph[jn][:, jn], directed=False)
+    cluster = np.full(len(rc), -1)
+    cluster[jn] = jcomp
+    rest = np.flatnonzero(~junction)
+    n_edges, ecomp = connected_components(graph[rest][:, rest], directed=False)
+    edges = []  # (node path, cluster at its start or -1, cluster at its end or -1)
+    for k in range(n_edges):
+        nodes = rest[ecomp == k]
+        path = nodes[_longest_path(rc[nodes], graph[nodes][:, nodes])]
+        ends = []
+        for end in (path[0], path[-1]):
+            nb = graph.indices[graph.indptr[end] : graph.indptr[end + 1]]
+            hit = cluster[nb][cluster[nb] >= 0]
+            ends.append(int(hit[0]) if len(hit) else -1)
+        length = float(np.hypot(*np.diff(rc[path], axis=0).T).sum()) if len(path) > 1 else 0.0
+        if min(ends) < 0 and length < min_branch_px:
+            continue  # a spur
+        edges.append((path, ends[0], ends[1], length))
+    # an X thins into two forks joined by an edge as long as the lines overlap (long when they
+    # cross at a shallow angle): an edge shorter than twice the branch length between two
+    # junctions is part of one junction
+    root = list(range(int(jcomp.max()) + 1))
+
+    def find(c: int) -> int:
+        while root[c] != c:
+            root[c] = root[root[c]]
+            c = root[c]
+        return c
+
+    members = {c: [rc[jn[jcomp == c]]] for c in range(len(root))}
+    for path, a, b, length in edges:
+        if a >= 0 and b >= 0 and length < 2 * min_branch_px:
+            ra, rb = find(a), find(b)
+            root[ra] = rb
+            members[rb] += members.pop(ra, []) + [rc[path]] if ra != rb else [rc[path]]
+    edges = [
+        (path, find(a) if a >= 0 else -1, find(b) if b >= 0 else -1)
+        for path, a, b, length in edges
+        if not (a >= 0 and b >= 0 and length < 2 * min_branch_px)
+    ]
+    centre = {c: np.concatenate(m).mean(axis=0) for c, m in members.items()}
+
+    def leaving(e: int, at_start: bool) -> np.ndarray:
+        """The edge's direction away from its junction, over its first 20 px."""
+        path = edges[e][0] if at_start else edges[e][0][::-1]
+        return (rc[path[min(20, len(path) - 1)]] - rc[path[0]]).astype(np.float64)
+
+    partner: dict[tuple[int, bool], tuple[int, bool]] = {}
+    for c in centre:
+        ends = [
+            (e, s) for e in range(len(edges)) for s in (True, False) if edges[e][1 if s else 2] == c
+        ]
+        pairs = []
+        for i in range(len(ends)):
+            for j in range(i + 1, len(ends)):
+                u, v = leaving(*ends[i]), leaving(*ends[j])
+                cos = float(u @ v) / max(float(np.hypot(*u) * np.hypot(*v)), 1e-9)
+                if cos < -0.7 and ends[i][0] != ends[j][0]:
+                    pairs.append((cos, ends[i], ends[j]))
+        for _, x, y in sorted(pairs):
+            if x not in partner and y not in partner:
+                partner[x], partner[y] = y, x
+    lines, used = [], set()
+    for e in range(len(edges)):
+        if e in used:
+            continue
+        used.add(e)
+        line = [rc[edges[e][0]].astype(np.float64)]
+        for forward in (True, False):  # grow from the edge's end, then from its start
+            cur = (e, not forward)
+            while cur in partner and partner[cur][0] not in used:
+                nxt, at_start = partner[cur]
+                used.add(nxt)
+                path = rc[edges[nxt][0] if at_start else edges[nxt][0][::-1]].astype(np.float64)
+                through = centre[edges[nxt][1 if at_start else 2]][None]
+                line = line + [through, path] if forward else [path[::-1], through] + line
+                cur = (nxt, not at_start)
+            # a line ending at a junction reaches its centre (a fork's stem meets the line)
+            e_end, at_start = cur
+            c = edges[e_end][1 if at_start else 2]
+            if c >= 0:
+                line = line + [centre[c][None]] if forward else [centre[c][None]] + line
+        lines.append(np.concatenate(line))
+    return lines
 
 
 def _extend_ends(path: np.ndarray, sub: np.ndarray, step_px: float = 0.25) -> np.ndarray:
@@ -170,6 +274,7 @@ def _chain(
     paths: list[np.ndarray],
     max_gap_px: float = np.inf,
     barrier: np.ndarray | None = None,
+    min_branch_px: float = 0.0,
 ) -> list[np.ndarray]:
     """Join open paths into chains: starting from the longest path, repeatedly attach the path
     whose end is nearest to either end of the chain (flipping it as needed) while that gap is
@@ -280,6 +385,7 @@ def mask_centerlines_px(
     simplify_px: float = 0.1,
     max_gap_px: float = np.inf,
     barrier: np.ndarray | None = None,
+    min_branch_px: float = 0.0,
 ) -> list[np.ndarray]:
     """The centerlines of a thin (possibly fragmented) mask, longest first: its fragments
     chained end to end across gaps of at most `max_gap_px` (every gap by default: one line),
@@ -289,6 +395,10 @@ def mask_centerlines_px(
     lines, would otherwise come back as one polyline bridging both pieces, which matches
     neither GT divider (GT dividers end at crossings). Same conventions as
     mask_centerline_px; an empty mask gives [].
+
+    With `min_branch_px` > 0 a fragment's skeleton is also split where it branches: each
+    branch at least that long is a line of its own, not chained (dividers that cross or fork,
+    melted into one mask by multi-frame fusion).
     """
     mask = np.asarray(mask, dtype=bool)
     if mask.ndim != 2:
@@ -306,6 +416,7 @@ def mask_centerlines_px(
     if not keep:
         keep = [int(np.argmax(stats[1:, cv2.CC_STAT_AREA])) + 1]
     paths = []
+    branches = []
     for i in keep:
         x, y, w, h = stats[i, :4]
         # crop with a 1-px margin: thinning and the graph cost O(box), not O(frame)
@@ -315,17 +426,18 @@ def mask_centerlines_px(
         skel = thin(sub)
         if not skel.any():
             skel = sub
-        path = _fragment_path_px(skel)
+        path, *more = _fragment_path_px(skel, min_branch_px)
         if len(path) > 1 and not ends_meet(path):
             path = _extend_ends(path, sub)
         paths.append(path + np.array([x0, y0], dtype=np.float64))
+        branches += [b + np.array([x0, y0], dtype=np.float64) for b in more]
     if len(paths) == 1:
         chains = paths
     else:
         # a closed loop is only a loop when it is the whole instance; chained, it is a path
         paths = [p[:-1] if len(p) > 3 and ends_meet(p) else p for p in paths]
         chains = _chain(paths, max_gap_px, barrier)
-    return [_finish_line(line, mask, smooth_passes, simplify_px) for line in chains]
+    return [_finish_line(line, mask, smooth_passes, simplify_px) for line in chains + branches]
 
 
 def _finish_line(

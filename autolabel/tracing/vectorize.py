@@ -90,6 +90,11 @@ class VectorizeOptions:
       0.152 -> 0.362 (mAP 0.564 -> 0.634). But 3 % of the AV2 GT dividers run on through a
       crossing, and there the oracle's divider AP {0.5,1.0,1.5} drops 0.991 -> 0.949 (all
       sources' mAP 0.971 -> 0.965), so it is off by default.
+    - divider_min_branch_m (0: off): also split a divider mask's skeleton where it branches,
+      each branch at least this long a divider of its own. Fusion melts dividers that cross or
+      fork (Karlsruhe's junctions) into one mask, and the centerline rule would trace the
+      network as one winding line; the fused map takes it from FusionConfig.divider_branch_m
+      (off by default, docs/PIPELINE.md).
     """
 
     alphamax: float = 1.0
@@ -111,6 +116,7 @@ class VectorizeOptions:
     boundary_full_score_m: float = 20.0
     divider_max_gap_m: float = 9.0
     divider_cut_at_crossings: bool = False
+    divider_min_branch_m: float = 0.0
 
 
 def options_for_boundary_mode(boundary_mode: str | None) -> VectorizeOptions:
@@ -371,6 +377,7 @@ def vectorize_instances(
                 simplify_px=options.simplify_px,
                 max_gap_px=options.divider_max_gap_m / grid.resolution_m,
                 barrier=crossings,
+                min_branch_px=options.divider_min_branch_m / grid.resolution_m,
             ):
                 elements.append(MapElement(DIVIDER, grid.to_m(line), score=score))
         elif cls == PED_CROSSING:

@@ -422,3 +422,26 @@ def test_regions_along_a_curb_are_not_merged():
     a[:, 38:40] = True
     b[:, 41:43] = True
     assert merge_pinched([a, b]) == []
+
+
+def test_crossing_and_forking_dividers_split_at_branch_points_when_asked():
+    """Fusion melts dividers that cross or fork (Karlsruhe's junctions) into one mask."""
+    a = np.array([[20.0, 20.0], [80.0, 180.0]])  # (u, v) px
+    b = np.array([[80.0, 20.0], [20.0, 180.0]])  # crosses a at (50, 100)
+    x = _line_mask(a, 2) | _line_mask(b, 2)
+    assert len(mask_centerlines_px(x)) == 1  # the default: one line
+    lines = mask_centerlines_px(x, min_branch_px=10)
+    assert len(lines) == 2
+    for truth in (a, b):
+        best = min(lines, key=lambda line: _mean_dist_px(line, truth))
+        assert _mean_dist_px(best, truth) < 1.0
+        assert shapely.LineString(best).length > 0.9 * shapely.LineString(truth).length
+    # a fork: the stem joins the main line where it grows from it
+    stem = np.array([[50.0, 100.0], [95.0, 100.0]])
+    fork = _line_mask(np.array([[50.0, 10.0], [50.0, 190.0]]), 2) | _line_mask(stem, 2)
+    lines = mask_centerlines_px(fork, min_branch_px=10)
+    assert len(lines) == 2
+    assert _mean_dist_px(lines[1], stem) < 1.0 and abs(lines[1][:, 0].min() - 50.0) < 2.0
+    # spurs shorter than the branch length stay off
+    spur = fork & ~(_line_mask(np.array([[58.0, 100.0], [95.0, 100.0]]), 2))
+    assert len(mask_centerlines_px(spur, min_branch_px=10)) == 1
