@@ -341,7 +341,7 @@ def test_crossing_dividers_come_out_as_two_lines_when_branches_are_split():
     from autolabel.pipeline import LabelConfig, _vectorize_fused
     from autolabel.tracing.vectorize import VectorizeOptions
 
-    lines = [np.array([[-25.0, 96.0], [25.0, 104.0]]), np.array([[-25.0, 104.0], [25.0, 96.0]])]
+    lines = [np.array([[-25.0, 92.0], [25.0, 108.0]]), np.array([[-25.0, 108.0], [25.0, 92.0]])]
 
     def run(cfg: FusionConfig) -> list[MapElement]:
         grid = BevGrid()

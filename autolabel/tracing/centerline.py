@@ -163,9 +163,10 @@ def _branch_lines(rc: np.ndarray, graph, min_branch_px: float) -> list[np.ndarra
         if min(ends) < 0 and length < min_branch_px:
             continue  # a spur
         edges.append((path, ends[0], ends[1], length))
-    # an X thins into two forks joined by an edge as long as the lines overlap (long when they
-    # cross at a shallow angle): an edge shorter than twice the branch length between two
-    # junctions is part of one junction
+    # an X thins into two forks joined by an edge as long as the lines overlap: an edge
+    # between two junctions shorter than the branch length is part of one junction (so two
+    # lines crossing at a shallow angle, which overlap for longer, are not told apart; twice
+    # the branch length did worse on the fused drives, docs/PIPELINE.md)
     root = list(range(int(jcomp.max()) + 1))
 
     def find(c: int) -> int:
@@ -176,14 +177,14 @@ def _branch_lines(rc: np.ndarray, graph, min_branch_px: float) -> list[np.ndarra
 
     members = {c: [rc[jn[jcomp == c]]] for c in range(len(root))}
     for path, a, b, length in edges:
-        if a >= 0 and b >= 0 and length < 2 * min_branch_px:
+        if a >= 0 and b >= 0 and length < min_branch_px:
             ra, rb = find(a), find(b)
             root[ra] = rb
             members[rb] += members.pop(ra, []) + [rc[path]] if ra != rb else [rc[path]]
     edges = [
         (path, find(a) if a >= 0 else -1, find(b) if b >= 0 else -1)
         for path, a, b, length in edges
-        if not (a >= 0 and b >= 0 and length < 2 * min_branch_px)
+        if not (a >= 0 and b >= 0 and length < min_branch_px)
     ]
     centre = {c: np.concatenate(m).mean(axis=0) for c, m in members.items()}
 
