@@ -165,8 +165,7 @@ def _branch_lines(rc: np.ndarray, graph, min_branch_px: float) -> list[np.ndarra
         edges.append((path, ends[0], ends[1], length))
     # an X thins into two forks joined by an edge as long as the lines overlap: an edge
     # between two junctions shorter than the branch length is part of one junction (so two
-    # lines crossing at a shallow angle, which overlap for longer, are not told apart; twice
-    # the branch length did worse on the fused drives, docs/PIPELINE.md)
+    # lines crossing at a shallow angle, which overlap for longer, are not told apart)
     root = list(range(int(jcomp.max()) + 1))
 
     def find(c: int) -> int:
@@ -189,9 +188,9 @@ def _branch_lines(rc: np.ndarray, graph, min_branch_px: float) -> list[np.ndarra
     centre = {c: np.concatenate(m).mean(axis=0) for c, m in members.items()}
 
     def leaving(e: int, at_start: bool) -> np.ndarray:
-        """The edge's direction away from its junction, over its first 20 px."""
+        """The edge's direction away from its junction, over its first 8 px."""
         path = edges[e][0] if at_start else edges[e][0][::-1]
-        return (rc[path[min(20, len(path) - 1)]] - rc[path[0]]).astype(np.float64)
+        return (rc[path[min(8, len(path) - 1)]] - rc[path[0]]).astype(np.float64)
 
     partner: dict[tuple[int, bool], tuple[int, bool]] = {}
     for c in centre:
