@@ -125,6 +125,9 @@ class FusionConfig:
             raise ValueError(f"threshold must be in (0, 1), got {self.threshold}")
         if not self.divider_branch_m >= 0:
             raise ValueError(f"divider_branch_m must be >= 0, got {self.divider_branch_m}")
+        for name in ("boundary_fill_px", "uncovered_margin_px"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0 <= self.boundary_seam_share < 1:
             raise ValueError(
                 f"boundary_seam_share must be in [0, 1), got {self.boundary_seam_share}"
@@ -404,15 +407,18 @@ class MapCanvas:
                 class_prob[c], np.where(m, np.float32(sc), np.float32(0.0)), out=class_prob[c]
             )
         weight = self._weight(grid)
+        seam = (
+            _boundary_seam(masks, class_ids, self.cfg.boundary_seam_max_overlap)
+            if self.cfg.boundary_seam_share > 0
+            else np.zeros((h, w), np.float32)
+        )
         src = np.concatenate(
             [
                 class_prob * weight,
                 (class_prob > 0.5).astype(np.float32),
                 np.ones((1, h, w), np.float32),
                 weight[None],
-                (_boundary_seam(masks, class_ids, self.cfg.boundary_seam_max_overlap) * weight)[
-                    None
-                ],
+                (seam * weight)[None],
             ]
         ).astype(np.float32)
         t = self.cfg.tile_px

@@ -94,6 +94,15 @@ def test_bad_inputs():
         FusionConfig(match_overlap=0.0)
     with pytest.raises(ValueError, match="threshold"):
         FusionConfig(threshold=1.5)
+    for bad in (
+        {"boundary_seam_share": 1.0},
+        {"boundary_seam_max_overlap": -0.1},
+        {"boundary_fill_px": -1},
+        {"uncovered_margin_px": -1},
+        {"divider_branch_m": -3.0},
+    ):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            FusionConfig(**bad)
     assert len(canvas.fuse()) == 0
 
 
