@@ -137,9 +137,10 @@ def _fragment_path_px(skel: np.ndarray, min_branch_px: float = 0.0) -> list[np.n
 def _branch_lines(rc: np.ndarray, graph, min_branch_px: float) -> list[np.ndarray] | None:
     """A branching skeleton as straight-through lines ([N, 2] (row, col) pixel indices, float),
     or None when it does not branch. The skeleton is cut at its junctions (clusters of pixels
-    with 3+ neighbours) into edges; an edge with a free end shorter than `min_branch_px` is a spur and dropped; at
-    each junction the edges are paired by how straight they continue one another (cos <
-    -0.7, most opposite first), and paired edges are followed through it into one line."""
+    with 3+ neighbours) into edges; an edge with a free end shorter than `min_branch_px` is a
+    spur and dropped; at each junction the edges are paired by how straight they continue one
+    another (cos < -0.7, most opposite first), and paired edges are followed through it into
+    one line."""
     degree = np.diff(graph.indptr)
     junction = degree >= 3
     if not junction.any():
@@ -178,8 +179,10 @@ def _branch_lines(rc: np.ndarray, graph, min_branch_px: float) -> list[np.ndarra
     for path, a, b, length in edges:
         if a >= 0 and b >= 0 and length < min_branch_px:
             ra, rb = find(a), find(b)
-            root[ra] = rb
-            members[rb] += members.pop(ra, []) + [rc[path]] if ra != rb else [rc[path]]
+            if ra != rb:
+                root[ra] = rb
+                members[rb] += members.pop(ra)
+            members[rb].append(rc[path])
     edges = [
         (path, find(a) if a >= 0 else -1, find(b) if b >= 0 else -1)
         for path, a, b, length in edges
