@@ -794,13 +794,20 @@ def _boundary_seam(masks: np.ndarray, class_ids: np.ndarray, max_overlap: float)
     inside = np.logical_or.reduce(own)
     grown = [cv2.dilate(m.view(np.uint8), kernel).view(bool) for m in own]
     sizes = [int(m.sum()) for m in own]
+    boxes = [cv2.boundingRect(g.view(np.uint8)) for g in grown]  # x, y, w, h
     for i in range(len(own)):
         for j in range(i + 1, len(own)):
-            meet = grown[i] & grown[j]
+            (xi, yi, wi, hi), (xj, yj, wj, hj) = boxes[i], boxes[j]
+            x0, y0 = max(xi, xj), max(yi, yj)
+            x1, y1 = min(xi + wi, xj + wj), min(yi + hi, yj + hj)
+            if x0 >= x1 or y0 >= y1:
+                continue
+            win = (slice(y0, y1), slice(x0, x1))
+            meet = grown[i][win] & grown[j][win]
             if not meet.any():
                 continue
-            if (own[i] & own[j]).sum() <= max_overlap * min(sizes[i], sizes[j]):
-                seam |= meet
+            if (own[i][win] & own[j][win]).sum() <= max_overlap * min(sizes[i], sizes[j]):
+                seam[win] |= meet
     return (seam & ~inside).astype(np.float32)
 
 
