@@ -860,7 +860,7 @@ def drop_uncovered_runs(
     uncovered: np.ndarray,
     grid: BevGrid,
     *,
-    margin_px: int = 1,
+    margin_px: int = FusionConfig.uncovered_margin_px,
     min_length_m: float = 1.0,
     simplify_m: float = 0.05,
 ) -> list[MapElement]:

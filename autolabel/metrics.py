@@ -415,6 +415,13 @@ class ChamferAP:
         }
 
 
+# the footnote of a table whose rows come from ap_row_cells, when one of them is marked
+AP_ROW_LEGEND = (
+    "(-: no GT of the class on those frames; *: mAP over the classes with GT, "
+    "where MapTR's rule counts such a class as AP 0)"
+)
+
+
 def ap_row_cells(result: Mapping[str, Any], sets: Sequence[str]) -> tuple[list[str], str]:
     """Table cells of a `ChamferAP.to_dict()` result: the mAP per threshold set and the class
     APs of the first set ("divider / crossing / boundary"). A class without GT shows "-", and

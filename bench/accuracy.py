@@ -135,7 +135,7 @@ def _one_model(path: Path, samples: list, oracle: dict, grid, args: argparse.Nam
 
 def _per_log(model, samples: list, grid, options) -> dict:
     """The model's figures on each source's keyframes apart (an AV2 log, a simulated world)."""
-    from autolabel.metrics import ap_row_cells
+    from autolabel.metrics import AP_ROW_LEGEND, ap_row_cells
     from autolabel.train import evaluate
 
     groups: dict[str, list] = {}
@@ -152,7 +152,7 @@ def _per_log(model, samples: list, grid, options) -> dict:
         out[name] = {"num_frames": len(group), "mAP": res["mAP"], "mAP_classes_with_gt": res["mAP_classes_with_gt"],
                      "class_ap": res["class_ap"], "counts": res["counts"]}
     if lacking:
-        print("(-: no GT of the class on those frames; *: mAP over the classes with GT, where MapTR's rule counts such a class as AP 0)")
+        print(AP_ROW_LEGEND)
     return out
 
 

@@ -127,8 +127,10 @@ def main() -> int:
         short = short if len(short) <= 22 else f"{short[:14]}..{short[-6:]}"  # keep the seed
         print(_row(short, "per frame", len([t for t in per_frame[0] if name == "all" or t.startswith(name + "/")]), r["per_frame"]))
         print(_row(short, "fused", len([t for t in fused[0] if name == "all" or t.startswith(name + "/")]), r["fused"]))
-    if any(n == 0 for _, r in rows for n in r["per_frame"]["counts"]["gt"].values()):
-        print("(-: no GT of the class on those frames; *: mAP over the classes with GT, where MapTR's rule counts such a class as AP 0)")
+    from autolabel.metrics import AP_ROW_LEGEND, ap_row_cells
+
+    if any("*" in ap_row_cells(r[p], SETS)[0][0] for _, r in rows for p in ("per_frame", "fused")):
+        print(AP_ROW_LEGEND)
     if args.json:
         args.json.write_text(json.dumps(out, indent=2))
     return 0
