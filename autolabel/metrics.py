@@ -283,7 +283,9 @@ def nearest_gt(
         p_idx, g_idx, cd = p_idx[hit], g_idx[hit], cd[hit]
     if len(p_idx) == 0:
         return best_gt, best_cd
-    order = np.lexsort((g_idx, cd, p_idx))
+    # ties go to the lower GT index; CDs equal to 1e-9 m are ties (two identical GT elements
+    # get CDs a rounding apart when their pairs are summed in different chunk positions)
+    order = np.lexsort((g_idx, np.round(cd, 9), p_idx))
     first = order[np.flatnonzero(np.r_[True, p_idx[order][1:] != p_idx[order][:-1]])]
     best_gt[p_idx[first]] = g_idx[first]
     best_cd[p_idx[first]] = cd[first]

@@ -320,3 +320,14 @@ def test_mask_iou_accumulates_over_the_dataset():
     assert np.isnan(iou[1]) and np.isnan(iou[2])
     with pytest.raises(ValueError, match="C, H, W"):
         class_mask_iou([(a[0], b[0])])
+
+
+def test_a_tie_between_identical_gts_goes_to_the_lower_index():
+    """Two identical GT crossings: every prediction's nearest is the first, in the fast path
+    as in the reference, although their CDs are computed a rounding apart."""
+    ring = [[-1.0, 0.0], [0.0, 3.0], [0.0, 2.0], [0.0, 0.0], [0.0, 1.0], [1.0, 0.0]]
+    gt = {"f0": [MapElement(PED_CROSSING, ring), MapElement(PED_CROSSING, ring)]}
+    pred = _noisy(gt, 0)
+    fast = chamfer_ap(pred, gt, buffer_prefilter=False).ap
+    ref = reference_chamfer_ap(pred, gt, thresholds=(0.2, 0.5, 1.0, 1.5), buffer_prefilter=False)
+    assert fast["ped_crossing"] == pytest.approx(ref["ped_crossing"], abs=1e-12)
