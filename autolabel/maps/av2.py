@@ -155,9 +155,25 @@ def read_poses(path: Path) -> list[tuple[int, np.ndarray, np.ndarray]]:
     return [(int(ts[i]), q[i], t[i]) for i in range(len(ts))]
 
 
+_WARP_STEP_M = 10.0  # node spacing of the interpolated map -> raster-pixel warp
+_WARP_MARGIN_M = 200.0  # nodes this far past the raster on every side
+
+
 def _ground_height_fn(
-    npy: Path, sim2_json: Path, local_to_city: Callable[[np.ndarray], np.ndarray]
+    npy: Path,
+    sim2_json: Path,
+    local_to_city: Callable[[np.ndarray], np.ndarray],
+    city_to_local: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> Callable[[np.ndarray], np.ndarray]:
+    """The ground z at map-frame xy [N, 2] -> [N], bilinear in the height raster.
+
+    With `city_to_local` (the local frame: a transverse Mercator on the map origin) the
+    map -> raster-pixel warp is smooth but costs a pyproj call per look-up, which the ray
+    caster makes thousands of times per sweep. It is then tabulated once on a 10 m grid over
+    the raster (and 200 m past it) and interpolated bilinearly, linear beyond the grid: the
+    warp is a rotation and scale to within ~1e-6 per km, so the interpolated pixel position
+    is off by < 1e-3 px on the grid and ~3e-3 px a kilometre past it (tests/maps/test_av2.py
+    measures it against pyproj)."""
     raster = np.load(npy).astype(np.float64)
     sim = json.loads(sim2_json.read_text())
     rot = np.asarray(sim["R"], np.float64).reshape(2, 2)
@@ -170,13 +186,61 @@ def _ground_height_fn(
         idx = ndimage.distance_transform_edt(nan, return_distances=False, return_indices=True)
         raster = raster[tuple(idx)]
 
-    def ground_height(xy_m: np.ndarray) -> np.ndarray:
-        """Bilinear ground z at map-frame xy [N, 2] -> [N] (av2-api Sim(2): s * (R p + t))."""
+    def to_pixel(xy_m: np.ndarray) -> np.ndarray:
+        """Map-frame xy [N, 2] -> continuous (col, row) [N, 2] (av2-api Sim(2): s * (R p + t))."""
         city = local_to_city(np.asarray(xy_m, np.float64).reshape(-1, 2))
-        img = scale * (city @ rot.T + trans) - 0.5  # pixel i covers [i, i+1): centres at i + 0.5
+        return scale * (city @ rot.T + trans) - 0.5  # pixel i covers [i, i+1): centres at i + 0.5
+
+    if city_to_local is not None:
+        to_pixel = _tabulated_warp(
+            to_pixel, _raster_bounds(raster.shape, scale, rot, trans, city_to_local)
+        )
+
+    def ground_height(xy_m: np.ndarray) -> np.ndarray:
+        img = to_pixel(xy_m)
         return bilinear_sample(raster, img[:, 0], img[:, 1])
 
     return ground_height
+
+
+def _raster_bounds(
+    shape: tuple[int, ...],
+    scale: float,
+    rot: np.ndarray,
+    trans: np.ndarray,
+    city_to_local: Callable[[np.ndarray], np.ndarray],
+) -> tuple[float, float, float, float]:
+    """(min x, min y, max x, max y) of the raster's corners in the map frame."""
+    h, w = shape[:2]
+    px = np.array([[0, 0], [w, 0], [0, h], [w, h]], np.float64)
+    city = (px / scale - trans) @ rot  # R orthonormal: p = R^T (q / s - t)
+    xy = city_to_local(city)
+    return (*xy.min(axis=0), *xy.max(axis=0))
+
+
+def _tabulated_warp(
+    warp: Callable[[np.ndarray], np.ndarray], bounds: tuple[float, float, float, float]
+) -> Callable[[np.ndarray], np.ndarray]:
+    """`warp` ([N, 2] -> [N, 2], smooth) tabulated on a grid over `bounds` plus a margin and
+    interpolated bilinearly (linearly extrapolated outside the grid)."""
+    x0, y0 = bounds[0] - _WARP_MARGIN_M, bounds[1] - _WARP_MARGIN_M
+    nx = int(np.ceil((bounds[2] + _WARP_MARGIN_M - x0) / _WARP_STEP_M)) + 1
+    ny = int(np.ceil((bounds[3] + _WARP_MARGIN_M - y0) / _WARP_STEP_M)) + 1
+    gx, gy = np.meshgrid(x0 + _WARP_STEP_M * np.arange(nx), y0 + _WARP_STEP_M * np.arange(ny))
+    table = warp(np.column_stack([gx.ravel(), gy.ravel()])).reshape(ny, nx, 2)
+
+    def interpolated(xy_m: np.ndarray) -> np.ndarray:
+        xy = np.asarray(xy_m, np.float64).reshape(-1, 2)
+        u = (xy[:, 0] - x0) / _WARP_STEP_M
+        v = (xy[:, 1] - y0) / _WARP_STEP_M
+        i = np.clip(np.floor(u).astype(np.int64), 0, nx - 2)
+        j = np.clip(np.floor(v).astype(np.int64), 0, ny - 2)
+        fu, fv = (u - i)[:, None], (v - j)[:, None]
+        top = (1 - fu) * table[j, i] + fu * table[j, i + 1]
+        bottom = (1 - fu) * table[j + 1, i] + fu * table[j + 1, i + 1]
+        return (1 - fv) * top + fv * bottom
+
+    return interpolated
 
 
 def load_av2(log_dir: str | Path, *, frame: Frame = "local", seed: int = 0) -> World:
@@ -308,7 +372,9 @@ def load_av2(log_dir: str | Path, *, frame: Frame = "local", seed: int = 0) -> W
 
     ground = None
     if files.ground_npy is not None and files.ground_sim2 is not None:
-        ground = _ground_height_fn(files.ground_npy, files.ground_sim2, to_city)
+        ground = _ground_height_fn(
+            files.ground_npy, files.ground_sim2, to_city, proj if frame == "local" else None
+        )
 
     return World(
         name=f"av2:{files.log_dir.name}",

@@ -7,7 +7,8 @@ g + curb) and B (where it reaches g): it hits the top of a raised area at A, a c
 first raised point between A and B, or the ground at B. So each ray costs two plane
 intersections and a few raster look-ups along A-B, instead of a march over its whole range.
 Obstacles are vertical prisms (boxes for vehicles and buildings, polygons approximating cylinders
-for poles and trees), intersected analytically only by the rays in their azimuth window.
+for poles and trees), intersected analytically (compiled, numba) only by the rays in their
+azimuth window whose current range reaches the footprint, nearest prism first.
 """
 
 from __future__ import annotations
@@ -16,8 +17,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import shapely
-from shapely.geometry import Polygon
+from numba import njit
 
 from autolabel.sim.materials import ASPHALT, kind_material_id, material_id
 from autolabel.sim.surface_raster import RAISED, ROAD, SurfaceRaster, SurfaceWindow
@@ -37,7 +37,6 @@ class Prism:
     base_z_m: float
     top_z_m: float
     material: int
-    polygon: Polygon
 
     @staticmethod
     def from_obstacle(obstacle: Obstacle, ground: GroundFn | None) -> Prism:
@@ -46,7 +45,10 @@ class Prism:
         c = np.asarray(poly.centroid.coords, dtype=np.float64)[:, :2]
         base = float(ground(c)[0]) if ground is not None else 0.0
         return Prism(
-            ring, base, base + float(obstacle.height_m), kind_material_id(obstacle.kind), poly
+            np.ascontiguousarray(ring),
+            base,
+            base + float(obstacle.height_m),
+            kind_material_id(obstacle.kind),
         )
 
 
@@ -172,57 +174,150 @@ def _cast_ground(
     return t_out, kind_out, paint_out, face_out
 
 
+@njit(cache=True, nogil=True)
+def _inside_ring(ring: np.ndarray, x: float, y: float) -> bool:  # pragma: no cover - jitted
+    """Whether (x, y) lies inside the closed ring [E+1, 2] (even-odd rule)."""
+    inside = False
+    for k in range(ring.shape[0] - 1):
+        x0, y0, x1, y1 = ring[k, 0], ring[k, 1], ring[k + 1, 0], ring[k + 1, 1]
+        if (y0 > y) != (y1 > y) and x < x0 + (y - y0) * (x1 - x0) / (y1 - y0):
+            inside = not inside
+    return inside
+
+
+@njit(cache=True, nogil=True)
+def _ray_prism(ox, oy, oz, dx, dy, dz, ring, base_z, top_z):  # pragma: no cover - jitted
+    """Nearest entry range (inf = miss) and |cos incidence| of one ray against a prism: the
+    nearest side face whose hit lies between base and top, or the roof where a descending ray
+    crosses the top plane inside the footprint before any side."""
+    t_side = np.inf
+    j = 0
+    for k in range(ring.shape[0] - 1):
+        ex = ring[k + 1, 0] - ring[k, 0]
+        ey = ring[k + 1, 1] - ring[k, 1]
+        denom = dx * ey - dy * ex  # cross(d, e)
+        if abs(denom) <= 1e-12:
+            continue
+        ax = ring[k, 0] - ox
+        ay = ring[k, 1] - oy
+        t = (ax * ey - ay * ex) / denom
+        u = (ax * dy - ay * dx) / denom
+        if u < 0 or u > 1 or t <= 0:
+            continue
+        z = oz + t * dz
+        if z < base_z or z > top_z:
+            continue
+        if t < t_side:
+            t_side = t
+            j = k
+    ex = ring[j + 1, 0] - ring[j, 0]
+    ey = ring[j + 1, 1] - ring[j, 1]
+    norm = max(np.sqrt(ex * ex + ey * ey), 1e-9)
+    cos_side = abs(dx * (ey / norm) + dy * (-ex / norm))
+    if dz < -1e-9:
+        t_top = (top_z - oz) / dz
+        if t_top > 0 and t_top < t_side and _inside_ring(ring, ox + t_top * dx, oy + t_top * dy):
+            return t_top, abs(dz)
+    return t_side, cos_side
+
+
+@njit(cache=True, nogil=True)
+def _cast_prism_rays(o, d, ring, base_z, top_z, t_out, cos_out):  # pragma: no cover - jitted
+    for i in range(d.shape[0]):
+        t_out[i], cos_out[i] = _ray_prism(
+            o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2], ring, base_z, top_z
+        )
+
+
 def _cast_prism(o: np.ndarray, d: np.ndarray, prism: Prism) -> tuple[np.ndarray, np.ndarray]:
     """Nearest entry range [N] (inf = miss) and |cos incidence| [N] of rays against a prism."""
-    a = prism.ring_m[:-1]
-    e = prism.ring_m[1:] - a  # [E, 2]
-    dx, dy = d[:, 0:1], d[:, 1:2]
-    denom = dx * e[None, :, 1] - dy * e[None, :, 0]  # cross(d, e) [N, E]
-    ax = a[None, :, 0] - o[:, 0:1]
-    ay = a[None, :, 1] - o[:, 1:2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (ax * e[None, :, 1] - ay * e[None, :, 0]) / denom
-        u = (ax * dy - ay * dx) / denom
-        z = o[:, 2:3] + t * d[:, 2:3]
-    ok = (np.abs(denom) > 1e-12) & (u >= 0) & (u <= 1) & (t > 0)
-    ok &= (z >= prism.base_z_m) & (z <= prism.top_z_m)
-    t = np.where(ok, t, np.inf)
-    j = np.argmin(t, axis=1)
-    t_side = t[np.arange(len(d)), j]
-    normal = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.linalg.norm(e, axis=1, keepdims=True).clip(
-        1e-9
+    t = np.empty(len(d))
+    cos = np.empty(len(d))
+    _cast_prism_rays(
+        np.asarray(o, np.float64),
+        np.asarray(d, np.float64),
+        prism.ring_m,
+        prism.base_z_m,
+        prism.top_z_m,
+        t,
+        cos,
     )
-    cos_side = np.abs(dx[:, 0] * normal[j, 0] + dy[:, 0] * normal[j, 1])
-    # the roof: descending rays through the top plane inside the footprint
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_top = (prism.top_z_m - o[:, 2]) / d[:, 2]
-    down = (d[:, 2] < -1e-9) & (t_top > 0)
-    t_top = np.where(down, t_top, np.inf)
-    cand = np.flatnonzero(np.isfinite(t_top) & (t_top < t_side))
-    if len(cand):
-        p = o[cand, :2] + t_top[cand, None] * d[cand, :2]
-        inside = shapely.contains_xy(prism.polygon, p[:, 0], p[:, 1])
-        miss = cand[~inside]
-        t_top[miss] = np.inf
-    else:
-        t_top[:] = np.inf
-    use_top = t_top < t_side
-    return np.where(use_top, t_top, t_side), np.where(use_top, np.abs(d[:, 2]), cos_side)
+    return t, cos
 
 
-def _azimuth_window(
-    prism: Prism, sensor_xy: np.ndarray, az0_rad: float, n_az: int, margin: int
-) -> np.ndarray:
-    """Indices of the sweep's azimuth columns that can see the prism (`margin` extra columns
-    each side: a pitched or rolled sensor moves the map-frame azimuth of steep beams)."""
-    rel = prism.ring_m - sensor_xy
-    ang = np.arctan2(rel[:, 1], rel[:, 0])
-    c = np.arctan2(rel[:, 1].mean(), rel[:, 0].mean())
-    delta = np.angle(np.exp(1j * (ang - c)))
+@njit(cache=True, nogil=True)
+def _cast_prisms_sweep(
+    o,
+    d,
+    n_b,
+    az0,
+    margin,
+    rings,
+    ring_start,
+    base_z,
+    top_z,
+    material,
+    rng,
+    mat,
+    paint,
+    cos_inc,
+    ground_hit,
+):  # pragma: no cover - jitted
+    """Every prism against the sweep's rays (azimuth-major, n_b beams per column), nearest
+    first; a nearer hit overwrites a ray's results in place. Each prism is tested only by the
+    columns of its azimuth window (`margin` extra columns each side: a pitched or rolled sensor
+    moves the map-frame azimuth of steep beams), and only by the rays whose current range is
+    beyond the horizontal distance to its footprint. Prisms that contain the sensor (the ego
+    vehicle itself) are skipped."""
+    n_p = len(base_z)
+    n_az = d.shape[0] // n_b
     step = 2 * np.pi / n_az
-    lo = (c + delta.min() - az0_rad) / step
-    hi = (c + delta.max() - az0_rad) / step
-    return np.arange(int(np.floor(lo)) - margin, int(np.ceil(hi)) + margin + 1) % n_az
+    sx, sy = o[0, 0], o[0, 1]
+    dist = np.empty(n_p)
+    for q in range(n_p):
+        ring = rings[ring_start[q] : ring_start[q + 1]]
+        best = np.inf
+        for k in range(ring.shape[0] - 1):
+            ex = ring[k + 1, 0] - ring[k, 0]
+            ey = ring[k + 1, 1] - ring[k, 1]
+            px, py = sx - ring[k, 0], sy - ring[k, 1]
+            ll = ex * ex + ey * ey
+            f = min(max((px * ex + py * ey) / ll, 0.0), 1.0) if ll > 0 else 0.0
+            best = min(best, np.hypot(px - f * ex, py - f * ey))
+        dist[q] = -1.0 if _inside_ring(ring, sx, sy) else best
+    for q in np.argsort(dist):
+        if dist[q] < 0:
+            continue
+        ring = rings[ring_start[q] : ring_start[q + 1]]
+        n_v = ring.shape[0] - 1
+        mx, my = 0.0, 0.0
+        for k in range(n_v + 1):
+            mx += ring[k, 0] - sx
+            my += ring[k, 1] - sy
+        c = np.arctan2(my, mx)
+        lo_d, hi_d = np.inf, -np.inf
+        for k in range(n_v + 1):
+            a = np.arctan2(ring[k, 1] - sy, ring[k, 0] - sx) - c
+            a = np.arctan2(np.sin(a), np.cos(a))
+            lo_d, hi_d = min(lo_d, a), max(hi_d, a)
+        lo = int(np.floor((c + lo_d - az0) / step)) - margin
+        hi = int(np.ceil((c + hi_d - az0) / step)) + margin
+        for col in range(lo, min(hi, lo + n_az - 1) + 1):
+            base = (col % n_az) * n_b
+            for b in range(n_b):
+                i = base + b
+                hxy = np.hypot(d[i, 0], d[i, 1])
+                if rng[i] * hxy < dist[q] - 1e-6:
+                    continue  # something nearer than this footprint already blocks the ray
+                t, cs = _ray_prism(
+                    o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2], ring, base_z[q], top_z[q]
+                )
+                if t < rng[i]:
+                    rng[i] = t
+                    mat[i] = material[q]
+                    paint[i] = 0
+                    cos_inc[i] = cs
+                    ground_hit[i] = False
 
 
 def cast_sweep(
@@ -278,22 +373,26 @@ def cast_sweep(
     nominal = az0 + np.arange(n_az)[:, None] * (2 * np.pi / n_az)
     stray = np.abs(np.angle(np.exp(1j * (az - nominal)))).max()
     margin = 1 + int(np.ceil(stray / (2 * np.pi / n_az)))
-    sensor_xy = np.asarray(origin_m[:2], dtype=np.float64)
-    for prism in prisms:
-        if prism.polygon.contains(shapely.Point(sensor_xy)):
-            continue
-        cols = _azimuth_window(prism, sensor_xy, az0, n_az, margin)
-        idx = (cols[:, None] * n_b + np.arange(n_b)[None, :]).reshape(-1)
-        t, c = _cast_prism(o[idx], d[idx], prism)
-        closer = t < rng[idx]
-        if not closer.any():
-            continue
-        sel = idx[closer]
-        rng[sel] = t[closer]
-        mat[sel] = prism.material
-        paint[sel] = 0
-        cos_inc[sel] = c[closer]
-        ground_hit[sel] = False
+    if prisms:
+        rings = np.concatenate([p.ring_m for p in prisms]).astype(np.float64)
+        ring_start = np.cumsum([0] + [len(p.ring_m) for p in prisms])
+        _cast_prisms_sweep(
+            o,
+            d,
+            n_b,
+            az0,
+            margin,
+            rings,
+            ring_start,
+            np.array([p.base_z_m for p in prisms], np.float64),
+            np.array([p.top_z_m for p in prisms], np.float64),
+            np.array([p.material for p in prisms], np.uint8),
+            rng,
+            mat,
+            paint,
+            cos_inc,
+            ground_hit,
+        )
     rng[rng > max_range_m] = np.inf
     shape = (n_az, n_b)
     return RayHits(

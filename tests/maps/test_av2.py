@@ -87,6 +87,29 @@ def test_trajectory_ground_and_lanes(world) -> None:
             assert np.linalg.norm(world.lanes[i][-1] - world.lanes[j][0]) < 1.0
 
 
+def test_tabulated_ground_warp_matches_pyproj(shared_data: Path, world) -> None:
+    """The local frame's ground look-up interpolates the map -> raster warp on a grid instead
+    of calling pyproj per point: positions agree to < 0.1 mm (< 1e-3 of a 0.3 m pixel) on the
+    grid, to < 1 cm 1.8 km past it (linear extrapolation), and so do the heights."""
+    from autolabel.maps.av2 import CityToLocal, _ground_height_fn, _tabulated_warp
+
+    files = find_log_files(shared_data / "av2" / LOG)
+    proj = CityToLocal(files.city)
+    rng = np.random.default_rng(0)
+    xyz = np.array([p.translation for p in world.trajectory])
+    xy = xyz[rng.integers(len(xyz), size=20_000), :2] + rng.uniform(-150, 150, (20_000, 2))
+    lo, hi = xyz[:, :2].min(axis=0), xyz[:, :2].max(axis=0)
+    warp = _tabulated_warp(proj.inverse, (lo[0], lo[1], hi[0], hi[1]))
+    far = xyz[:50, :2] + [1500.0, -1000.0]  # well past the grid's 200 m margin
+    pts = np.concatenate([xy, far])
+    assert np.abs(warp(xy) - proj.inverse(xy)).max() < 1e-4
+    assert np.abs(warp(far) - proj.inverse(far)).max() < 1e-2
+    exact = _ground_height_fn(files.ground_npy, files.ground_sim2, proj.inverse)
+    fast = _ground_height_fn(files.ground_npy, files.ground_sim2, proj.inverse, proj)
+    assert np.abs(fast(xy) - exact(xy)).max() < 1e-4
+    assert np.array_equal(world.ground_height(xy[:100]), fast(xy[:100]))
+
+
 def test_local_frame_is_exact_wgs84(shared_data: Path, world) -> None:
     city = load_av2(shared_data / "av2" / LOG, frame="city")
     lat0, lon0, _ = CITY_ORIGINS["PIT"]
