@@ -28,6 +28,7 @@ from typing import Any, Literal
 import numpy as np
 import pyproj
 import shapely
+from numba import njit
 from scipy import ndimage
 from shapely.geometry import Polygon
 
@@ -192,9 +193,17 @@ def _ground_height_fn(
         return scale * (city @ rot.T + trans) - 0.5  # pixel i covers [i, i+1): centres at i + 0.5
 
     if city_to_local is not None:
-        to_pixel = _tabulated_warp(
+        warp = _TabulatedWarp(
             to_pixel, _raster_bounds(raster.shape, scale, rot, trans, city_to_local)
         )
+
+        def ground_height_tabulated(xy_m: np.ndarray) -> np.ndarray:
+            xy = np.ascontiguousarray(np.asarray(xy_m, np.float64).reshape(-1, 2))
+            out = np.empty(len(xy))
+            _warped_bilinear(xy, warp.x0, warp.y0, warp.table, raster, out)
+            return out
+
+        return ground_height_tabulated
 
     def ground_height(xy_m: np.ndarray) -> np.ndarray:
         img = to_pixel(xy_m)
@@ -218,29 +227,66 @@ def _raster_bounds(
     return (*xy.min(axis=0), *xy.max(axis=0))
 
 
-def _tabulated_warp(
-    warp: Callable[[np.ndarray], np.ndarray], bounds: tuple[float, float, float, float]
-) -> Callable[[np.ndarray], np.ndarray]:
-    """`warp` ([N, 2] -> [N, 2], smooth) tabulated on a grid over `bounds` plus a margin and
-    interpolated bilinearly (linearly extrapolated outside the grid)."""
-    x0, y0 = bounds[0] - _WARP_MARGIN_M, bounds[1] - _WARP_MARGIN_M
-    nx = int(np.ceil((bounds[2] + _WARP_MARGIN_M - x0) / _WARP_STEP_M)) + 1
-    ny = int(np.ceil((bounds[3] + _WARP_MARGIN_M - y0) / _WARP_STEP_M)) + 1
-    gx, gy = np.meshgrid(x0 + _WARP_STEP_M * np.arange(nx), y0 + _WARP_STEP_M * np.arange(ny))
-    table = warp(np.column_stack([gx.ravel(), gy.ravel()])).reshape(ny, nx, 2)
+class _TabulatedWarp:
+    """`warp` ([N, 2] -> [N, 2], smooth) tabulated on a 10 m grid over `bounds` plus a 200 m
+    margin and interpolated bilinearly (linearly extrapolated outside the grid)."""
 
-    def interpolated(xy_m: np.ndarray) -> np.ndarray:
+    def __init__(
+        self, warp: Callable[[np.ndarray], np.ndarray], bounds: tuple[float, float, float, float]
+    ) -> None:
+        self.x0, self.y0 = bounds[0] - _WARP_MARGIN_M, bounds[1] - _WARP_MARGIN_M
+        nx = int(np.ceil((bounds[2] + _WARP_MARGIN_M - self.x0) / _WARP_STEP_M)) + 1
+        ny = int(np.ceil((bounds[3] + _WARP_MARGIN_M - self.y0) / _WARP_STEP_M)) + 1
+        gx, gy = np.meshgrid(
+            self.x0 + _WARP_STEP_M * np.arange(nx), self.y0 + _WARP_STEP_M * np.arange(ny)
+        )
+        nodes = np.column_stack([gx.ravel(), gy.ravel()])
+        self.table = np.ascontiguousarray(warp(nodes).reshape(ny, nx, 2))
+
+    def __call__(self, xy_m: np.ndarray) -> np.ndarray:
         xy = np.asarray(xy_m, np.float64).reshape(-1, 2)
-        u = (xy[:, 0] - x0) / _WARP_STEP_M
-        v = (xy[:, 1] - y0) / _WARP_STEP_M
-        i = np.clip(np.floor(u).astype(np.int64), 0, nx - 2)
-        j = np.clip(np.floor(v).astype(np.int64), 0, ny - 2)
-        fu, fv = (u - i)[:, None], (v - j)[:, None]
-        top = (1 - fu) * table[j, i] + fu * table[j, i + 1]
-        bottom = (1 - fu) * table[j + 1, i] + fu * table[j + 1, i + 1]
-        return (1 - fv) * top + fv * bottom
+        out = np.empty((len(xy), 2))
+        _warp_points(np.ascontiguousarray(xy), self.x0, self.y0, self.table, out)
+        return out
 
-    return interpolated
+
+@njit(cache=True, nogil=True)
+def _warp_point(x, y, x0, y0, table):  # pragma: no cover - jitted
+    """Bilinear interpolation of the warp table [ny, nx, 2] at map point (x, y)."""
+    ny, nx = table.shape[0], table.shape[1]
+    u = (x - x0) / _WARP_STEP_M
+    v = (y - y0) / _WARP_STEP_M
+    i = min(max(int(np.floor(u)), 0), nx - 2)
+    j = min(max(int(np.floor(v)), 0), ny - 2)
+    fu, fv = u - i, v - j
+    a = (1 - fu) * table[j, i, 0] + fu * table[j, i + 1, 0]
+    b = (1 - fu) * table[j + 1, i, 0] + fu * table[j + 1, i + 1, 0]
+    c = (1 - fu) * table[j, i, 1] + fu * table[j, i + 1, 1]
+    d = (1 - fu) * table[j + 1, i, 1] + fu * table[j + 1, i + 1, 1]
+    return (1 - fv) * a + fv * b, (1 - fv) * c + fv * d
+
+
+@njit(cache=True, nogil=True)
+def _warp_points(xy, x0, y0, table, out):  # pragma: no cover - jitted
+    for k in range(xy.shape[0]):
+        out[k, 0], out[k, 1] = _warp_point(xy[k, 0], xy[k, 1], x0, y0, table)
+
+
+@njit(cache=True, nogil=True)
+def _warped_bilinear(xy, x0, y0, table, raster, out):  # pragma: no cover - jitted
+    """out[k] = the raster [H, W] bilinear at the warped position of xy[k] (bilinear_sample's
+    rule: integer positions are cell centres, positions outside clamp to the edge cells)."""
+    h, w = raster.shape
+    for k in range(xy.shape[0]):
+        col, row = _warp_point(xy[k, 0], xy[k, 1], x0, y0, table)
+        col = min(max(col, 0.0), w - 1.0)
+        row = min(max(row, 0.0), h - 1.0)
+        c0 = min(int(np.floor(col)), w - 2)
+        r0 = min(int(np.floor(row)), h - 2)
+        fc, fr = col - c0, row - r0
+        top = (1 - fc) * raster[r0, c0] + fc * raster[r0, c0 + 1]
+        bottom = (1 - fc) * raster[r0 + 1, c0] + fc * raster[r0 + 1, c0 + 1]
+        out[k] = (1 - fr) * top + fr * bottom
 
 
 def load_av2(log_dir: str | Path, *, frame: Frame = "local", seed: int = 0) -> World:

@@ -91,7 +91,7 @@ def test_tabulated_ground_warp_matches_pyproj(shared_data: Path, world) -> None:
     """The local frame's ground look-up interpolates the map -> raster warp on a grid instead
     of calling pyproj per point: positions agree to < 0.1 mm (< 1e-3 of a 0.3 m pixel) on the
     grid, to < 1 cm 1.8 km past it (linear extrapolation), and so do the heights."""
-    from autolabel.maps.av2 import CityToLocal, _ground_height_fn, _tabulated_warp
+    from autolabel.maps.av2 import CityToLocal, _ground_height_fn, _TabulatedWarp
 
     files = find_log_files(shared_data / "av2" / LOG)
     proj = CityToLocal(files.city)
@@ -99,7 +99,7 @@ def test_tabulated_ground_warp_matches_pyproj(shared_data: Path, world) -> None:
     xyz = np.array([p.translation for p in world.trajectory])
     xy = xyz[rng.integers(len(xyz), size=20_000), :2] + rng.uniform(-150, 150, (20_000, 2))
     lo, hi = xyz[:, :2].min(axis=0), xyz[:, :2].max(axis=0)
-    warp = _tabulated_warp(proj.inverse, (lo[0], lo[1], hi[0], hi[1]))
+    warp = _TabulatedWarp(proj.inverse, (lo[0], lo[1], hi[0], hi[1]))
     far = xyz[:50, :2] + [1500.0, -1000.0]  # well past the grid's 200 m margin
     pts = np.concatenate([xy, far])
     assert np.abs(warp(xy) - proj.inverse(xy)).max() < 1e-4
