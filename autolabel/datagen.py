@@ -200,28 +200,78 @@ def build_cache(
     cfg: DatagenConfig,
     base_seed: int = 0,
     progress: bool = True,
+    jobs: int = 1,
 ) -> list[Path]:
     """Write one shard per simulated scene under `out_dir`; existing shards are kept (resume).
     The cache's channel names go to `out_dir/channels.json`; ValueError when the directory
-    already holds samples of other channels."""
+    already holds samples of other channels. `jobs` > 1 simulates that many scenes at once in
+    forked processes; every scene is seeded on its own, so the shards are the same either way.
+    Returns the shard paths in (world, scene) order."""
     from tqdm import tqdm
 
+    if jobs < 1:
+        raise ValueError(f"jobs must be >= 1, got {jobs}")
     out_dir.mkdir(parents=True, exist_ok=True)
     _claim_channels(out_dir, cfg.channels)
-    jobs = [(name, w, base_seed + k) for name, w in worlds for k in range(scenes_per_world)]
-    paths = []
-    for name, world, seed in tqdm(jobs, desc="scenes", disable=not progress):
-        path = out_dir / f"{name.replace(':', '_').replace('/', '_')}-{seed:05d}.npz"
-        empty = path.with_suffix(".empty")  # a scene with no usable keyframe: done, nothing kept
-        if path.exists() or empty.exists():
-            paths.extend([path] if path.exists() else [])
-            continue
-        samples = list(scene_samples(world, seed=seed, cfg=cfg))
+    scenes = [
+        _Scene(world, base_seed + k, out_dir / f"{_safe(name)}-{base_seed + k:05d}.npz", cfg)
+        for name, world in worlds
+        for k in range(scenes_per_world)
+    ]
+    todo = [i for i, sc in enumerate(scenes) if not sc.done()]
+    bar = tqdm(
+        total=len(scenes), initial=len(scenes) - len(todo), desc="scenes", disable=not progress
+    )
+    if jobs == 1 or len(todo) <= 1:
+        for i in todo:
+            scenes[i].run()
+            bar.update()
+    else:
+        import multiprocessing
+
+        global _FORKED_SCENES
+        _FORKED_SCENES = scenes  # inherited by the forked workers, never pickled
+        try:
+            ctx = multiprocessing.get_context("fork")
+            with ctx.Pool(min(jobs, len(todo))) as pool:
+                for _ in pool.imap_unordered(_run_forked_scene, todo):
+                    bar.update()
+        finally:
+            _FORKED_SCENES = []
+    bar.close()
+    return [sc.path for sc in scenes if sc.path.exists()]
+
+
+def _safe(name: str) -> str:
+    return name.replace(":", "_").replace("/", "_")
+
+
+@dataclass(frozen=True)
+class _Scene:
+    """One drive of a cache: its shard, or `.empty` when it has no usable keyframe."""
+
+    world: World
+    seed: int
+    path: Path
+    cfg: DatagenConfig
+
+    def done(self) -> bool:
+        return self.path.exists() or self.path.with_suffix(".empty").exists()
+
+    def run(self) -> None:
+        samples = list(scene_samples(self.world, seed=self.seed, cfg=self.cfg))
         if samples:
-            paths.append(save_shard(path, samples))
+            save_shard(self.path, samples)
         else:
-            empty.touch()
-    return paths
+            self.path.with_suffix(".empty").touch()
+
+
+_FORKED_SCENES: list[_Scene] = []
+
+
+def _run_forked_scene(i: int) -> int:
+    _FORKED_SCENES[i].run()
+    return i
 
 
 def _claim_channels(out_dir: Path, channels: tuple[str, ...]) -> None:

@@ -134,6 +134,29 @@ def test_cache_records_its_channels_and_refuses_to_mix(world: World, tmp_path: P
     assert load_shard(paths[0])[0].bev.shape[0] == 8
 
 
+def test_parallel_scenes_write_the_same_shards(world: World, tmp_path: Path) -> None:
+    """--jobs 2 simulates scenes in forked processes; each scene has its own seed, so the
+    shards hold the same samples as one process writes, in the same order; a rerun resumes."""
+    cfg = DatagenConfig(seconds=1.2)
+    worlds = [("road", world), ("road2", world)]
+    one = build_cache(worlds, tmp_path / "one", scenes_per_world=2, cfg=cfg, progress=False)
+    two = build_cache(worlds, tmp_path / "two", scenes_per_world=2, cfg=cfg, progress=False, jobs=2)
+    assert [p.name for p in one] == [p.name for p in two] and len(one) == 4
+    for a, b in zip(one, two, strict=True):
+        sa, sb = load_shard(a), load_shard(b)
+        assert [s.token for s in sa] == [s.token for s in sb]
+        for x, y in zip(sa, sb, strict=True):
+            np.testing.assert_array_equal(x.bev, y.bev)
+            np.testing.assert_array_equal(x.masks, y.masks)
+    mtime = two[0].stat().st_mtime_ns
+    again = build_cache(
+        worlds, tmp_path / "two", scenes_per_world=2, cfg=cfg, progress=False, jobs=2
+    )
+    assert again == two and two[0].stat().st_mtime_ns == mtime
+    with pytest.raises(ValueError, match="jobs"):
+        build_cache(worlds, tmp_path / "bad", scenes_per_world=1, cfg=cfg, jobs=0)
+
+
 def test_a_mix_has_its_caches_channels_and_they_must_agree(tmp_path: Path) -> None:
     for name, kind in (("lidar_a", "lidar"), ("lidar_b", "lidar"), ("cam", "camera")):
         channels = INPUT_CHANNELS[kind]
@@ -207,6 +230,8 @@ def test_road_relief_needs_terrain(tmp_path: Path, capsys) -> None:
     out = tmp_path / "cache"
     assert main(["datagen", "--map", "procedural:0", "--road-relief", "0.3", "-o", str(out)]) == 2
     assert "--road-relief" in capsys.readouterr().err and not out.exists()
+    assert main(["datagen", "--map", "procedural:0", "--jobs", "0", "-o", str(out)]) == 2
+    assert "--jobs must be >= 1" in capsys.readouterr().err and not out.exists()
 
 
 def test_seed_ranges_expand_for_both_procedural_styles() -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from autolabel.cli import UserError
 from autolabel.commands.simulate import (
     add_drive_arguments,
     add_terrain_arguments,
@@ -49,6 +50,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_terrain_arguments(p)
     add_drive_arguments(p)
     p.add_argument("-o", "--out", type=Path, required=True, help="cache directory")
+    p.add_argument(
+        "--jobs", type=int, default=1, help="scenes simulated at once, one process each (default 1)"
+    )
     p.add_argument("--quiet", action="store_true")
 
 
@@ -75,6 +79,8 @@ def run(args: argparse.Namespace) -> int:
     from autolabel.datagen import DatagenConfig, build_cache
     from autolabel.maps import load_world
 
+    if args.jobs < 1:
+        raise UserError(f"--jobs must be >= 1, got {args.jobs}")
     specs = [s for spec in args.maps for s in _expand(spec)]
     worlds = [(spec, load_world(spec)) for spec in specs]
     cfg = DatagenConfig(
@@ -95,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
         cfg=cfg,
         base_seed=args.seed,
         progress=not args.quiet,
+        jobs=args.jobs,
     )
     print(f"{len(paths)} shards of {len(cfg.channels)}-channel samples in {args.out}")
     return 0
