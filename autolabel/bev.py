@@ -94,30 +94,65 @@ def _pass_min(pts, rot, trans, x_max, y_max, res, h, w, z_min):  # pragma: no co
 
 
 @numba.njit(cache=True, nogil=True)
-def _pass_stats(pts, rot, trans, x_max, y_max, res, h, w, surf, max_h, st):  # pragma: no cover
-    """Accumulate per-cell statistics st [7, H*W]: count, sum and max of log intensity,
-    min / max / sum / sum of squares of the height above the road surface `surf`
-    (_surface_fit's 6 coefficients in the scaled coordinates u = x / 30, v = y / 15)."""
+def _gather(
+    pts, pts_li, rot, trans, x_max, y_max, res, h, w, z_min, cell, xyz, li
+):  # pragma: no cover
+    """_pass_min that also keeps the points that land in the grid, in order: their cell, moved
+    xyz and log intensity (`pts_li`, _log_intensity's) into `cell`, `xyz`, `li` (each sized
+    len(pts)); returns how many. The statistics pass reads these instead of moving every
+    point of the sweep again."""
+    n = 0
     for i in range(pts.shape[0]):
         x, y, z, k = _moved_cell(pts, i, rot, trans, x_max, y_max, res, h, w)
         if k < 0:
             continue
-        u, v = x / _SURF_U_M, y / _SURF_V_M
+        if z < z_min[k]:
+            z_min[k] = z
+        cell[n] = k
+        xyz[n, 0], xyz[n, 1], xyz[n, 2] = x, y, z
+        li[n] = pts_li[i]
+        n += 1
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
+def _log_intensity(pts, out):  # pragma: no cover - jitted
+    """The intensity channels' log scale of each point's intensity (0-255 clipped) -> [0, 1]."""
+    for i in range(pts.shape[0]):
+        out[i] = np.log1p(min(max(pts[i, 3], 0.0), 255.0)) / 5.545177444479562  # log(256)
+
+
+def log_intensity(pts: np.ndarray) -> np.ndarray:
+    """float64 [N] log-scaled intensity of float32 [N, 4] points (computed once per sweep: a
+    sweep falls in the windows of several keyframes)."""
+    out = np.empty(len(pts))
+    _log_intensity(pts, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _accumulate(cell, xyz, li, n, surf, max_h, st):  # pragma: no cover - jitted
+    """Accumulate per-cell statistics st [H*W, 7] of n gathered points: count, sum and max of
+    log intensity, min / max / sum / sum of squares of the height above the road surface
+    `surf` (_surface_fit's 6 coefficients in the scaled coordinates u = x / 30, v = y / 15)."""
+    for j in range(n):
+        k = cell[j]
+        u, v = xyz[j, 0] / _SURF_U_M, xyz[j, 1] / _SURF_V_M
         ground = surf[0] + surf[1] * u + surf[2] * v + surf[3] * u * u + surf[4] * u * v
-        rel = z - (ground + surf[5] * v * v)
+        rel = xyz[j, 2] - (ground + surf[5] * v * v)
         if rel > max_h:
             continue  # overhangs: trees, signs, bridges
-        li = np.log1p(min(max(pts[i, 3], 0.0), 255.0)) / 5.545177444479562  # log(256)
-        st[0, k] += 1.0
-        st[1, k] += li
-        if li > st[2, k]:
-            st[2, k] = li
-        if rel < st[3, k]:
-            st[3, k] = rel
-        if rel > st[4, k]:
-            st[4, k] = rel
-        st[5, k] += rel
-        st[6, k] += rel * rel
+        c = st[k]
+        c[0] += 1.0
+        c[1] += li[j]
+        if li[j] > c[2]:
+            c[2] = li[j]
+        if rel < c[3]:
+            c[3] = rel
+        if rel > c[4]:
+            c[4] = rel
+        c[5] += rel
+        c[6] += rel * rel
 
 
 def _plane_fit(z_min: np.ndarray, grid: BevGrid) -> np.ndarray:
@@ -207,19 +242,29 @@ def road_ground(points_ego: np.ndarray, grid: BevGrid) -> np.ndarray:
 
 
 def _features(
-    sweeps: list[tuple[np.ndarray, np.ndarray, np.ndarray]], grid: BevGrid, cfg: BevConfig
+    sweeps: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+    grid: BevGrid,
+    cfg: BevConfig,
 ) -> np.ndarray:
-    """BEV [C, H, W] of point sets float32 [N, 4], each moved into the ego frame by (rot, trans)."""
+    """BEV [C, H, W] of point sets float32 [N, 4] (with their `log_intensity`), each moved into
+    the ego frame by (rot, trans). Two passes: the lowest point per cell (for the road
+    surface fit), keeping the points that land in the grid; then the statistics over those."""
     h, w = grid.shape
     args = (grid.x_max_m, grid.y_max_m, grid.resolution_m, h, w)
     z_min = np.full(h * w, np.inf)
-    for pts, rot, trans in sweeps:
-        _pass_min(pts, rot, trans, *args, z_min)
+    gathered = []
+    for pts, pts_li, rot, trans in sweeps:
+        cell = np.empty(len(pts), np.int64)
+        xyz = np.empty((len(pts), 3))
+        li = np.empty(len(pts))
+        n = _gather(pts, pts_li, rot, trans, *args, z_min, cell, xyz, li)
+        gathered.append((cell, xyz, li, n))
     surf = _surface_fit(z_min, grid)
-    st = np.zeros((7, h * w))
-    st[3], st[4] = np.inf, -np.inf
-    for pts, rot, trans in sweeps:
-        _pass_stats(pts, rot, trans, *args, surf, cfg.max_height_m, st)
+    st = np.zeros((h * w, 7))
+    st[:, 3], st[:, 4] = np.inf, -np.inf
+    for cell, xyz, li, n in gathered:
+        _accumulate(cell, xyz, li, n, surf, cfg.max_height_m, st)
+    st = st.T
     count = st[0]
     obs = count > 0
     safe = np.maximum(count, 1.0)
@@ -245,7 +290,7 @@ def _features(
 def bev_features(points_ego: np.ndarray, grid: BevGrid, cfg: BevConfig | None = None) -> np.ndarray:
     """Rasterize ego-frame points (structured or float32 [N, 4] x, y, z, intensity) -> [C, H, W]."""
     pts = points_xyzi(points_ego)
-    return _features([(pts, np.eye(3), np.zeros(3))], grid, cfg or BevConfig())
+    return _features([(pts, log_intensity(pts), np.eye(3), np.zeros(3))], grid, cfg or BevConfig())
 
 
 class SweepWindow:
@@ -260,7 +305,7 @@ class SweepWindow:
         self.window_ns = int(window_s * 1e9)
         self.max_points_per_sweep = max_points_per_sweep
         self._offset: np.ndarray | None = None
-        self._buf: deque[tuple[int, np.ndarray]] = deque()
+        self._buf: deque[tuple[int, np.ndarray, np.ndarray]] = deque()  # (t, points, log int.)
 
     def push(self, timestamp_ns: int, ego_pose: Pose, points_ego: np.ndarray) -> None:
         """Add a sweep given in its own ego frame, with the ego pose (base_link -> map) at its time."""
@@ -278,15 +323,15 @@ class SweepWindow:
         moved = np.empty_like(pts)
         moved[:, :3] = pts[:, :3] @ rot.T + trans
         moved[:, 3] = pts[:, 3]
-        self._buf.append((timestamp_ns, moved))
+        self._buf.append((timestamp_ns, moved, log_intensity(moved)))
 
     def evict_before(self, timestamp_ns: int) -> None:
         """Drop sweeps that no keyframe at or after `timestamp_ns` can use."""
         while self._buf and self._buf[0][0] < timestamp_ns - self.window_ns:
             self._buf.popleft()
 
-    def _in_window(self, timestamp_ns: int) -> list[np.ndarray]:
-        return [p for t, p in self._buf if abs(t - timestamp_ns) <= self.window_ns]
+    def _in_window(self, timestamp_ns: int) -> list[tuple[np.ndarray, np.ndarray]]:
+        return [(p, li) for t, p, li in self._buf if abs(t - timestamp_ns) <= self.window_ns]
 
     def _to_ego(self, ego_pose: Pose) -> tuple[np.ndarray, np.ndarray]:
         """(rot, trans) taking buffered scene-local points into the frame of `ego_pose`."""
@@ -303,14 +348,14 @@ class SweepWindow:
         if not sel:
             return np.zeros((NUM_BEV_CHANNELS, *grid.shape), dtype=np.float32)
         rot, trans = self._to_ego(ego_pose)
-        return _features([(p, rot, trans) for p in sel], grid, cfg or BevConfig())
+        return _features([(p, li, rot, trans) for p, li in sel], grid, cfg or BevConfig())
 
     def points_at(self, timestamp_ns: int, ego_pose: Pose) -> np.ndarray:
         """All buffered points within the window of `timestamp_ns`, in that ego frame [N, 4]."""
         sel = self._in_window(timestamp_ns)
         if not sel:
             return np.zeros((0, 4), dtype=np.float32)
-        pts = np.concatenate(sel)
+        pts = np.concatenate([p for p, _li in sel])
         rot, trans = self._to_ego(ego_pose)
         out = np.empty_like(pts)
         out[:, :3] = pts[:, :3] @ rot.T.astype(np.float32) + trans.astype(np.float32)

@@ -123,6 +123,60 @@ def test_window_features_equal_features_of_gathered_points():
     assert np.allclose(a, b, atol=1e-4)
 
 
+def test_every_channel_equals_a_numpy_reference():
+    """The compiled passes against np.minimum.at / np.add.at on a random cloud of many points
+    per cell (with the surface the kernel fitted): count, intensity mean / max, and the
+    height statistics relative to that surface, points above max_height_m left out."""
+    from autolabel.bev import _DENSITY_REF, _SURF_U_M, _SURF_V_M, _surface_fit
+
+    rng = np.random.default_rng(11)
+    g = BevGrid()
+    n = 60_000
+    xy = rng.uniform([-35.0, -18.0], [35.0, 18.0], (n, 2))
+    z = 0.01 * xy[:, 0] + rng.normal(0, 0.05, n) + np.where(rng.random(n) < 0.1, 4.0, 0.0)
+    inten = rng.uniform(-5, 300, n)
+    pts = np.column_stack([xy, z, inten]).astype(np.float32)
+    feats = bev_features(pts, g)
+    p64 = pts.astype(np.float64)
+    rows, cols, inside = g.cell_of(p64[:, :2])
+    k = rows[inside] * g.shape[1] + cols[inside]
+    px, py, pz = p64[inside, 0], p64[inside, 1], p64[inside, 2]
+    z_min = np.full(g.shape[0] * g.shape[1], np.inf)
+    np.minimum.at(z_min, k, pz)
+    s = _surface_fit(z_min, g)
+    u, v = px / _SURF_U_M, py / _SURF_V_M
+    rel = pz - (s[0] + s[1] * u + s[2] * v + s[3] * u * u + s[4] * u * v + s[5] * v * v)
+    li = np.log1p(np.clip(p64[inside, 3], 0, 255)) / np.log(256.0)
+    keep = rel <= BevConfig().max_height_m
+    k, rel, li = k[keep], rel[keep], li[keep]
+    m = g.shape[0] * g.shape[1]
+    count = np.bincount(k, minlength=m).astype(float)
+    obs = count > 0
+    li_max = np.zeros(m)
+    np.maximum.at(li_max, k, li)
+    h_min, h_max = np.full(m, np.inf), np.full(m, -np.inf)
+    np.minimum.at(h_min, k, rel)
+    np.maximum.at(h_max, k, rel)
+    safe = np.maximum(count, 1)
+    mean = np.bincount(k, rel, minlength=m) / safe
+    spread = np.sqrt(np.maximum(np.bincount(k, rel * rel, minlength=m) / safe - mean**2, 0))
+    top = BevConfig().max_height_m / HEIGHT_SCALE_M
+    expect = {
+        "intensity_mean": np.bincount(k, li, minlength=m) / safe,
+        "intensity_max": li_max,
+        "density": np.minimum(np.log1p(count) / np.log1p(_DENSITY_REF), 1.0),
+        "height_min": np.clip(h_min / HEIGHT_SCALE_M, -2.0, top),
+        "height_max": np.clip(h_max / HEIGHT_SCALE_M, -2.0, top),
+        "height_mean": np.clip(mean / HEIGHT_SCALE_M, -2.0, top),
+        "height_spread": np.clip(spread / HEIGHT_SCALE_M, -2.0, top),
+        "observed": obs.astype(float),
+    }
+    assert obs.sum() > 10_000 and count.max() >= 5
+    for name, ref in expect.items():
+        got = feats[CH[name]].reshape(-1)
+        np.testing.assert_allclose(got, np.where(obs, ref, 0.0), atol=1e-5, err_msg=name)
+
+
 def test_kernel_cells_agree_with_grid():
     g = BevGrid(resolution_m=0.15)
     rng = np.random.default_rng(9)
