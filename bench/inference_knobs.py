@@ -1,0 +1,94 @@
+"""Per-frame Chamfer AP of one model under inference variants, from one forward pass per frame:
+per-class score thresholds (which instances are vectorized and ranked) and a same-class mask
+NMS (an instance dropped when it shares more than TAU of the smaller mask with a kept,
+higher-scored one). Neither is in `predict`; this measures whether they would pay.
+
+    .venv/bin/python bench/inference_knobs.py --val data/cache/tune4 [--val ...] [--model CKPT]
+
+Choose on tuning caches (never the AV2 validation caches), then look at AV2 once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+A, B = "0.5,1.0,1.5", "0.2,0.5,1.0"
+THRESHOLDS = [(0.5, 0.5, 0.5), (0.3, 0.3, 0.5), (0.2, 0.2, 0.5), (0.1, 0.1, 0.5), (0.05, 0.05, 0.5),
+              (0.1, 0.1, 0.3), (0.1, 0.3, 0.5), (0.3, 0.1, 0.5)]
+NMS = [0.8, 0.5, 0.3]
+
+
+def _nms(tile, tau: float):
+    from autolabel.predict import TileInstances
+
+    flat = tile.masks.reshape(len(tile), -1)
+    area = flat.sum(1)
+    keep: list[int] = []
+    for i in range(len(tile)):  # sorted by descending score
+        same = [j for j in keep if tile.class_ids[j] == tile.class_ids[i]]
+        if any((flat[i] & flat[j]).sum() > tau * max(min(area[i], area[j]), 1) for j in same):
+            continue
+        keep.append(i)
+    k = np.array(keep, int)
+    return TileInstances(tile.masks[k], tile.class_ids[k], tile.scores[k])
+
+
+def _above(tile, thr: tuple[float, float, float]):
+    from autolabel.predict import TileInstances
+
+    k = np.array([i for i in range(len(tile)) if tile.scores[i] > thr[int(tile.class_ids[i])]], int)
+    return TileInstances(tile.masks[k], tile.class_ids[k], tile.scores[k])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--val", type=Path, action="append", required=True, help="sample cache (repeatable: pooled)")
+    ap.add_argument("--model", type=Path, default=ROOT / "autolabel" / "assets" / "polymap_default.pt")
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args()
+
+    import torch
+
+    from autolabel.dataset import iter_samples
+    from autolabel.grid import BevGrid
+    from autolabel.metrics import chamfer_ap
+    from autolabel.predict import load_checkpoint, predict_instances
+    from autolabel.tracing.vectorize import options_for_boundary_mode, vectorize_instances
+
+    torch.set_num_threads(args.threads)
+    grid = BevGrid()
+    samples = [s for v in args.val for s in iter_samples(v)]
+    if not samples:
+        sys.exit("no samples in the --val caches")
+    loaded = load_checkpoint(args.model)
+    options = options_for_boundary_mode(loaded.meta.get("boundary_mode"))
+    # every instance above 0.05: the variants below only ever drop from these
+    tiles = []
+    for i in range(0, len(samples), 8):
+        tiles += predict_instances(loaded.model, np.stack([s.bev for s in samples[i : i + 8]]), score_threshold=0.05)
+    gt = {s.token: list(s.elements) for s in samples}
+
+    def score(variant) -> str:
+        pred = {s.token: vectorize_instances(t.masks, t.class_ids, t.scores, grid, options=options, score_threshold=0.0)
+                for s, t in zip(samples, variant, strict=True)}
+        r = chamfer_ap(pred, gt).to_dict()
+        c = r["class_ap"][A]
+        return (f"{r['mAP'][A]:>8.3f}{r['mAP'][B]:>8.3f}   "
+                f"{c['divider']:.3f} / {c['ped_crossing']:.3f} / {c['boundary']:.3f}")
+
+    print(f"model {loaded.version}, {len(samples)} keyframes of {' + '.join(map(str, args.val))}")
+    print(f"{'variant':<36}{'mAP A':>8}{'mAP B':>8}   AP A divider / crossing / boundary")
+    for thr in THRESHOLDS:
+        print(f"{'score > ' + '/'.join(map(str, thr)) + ' (div/ped/bnd)':<36}{score([_above(t, thr) for t in tiles])}", flush=True)
+    for tau in NMS:
+        print(f"{'score > 0.5, mask NMS ' + str(tau):<36}{score([_nms(_above(t, (0.5,) * 3), tau) for t in tiles])}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
