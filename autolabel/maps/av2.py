@@ -37,6 +37,7 @@ from autolabel.geodesy import projection_string
 from autolabel.grid import BOUNDARY, DIVIDER, PED_CROSSING
 from autolabel.maps.geometry import (
     MapFormatError,
+    bilinear_at,
     bilinear_sample,
     centerline,
     crossing_ring,
@@ -276,17 +277,9 @@ def _warp_points(xy, x0, y0, table, out):  # pragma: no cover - jitted
 def _warped_bilinear(xy, x0, y0, table, raster, out):  # pragma: no cover - jitted
     """out[k] = the raster [H, W] bilinear at the warped position of xy[k] (bilinear_sample's
     rule: integer positions are cell centres, positions outside clamp to the edge cells)."""
-    h, w = raster.shape
     for k in range(xy.shape[0]):
         col, row = _warp_point(xy[k, 0], xy[k, 1], x0, y0, table)
-        col = min(max(col, 0.0), w - 1.0)
-        row = min(max(row, 0.0), h - 1.0)
-        c0 = min(int(np.floor(col)), w - 2)
-        r0 = min(int(np.floor(row)), h - 2)
-        fc, fr = col - c0, row - r0
-        top = (1 - fc) * raster[r0, c0] + fc * raster[r0, c0 + 1]
-        bottom = (1 - fc) * raster[r0 + 1, c0] + fc * raster[r0 + 1, c0 + 1]
-        out[k] = (1 - fr) * top + fr * bottom
+        out[k] = bilinear_at(raster, col, row)
 
 
 def load_av2(log_dir: str | Path, *, frame: Frame = "local", seed: int = 0) -> World:

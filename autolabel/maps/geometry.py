@@ -10,6 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import shapely
+from numba import njit
 from scipy.spatial import cKDTree
 from shapely.geometry import LineString, MultiLineString, Polygon
 from shapely.strtree import STRtree
@@ -27,16 +28,40 @@ class MapFormatError(ValueError):
 
 def bilinear_sample(raster: np.ndarray, cols: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """Bilinear values of `raster` [H, W] (H, W >= 2) at continuous (col, row) positions where
-    integer positions are the cell centres; positions outside are clamped to the edge cells."""
+    integer positions are the cell centres; positions outside are clamped to the edge cells,
+    NaN positions give NaN. float64, the shape of `cols` and `rows` broadcast. Compiled: the
+    simulator's ground look-ups make thousands of calls per sweep."""
+    c, r = np.broadcast_arrays(np.asarray(cols, np.float64), np.asarray(rows, np.float64))
+    out = np.empty(c.shape)
+    _bilinear_many(
+        raster,
+        np.ascontiguousarray(c).reshape(-1),
+        np.ascontiguousarray(r).reshape(-1),
+        out.reshape(-1),
+    )
+    return out
+
+
+@njit(cache=True, nogil=True)
+def bilinear_at(raster, col, row):  # pragma: no cover - jitted
+    """One bilinear_sample look-up, callable from other compiled code."""
+    if col != col or row != row:
+        return np.nan
     h, w = raster.shape
-    c = np.clip(cols, 0, w - 1)
-    r = np.clip(rows, 0, h - 1)
-    c0 = np.minimum(np.floor(c).astype(np.int64), w - 2)
-    r0 = np.minimum(np.floor(r).astype(np.int64), h - 2)
+    c = min(max(col, 0.0), w - 1.0)
+    r = min(max(row, 0.0), h - 1.0)
+    c0 = min(int(np.floor(c)), w - 2)
+    r0 = min(int(np.floor(r)), h - 2)
     fc, fr = c - c0, r - r0
     top = (1 - fc) * raster[r0, c0] + fc * raster[r0, c0 + 1]
     bottom = (1 - fc) * raster[r0 + 1, c0] + fc * raster[r0 + 1, c0 + 1]
     return (1 - fr) * top + fr * bottom
+
+
+@njit(cache=True, nogil=True)
+def _bilinear_many(raster, cols, rows, out):  # pragma: no cover - jitted
+    for k in range(cols.shape[0]):
+        out[k] = bilinear_at(raster, cols[k], rows[k])
 
 
 def polyline_length_m(points: np.ndarray) -> float:

@@ -71,3 +71,31 @@ def test_nearest_line_distances_measures_twins_from_the_midpoint() -> None:
     assert nearest_line_distances([a, twin, far, short]) == pytest.approx([1.5, 1.5, 7.5])
     assert nearest_line_distances([a]) == [np.inf]
     assert nearest_line_distances([]) == []
+
+
+def test_bilinear_sample_equals_the_numpy_formula():
+    """The compiled look-up against the plain numpy formula: clamped to the edge cells outside,
+    exact at cell centres, bit for bit elsewhere, for float32 and float64 rasters; NaN in,
+    NaN out."""
+    from autolabel.maps.geometry import bilinear_sample
+
+    def reference(raster, cols, rows):
+        h, w = raster.shape
+        c, r = np.clip(cols, 0, w - 1), np.clip(rows, 0, h - 1)
+        c0 = np.minimum(np.floor(c).astype(np.int64), w - 2)
+        r0 = np.minimum(np.floor(r).astype(np.int64), h - 2)
+        fc, fr = c - c0, r - r0
+        top = (1 - fc) * raster[r0, c0] + fc * raster[r0, c0 + 1]
+        bottom = (1 - fc) * raster[r0 + 1, c0] + fc * raster[r0 + 1, c0 + 1]
+        return (1 - fr) * top + fr * bottom
+
+    rng = np.random.default_rng(2)
+    for dtype in (np.float64, np.float32):
+        raster = rng.normal(size=(7, 11)).astype(dtype)
+        cols = np.concatenate([rng.uniform(-3, 14, 5000), [0, 10, 9.5, np.inf, -np.inf]])
+        rows = np.concatenate([rng.uniform(-3, 10, 5000), [0, 6, 5.5, 2.0, 2.0]])
+        got = bilinear_sample(raster, cols, rows)
+        assert got.dtype == np.float64 and np.array_equal(got, reference(raster, cols, rows))
+        assert bilinear_sample(raster, np.array([3.0]), np.array([4.0]))[0] == raster[4, 3]
+    out = bilinear_sample(raster, np.array([np.nan, 1.0]), np.array([1.0, np.nan]))
+    assert np.isnan(out).all()
