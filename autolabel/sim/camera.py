@@ -27,7 +27,13 @@ import numpy as np
 from autolabel.elements import Pose
 from autolabel.scene import CameraCalibration, CameraImage
 from autolabel.sim.materials import BUILDING, CAR, METAL, VEGETATION, material_id
-from autolabel.sim.raycast import Prism, PrismCache, _cast_ground, _cast_prism
+from autolabel.sim.raycast import (
+    Prism,
+    PrismCache,
+    _cast_ground,
+    _cast_prism,
+    footprint_bounds,
+)
 from autolabel.sim.surface_raster import OFFROAD, RAISED, SurfaceRaster
 from autolabel.world import Obstacle, World
 
@@ -279,6 +285,7 @@ class CameraSimulator:
         self._extrinsics = [c.extrinsic() for c in self.rig]
         self._vignette = [self._vignette_of(c) for c in self.rig]
         self._prisms = PrismCache(self.world.ground_height)
+        self._static_bounds = footprint_bounds(self.world.obstacles)
 
     def _vignette_of(self, cam: CameraSpec) -> np.ndarray:
         u, v = np.meshgrid(np.arange(cam.width_px), np.arange(cam.height_px))
@@ -297,7 +304,7 @@ class CameraSimulator:
     ) -> list[np.ndarray]:
         """One image per camera, BGR uint8 [H, W, 3], from `ego_pose` (base_link -> map)."""
         light = lighting or Lighting.draw(rng)
-        near = self._near_prisms(ego_pose, tuple(self.world.obstacles) + tuple(obstacles))
+        near = self._near_prisms(ego_pose, obstacles)
         return [self._render_camera(i, ego_pose, near, light, rng) for i in range(len(self.rig))]
 
     def capture(
@@ -319,16 +326,10 @@ class CameraSimulator:
 
     # -- internals ----------------------------------------------------------------------------
     def _near_prisms(self, ego_pose: Pose, obstacles: Sequence[Obstacle]) -> list[Prism]:
-        c = ego_pose.translation[:2]
-        reach = self.max_range_m + 5.0
-        out = []
-        for ob in obstacles:
-            minx, miny, maxx, maxy = ob.footprint.bounds
-            dx = max(minx - c[0], 0.0, c[0] - maxx)
-            dy = max(miny - c[1], 0.0, c[1] - maxy)
-            if dx * dx + dy * dy < reach * reach:
-                out.append(self._prisms.get(ob))
-        return out
+        """Prisms of the World's obstacles and `obstacles` within the cameras' range."""
+        bounds = np.concatenate([self._static_bounds, footprint_bounds(obstacles)])
+        every = tuple(self.world.obstacles) + tuple(obstacles)
+        return self._prisms.near(every, ego_pose.translation, self.max_range_m + 5.0, bounds)
 
     def _render_camera(
         self, i: int, ego_pose: Pose, prisms: list[Prism], light: Lighting, rng: np.random.Generator

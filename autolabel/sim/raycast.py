@@ -17,6 +17,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 from numba import njit
 
 from autolabel.sim.materials import ASPHALT, kind_material_id, material_id
@@ -71,6 +72,29 @@ class PrismCache:
         prism = Prism.from_obstacle(obstacle, self._ground)
         self._prisms[id(obstacle)] = (obstacle, prism)
         return prism
+
+    def near(
+        self,
+        obstacles: Sequence[Obstacle],
+        xy: np.ndarray,
+        reach_m: float,
+        bounds: np.ndarray | None = None,
+    ) -> list[Prism]:
+        """Prisms of the obstacles whose footprint's bounding box comes within `reach_m` of
+        `xy`, in the obstacles' order. `bounds`: their footprint_bounds, when known."""
+        b = footprint_bounds(obstacles) if bounds is None else bounds
+        x, y = float(xy[0]), float(xy[1])
+        zero = np.zeros(len(b))
+        dx = np.maximum(np.maximum(b[:, 0] - x, zero), x - b[:, 2])
+        dy = np.maximum(np.maximum(b[:, 1] - y, zero), y - b[:, 3])
+        return [self.get(obstacles[i]) for i in np.flatnonzero(dx * dx + dy * dy < reach_m**2)]
+
+
+def footprint_bounds(obstacles: Sequence[Obstacle]) -> np.ndarray:
+    """[N, 4] (minx, miny, maxx, maxy) of the obstacles' footprints."""
+    if not obstacles:
+        return np.zeros((0, 4))
+    return shapely.bounds(np.array([ob.footprint for ob in obstacles], dtype=object))
 
 
 @dataclass(frozen=True, eq=False)

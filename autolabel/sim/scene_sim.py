@@ -20,7 +20,7 @@ from autolabel.sim.clutter import moving_traffic, scatter_clutter
 from autolabel.sim.drive import plan_drive
 from autolabel.sim.intensity import IntensityModel
 from autolabel.sim.lidar import LidarSpec
-from autolabel.sim.raycast import PrismCache, cast_sweep
+from autolabel.sim.raycast import PrismCache, cast_sweep, footprint_bounds
 from autolabel.sim.surface_raster import SurfaceRaster
 from autolabel.world import Obstacle, World
 
@@ -61,6 +61,7 @@ class SweepSimulator:
         self._offsets = lidar.beam_offsets_m()
         self._extrinsic = lidar.extrinsic()
         self._prisms = PrismCache(self.world.ground_height)
+        self._static_bounds = footprint_bounds(self.world.obstacles)
 
     def sweep(
         self, ego_pose: Pose, *, obstacles: Sequence[Obstacle] = (), rng: np.random.Generator
@@ -69,13 +70,9 @@ class SweepSimulator:
         sensor = ego_pose.compose(self._extrinsic)
         dirs_m = self._dirs @ sensor.rotation.T
         reach = self.lidar.max_range_m + 5.0
-        prisms = []
-        for ob in tuple(self.world.obstacles) + tuple(obstacles):
-            minx, miny, maxx, maxy = ob.footprint.bounds
-            dx = max(minx - sensor.translation[0], 0.0, sensor.translation[0] - maxx)
-            dy = max(miny - sensor.translation[1], 0.0, sensor.translation[1] - maxy)
-            if dx * dx + dy * dy < reach * reach:
-                prisms.append(self._prisms.get(ob))
+        bounds = np.concatenate([self._static_bounds, footprint_bounds(obstacles)])
+        every = tuple(self.world.obstacles) + tuple(obstacles)
+        prisms = self._prisms.near(every, sensor.translation, reach, bounds)
         s = self.world.surface
         hits = cast_sweep(
             origin_m=sensor.translation,
