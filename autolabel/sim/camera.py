@@ -27,13 +27,7 @@ import numpy as np
 from autolabel.elements import Pose
 from autolabel.scene import CameraCalibration, CameraImage
 from autolabel.sim.materials import BUILDING, CAR, METAL, VEGETATION, material_id
-from autolabel.sim.raycast import (
-    Prism,
-    PrismCache,
-    _cast_ground,
-    _cast_prism,
-    footprint_bounds,
-)
+from autolabel.sim.raycast import Prism, PrismCache, _cast_ground, _cast_prism
 from autolabel.sim.surface_raster import OFFROAD, RAISED, SurfaceRaster
 from autolabel.world import Obstacle, World
 
@@ -284,8 +278,7 @@ class CameraSimulator:
         self._rays = [c.pixel_rays().reshape(-1, 3) for c in self.rig]
         self._extrinsics = [c.extrinsic() for c in self.rig]
         self._vignette = [self._vignette_of(c) for c in self.rig]
-        self._prisms = PrismCache(self.world.ground_height)
-        self._static_bounds = footprint_bounds(self.world.obstacles)
+        self._prisms = PrismCache(self.world.ground_height, static=self.world.obstacles)
 
     def _vignette_of(self, cam: CameraSpec) -> np.ndarray:
         u, v = np.meshgrid(np.arange(cam.width_px), np.arange(cam.height_px))
@@ -327,9 +320,7 @@ class CameraSimulator:
     # -- internals ----------------------------------------------------------------------------
     def _near_prisms(self, ego_pose: Pose, obstacles: Sequence[Obstacle]) -> list[Prism]:
         """Prisms of the World's obstacles and `obstacles` within the cameras' range."""
-        bounds = np.concatenate([self._static_bounds, footprint_bounds(obstacles)])
-        every = tuple(self.world.obstacles) + tuple(obstacles)
-        return self._prisms.near(every, ego_pose.translation, self.max_range_m + 5.0, bounds)
+        return self._prisms.near(obstacles, ego_pose.translation, self.max_range_m + 5.0)
 
     def _render_camera(
         self, i: int, ego_pose: Pose, prisms: list[Prism], light: Lighting, rng: np.random.Generator

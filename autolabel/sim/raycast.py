@@ -56,12 +56,22 @@ class Prism:
 class PrismCache:
     """Prisms of obstacles, kept across sweeps and frames: static obstacles come back every time
     and the ground-height lookup of the base dominates. An entry holds its obstacle, so the id it
-    is keyed by stays that obstacle's; the cache empties itself when it grows past max_entries."""
+    is keyed by stays that obstacle's; the cache empties itself when it grows past max_entries.
+    `static`: the World's own obstacles, which `near` always considers (their footprint bounds
+    are computed once)."""
 
-    def __init__(self, ground: GroundFn | None, *, max_entries: int = 20_000) -> None:
+    def __init__(
+        self,
+        ground: GroundFn | None,
+        *,
+        static: Sequence[Obstacle] = (),
+        max_entries: int = 20_000,
+    ) -> None:
         self._ground = ground
         self._max = max_entries
         self._prisms: dict[int, tuple[Obstacle, Prism]] = {}
+        self._static = tuple(static)
+        self._static_bounds = footprint_bounds(self._static)
 
     def get(self, obstacle: Obstacle) -> Prism:
         hit = self._prisms.get(id(obstacle))
@@ -73,21 +83,16 @@ class PrismCache:
         self._prisms[id(obstacle)] = (obstacle, prism)
         return prism
 
-    def near(
-        self,
-        obstacles: Sequence[Obstacle],
-        xy: np.ndarray,
-        reach_m: float,
-        bounds: np.ndarray | None = None,
-    ) -> list[Prism]:
-        """Prisms of the obstacles whose footprint's bounding box comes within `reach_m` of
-        `xy`, in the obstacles' order. `bounds`: their footprint_bounds, when known."""
-        b = footprint_bounds(obstacles) if bounds is None else bounds
+    def near(self, obstacles: Sequence[Obstacle], xy: np.ndarray, reach_m: float) -> list[Prism]:
+        """Prisms of the static obstacles, then `obstacles`, whose footprint's bounding box comes
+        within `reach_m` of `xy`, in that order."""
+        every = self._static + tuple(obstacles)
+        b = np.concatenate([self._static_bounds, footprint_bounds(obstacles)])
         x, y = float(xy[0]), float(xy[1])
         zero = np.zeros(len(b))
         dx = np.maximum(np.maximum(b[:, 0] - x, zero), x - b[:, 2])
         dy = np.maximum(np.maximum(b[:, 1] - y, zero), y - b[:, 3])
-        return [self.get(obstacles[i]) for i in np.flatnonzero(dx * dx + dy * dy < reach_m**2)]
+        return [self.get(every[i]) for i in np.flatnonzero(dx * dx + dy * dy < reach_m**2)]
 
 
 def footprint_bounds(obstacles: Sequence[Obstacle]) -> np.ndarray:

@@ -20,7 +20,7 @@ from autolabel.sim.clutter import moving_traffic, scatter_clutter
 from autolabel.sim.drive import plan_drive
 from autolabel.sim.intensity import IntensityModel
 from autolabel.sim.lidar import LidarSpec
-from autolabel.sim.raycast import PrismCache, cast_sweep, footprint_bounds
+from autolabel.sim.raycast import PrismCache, cast_sweep
 from autolabel.sim.surface_raster import SurfaceRaster
 from autolabel.world import Obstacle, World
 
@@ -60,8 +60,7 @@ class SweepSimulator:
         self._dirs = lidar.ray_directions()  # [A, B, 3] sensor frame
         self._offsets = lidar.beam_offsets_m()
         self._extrinsic = lidar.extrinsic()
-        self._prisms = PrismCache(self.world.ground_height)
-        self._static_bounds = footprint_bounds(self.world.obstacles)
+        self._prisms = PrismCache(self.world.ground_height, static=self.world.obstacles)
 
     def sweep(
         self, ego_pose: Pose, *, obstacles: Sequence[Obstacle] = (), rng: np.random.Generator
@@ -70,9 +69,7 @@ class SweepSimulator:
         sensor = ego_pose.compose(self._extrinsic)
         dirs_m = self._dirs @ sensor.rotation.T
         reach = self.lidar.max_range_m + 5.0
-        bounds = np.concatenate([self._static_bounds, footprint_bounds(obstacles)])
-        every = tuple(self.world.obstacles) + tuple(obstacles)
-        prisms = self._prisms.near(every, sensor.translation, reach, bounds)
+        prisms = self._prisms.near(obstacles, sensor.translation, reach)
         s = self.world.surface
         hits = cast_sweep(
             origin_m=sensor.translation,
