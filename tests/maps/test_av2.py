@@ -101,7 +101,6 @@ def test_tabulated_ground_warp_matches_pyproj(shared_data: Path, world) -> None:
     lo, hi = xyz[:, :2].min(axis=0), xyz[:, :2].max(axis=0)
     warp = _TabulatedWarp(proj.inverse, (lo[0], lo[1], hi[0], hi[1]))
     far = xyz[:50, :2] + [1500.0, -1000.0]  # well past the grid's 200 m margin
-    pts = np.concatenate([xy, far])
     assert np.abs(warp(xy) - proj.inverse(xy)).max() < 1e-4
     assert np.abs(warp(far) - proj.inverse(far)).max() < 1e-2
     exact = _ground_height_fn(files.ground_npy, files.ground_sim2, proj.inverse)
