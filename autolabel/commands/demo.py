@@ -29,6 +29,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=float, default=900.0, help="seconds to wait for the job")
 
 
+def demo_serve_args(token: str, model: str | Path | None) -> list[str]:
+    """`autolabel serve` arguments of the demo's service. The token goes in as --token=VALUE:
+    a random url-safe token starts with "-" one time in 64, and as a separate argument argparse
+    would take it for an option."""
+    out = ["--workers", "1", f"--token={token}=submit,review,admin"]
+    if model is not None:
+        out += ["--checkpoint", str(Path(model).resolve())]
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     import httpx
 
@@ -57,9 +67,7 @@ def run(args: argparse.Namespace) -> int:
     token = secrets.token_urlsafe(16)
     port = free_port()
     base = f"http://127.0.0.1:{port}"
-    serve_args = ["--workers", "1", "--token", f"{token}=submit,review,admin"]
-    if model is not None:
-        serve_args += ["--checkpoint", str(Path(model).resolve())]
+    serve_args = demo_serve_args(token, model)
     print(
         f"[2/5] starting the service on {base} ({'model ' + Path(model).name if model else 'oracle labels'})"
     )

@@ -250,3 +250,18 @@ def test_cors_is_reads_only_for_the_viewer(service) -> None:  # type: ignore[no-
     if "*" not in allowed:  # a configured origin list: any other origin gets no CORS grant
         other = service.client.get("/healthz", headers=evil)
         assert "access-control-allow-origin" not in other.headers
+
+
+def test_demo_token_starting_with_a_dash_reaches_serve() -> None:
+    """The demo's random url-safe token starts with "-" one time in 64. Passed as a separate
+    argument, argparse took it for an option and the demo's service exited with code 2."""
+    import argparse
+
+    from autolabel.commands.demo import demo_serve_args
+    from autolabel.commands.serve import _parse_tokens, add_arguments
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    for token in ("-Xy_9", "--ab", "plain"):
+        args = parser.parse_args(demo_serve_args(token, None))
+        assert _parse_tokens(args.token) == {token: ["submit", "review", "admin"]}
