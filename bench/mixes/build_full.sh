@@ -7,8 +7,8 @@
 #
 #   bash bench/mixes/build_full.sh [JOBS]      # JOBS scenes at once (default 2, one per core)
 #
-# 288 scenes, ~11,800 keyframes: ~2.5 h with 2 jobs on the 2-core machine (4 tuning worlds
-# of 61 kf took 3 min 6 s there, session 14). Then a fine-tune of polymap_v14 on it, with the
+# 288 scenes, ~11,800 keyframes: ~2.6 h with 2 jobs on the 2-core machine (flat_proc, the
+# first cache, 492 kf, took 6 min 31 s there in session 14: 75 kf per minute). Then a fine-tune of polymap_v14 on it, with the
 # flags of v20_m11 (docs/MODEL.md), ~25 min per 2,500 steps on the 2 cores; polymap_v14 itself
 # was two such passes (the second --init from the first's model.pt):
 #   autolabel train --data bench/mixes/full.json --init autolabel/assets/polymap_default.pt \
