@@ -37,7 +37,6 @@ from autolabel.geodesy import projection_string
 from autolabel.grid import BOUNDARY, DIVIDER, PED_CROSSING
 from autolabel.maps.geometry import (
     MapFormatError,
-    bilinear_at,
     bilinear_sample,
     centerline,
     crossing_ring,
@@ -193,21 +192,16 @@ def _ground_height_fn(
         city = local_to_city(np.asarray(xy_m, np.float64).reshape(-1, 2))
         return scale * (city @ rot.T + trans) - 0.5  # pixel i covers [i, i+1): centres at i + 0.5
 
-    if city_to_local is not None:
-        warp = _TabulatedWarp(
+    warp = (
+        to_pixel
+        if city_to_local is None
+        else _TabulatedWarp(
             to_pixel, _raster_bounds(raster.shape, scale, rot, trans, city_to_local)
         )
-
-        def ground_height_tabulated(xy_m: np.ndarray) -> np.ndarray:
-            xy = np.ascontiguousarray(np.asarray(xy_m, np.float64).reshape(-1, 2))
-            out = np.empty(len(xy))
-            _warped_bilinear(xy, warp.x0, warp.y0, warp.table, raster, out)
-            return out
-
-        return ground_height_tabulated
+    )
 
     def ground_height(xy_m: np.ndarray) -> np.ndarray:
-        img = to_pixel(xy_m)
+        img = warp(xy_m)
         return bilinear_sample(raster, img[:, 0], img[:, 1])
 
     return ground_height
@@ -271,15 +265,6 @@ def _warp_point(x, y, x0, y0, table):  # pragma: no cover - jitted
 def _warp_points(xy, x0, y0, table, out):  # pragma: no cover - jitted
     for k in range(xy.shape[0]):
         out[k, 0], out[k, 1] = _warp_point(xy[k, 0], xy[k, 1], x0, y0, table)
-
-
-@njit(cache=True, nogil=True)
-def _warped_bilinear(xy, x0, y0, table, raster, out):  # pragma: no cover - jitted
-    """out[k] = the raster [H, W] bilinear at the warped position of xy[k] (bilinear_sample's
-    rule: integer positions are cell centres, positions outside clamp to the edge cells)."""
-    for k in range(xy.shape[0]):
-        col, row = _warp_point(xy[k, 0], xy[k, 1], x0, y0, table)
-        out[k] = bilinear_at(raster, col, row)
 
 
 def load_av2(log_dir: str | Path, *, frame: Frame = "local", seed: int = 0) -> World:

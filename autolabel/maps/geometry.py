@@ -43,8 +43,8 @@ def bilinear_sample(raster: np.ndarray, cols: np.ndarray, rows: np.ndarray) -> n
 
 
 @njit(cache=True, nogil=True)
-def bilinear_at(raster, col, row):  # pragma: no cover - jitted
-    """One bilinear_sample look-up, callable from other compiled code."""
+def _bilinear_at(raster, col, row):  # pragma: no cover - jitted
+    """One bilinear_sample look-up."""
     if col != col or row != row:
         return np.nan
     h, w = raster.shape
@@ -61,7 +61,7 @@ def bilinear_at(raster, col, row):  # pragma: no cover - jitted
 @njit(cache=True, nogil=True)
 def _bilinear_many(raster, cols, rows, out):  # pragma: no cover - jitted
     for k in range(cols.shape[0]):
-        out[k] = bilinear_at(raster, cols[k], rows[k])
+        out[k] = _bilinear_at(raster, cols[k], rows[k])
 
 
 def polyline_length_m(points: np.ndarray) -> float:
