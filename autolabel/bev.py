@@ -45,7 +45,10 @@ _DENSITY_REF = 64.0  # points per cell that saturate the density channel
 class BevConfig:
     """How keyframe inputs are built."""
 
-    window_s: float = 1.0  # sweeps within +-window_s of the keyframe
+    # sweeps within +-window_s of the keyframe. 2 s since session 15: polymap_v14, trained on
+    # +-1 s, scores per frame 0.580 / 0.612 / 0.620 / 0.631 / 0.626 at +-1 / 1.5 / 2 / 3 / 4 s
+    # on the tuning drives and its fused maps peak at 2 s (docs/MODEL.md, "Session 15")
+    window_s: float = 2.0
     max_height_m: float = 3.0  # points above the road surface by more than this are dropped
 
     def __post_init__(self) -> None:

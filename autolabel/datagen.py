@@ -11,8 +11,9 @@ with SceneLogReader and turned into fused input (8 LiDAR + 5 camera channels) by
 keyframes (`keyframe_times`), same JPEG decoding, same camera BEV, same window. Without
 cameras the LiDAR-only path below is unchanged (its shards are byte for byte those of before).
 
-A cache directory records the channel names of its samples in `channels.json`
-(`cache_channels` reads it), so a 13-channel cache cannot pass for an 8-channel one.
+A cache directory records the channel names of its samples and their LiDAR window in
+`channels.json` (`cache_channels`, `cache_window_s` read it), so a 13-channel cache cannot
+pass for an 8-channel one, nor a +-1 s cache be resumed at +-2 s.
 """
 
 from __future__ import annotations
@@ -203,8 +204,8 @@ def build_cache(
     jobs: int = 1,
 ) -> list[Path]:
     """Write one shard per simulated scene under `out_dir`; existing shards are kept (resume).
-    The cache's channel names go to `out_dir/channels.json`; ValueError when the directory
-    already holds samples of other channels. `jobs` > 1 simulates that many scenes at once in
+    The cache's channel names and LiDAR window go to `out_dir/channels.json`; ValueError when
+    the directory already holds samples of other channels or another window. `jobs` > 1 simulates that many scenes at once in
     forked processes; every scene is seeded on its own, so the shards are the same either way.
     Returns the shard paths in (world, scene) order."""
     from tqdm import tqdm
@@ -212,7 +213,7 @@ def build_cache(
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     out_dir.mkdir(parents=True, exist_ok=True)
-    _claim_channels(out_dir, cfg.channels)
+    _claim_channels(out_dir, cfg.channels, cfg.bev.window_s)
     scenes = [
         _Scene(world, base_seed + k, out_dir / f"{_safe(name)}-{base_seed + k:05d}.npz", cfg)
         for name, world in worlds
@@ -274,8 +275,8 @@ def _run_forked_scene(i: int) -> int:
     return i
 
 
-def _claim_channels(out_dir: Path, channels: tuple[str, ...]) -> None:
-    """Record the cache's channels, or check them against the recorded ones."""
+def _claim_channels(out_dir: Path, channels: tuple[str, ...], window_s: float) -> None:
+    """Record the cache's channels and LiDAR window, or check them against the recorded ones."""
     path = out_dir / CHANNELS_FILE
     have_shards = any(out_dir.glob("*.npz"))
     if path.exists() or have_shards:
@@ -286,9 +287,39 @@ def _claim_channels(out_dir: Path, channels: tuple[str, ...]) -> None:
                 f"({input_kind_of_channels(recorded)}), this run makes {len(channels)} "
                 f"({input_kind_of_channels(channels)}): use another directory"
             )
+        recorded_window = cache_window_s(out_dir)
+        if recorded_window != window_s:
+            raise ValueError(
+                f"{out_dir} holds samples of a +-{recorded_window:g} s LiDAR window, this run "
+                f"makes +-{window_s:g} s: use another directory"
+            )
         if path.exists():
             return
-    path.write_text(json.dumps({"channels": list(channels)}, indent=2) + "\n")
+    manifest = {"channels": list(channels), "window_s": window_s}
+    path.write_text(json.dumps(manifest, indent=2) + "\n")
+
+
+def cache_window_s(cache: str | Path) -> float:
+    """The LiDAR window (+-s around each keyframe) the samples of a cache directory (or of a
+    shard file, from its directory) were accumulated over, from its channels.json. Caches
+    written before the manifest recorded it used +-1 s. A mix file: its caches' window, which
+    must agree (ValueError otherwise)."""
+    from autolabel.dataset import MIX_SUFFIX, mix_parts
+
+    cache = Path(cache)
+    if cache.suffix == MIX_SUFFIX:
+        found = {part: cache_window_s(part) for part, _ in mix_parts(cache)}
+        if len(set(found.values())) > 1:
+            listed = "; ".join(f"{p}: +-{w:g} s" for p, w in found.items())
+            raise ValueError(f"the caches of mix {cache} hold different LiDAR windows: {listed}")
+        return next(iter(found.values()))
+    path = (cache if cache.is_dir() else cache.parent) / CHANNELS_FILE
+    if not path.exists():
+        return 1.0
+    try:
+        return float(json.loads(path.read_text()).get("window_s", 1.0))
+    except (ValueError, AttributeError, TypeError) as exc:
+        raise ValueError(f"{path} is not a channel manifest: {exc}") from None
 
 
 def cache_channels(cache: str | Path) -> tuple[str, ...]:

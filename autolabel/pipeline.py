@@ -433,6 +433,7 @@ def label_scene(
             "autolabel_version": __version__,
             "model_version": model_version,
             "input": kind,
+            "lidar_window_s": config.bev.window_s,
             "keyframes": len(keyframes),
             "duration_s": reader.duration_ns / 1e9,
             "counts": scene_map.counts(),

@@ -56,6 +56,7 @@ def main() -> int:
     ap.add_argument("--tracked", help="classes fused per instance, comma-separated names or 'none' (default FusionConfig's)")
     ap.add_argument("--fusion", action="append", default=[], metavar="FIELD=VALUE",
                     help="set any FusionConfig field (numbers only; repeatable), e.g. --fusion boundary_seam_share=0")
+    ap.add_argument("--window", type=float, help="LiDAR sweeps within +-S seconds of each keyframe (default BevConfig's)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--per-log", action="store_true", help="also each log's figures apart")
     ap.add_argument("--json", type=Path, help="also write the figures here")
@@ -78,6 +79,8 @@ def main() -> int:
 
         names = [] if args.tracked == "none" else args.tracked.split(",")
         cfg = replace(cfg, fusion=replace(cfg.fusion, tracked_classes=tuple(class_id(n) for n in names)))
+    if args.window is not None:
+        cfg = replace(cfg, bev=replace(cfg.bev, window_s=args.window))
     if args.range_scale is not None:
         cfg = replace(cfg, fusion=replace(cfg.fusion, range_scale_m=args.range_scale))
     for item in args.fusion:
@@ -90,7 +93,7 @@ def main() -> int:
     if not args.oracle:
         loaded = load_checkpoint(args.model or ROOT / "autolabel" / "assets" / "polymap_default.pt")
     who_label = "oracle" if args.oracle else f"model {loaded.version}"
-    print(f"{who_label}, {len(logs)} logs, keyframes at {cfg.keyframe_hz} Hz, fusion threshold {cfg.fusion.threshold}, range scale {cfg.fusion.range_scale_m} m, tracked classes {cfg.fusion.tracked_classes}" + "".join(f", {a}" for a in args.fusion))
+    print(f"{who_label}, {len(logs)} logs, keyframes at {cfg.keyframe_hz} Hz, window +-{cfg.bev.window_s} s, fusion threshold {cfg.fusion.threshold}, range scale {cfg.fusion.range_scale_m} m, tracked classes {cfg.fusion.tracked_classes}" + "".join(f", {a}" for a in args.fusion))
 
     per_frame: tuple[dict, dict] = ({}, {})
     fused: tuple[dict, dict] = ({}, {})

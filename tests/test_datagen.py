@@ -16,6 +16,7 @@ from autolabel.datagen import (
     DatagenConfig,
     build_cache,
     cache_channels,
+    cache_window_s,
     scene_samples,
 )
 from autolabel.dataset import TrainSample, load_shard, save_shard
@@ -132,6 +133,50 @@ def test_cache_records_its_channels_and_refuses_to_mix(world: World, tmp_path: P
     with pytest.raises(ValueError, match="none of the input settings"):
         cache_channels(tmp_path)
     assert load_shard(paths[0])[0].bev.shape[0] == 8
+
+
+def test_cache_records_its_lidar_window_and_refuses_another(world: World, tmp_path: Path) -> None:
+    """The manifest names the +-window the samples were accumulated over; resuming a cache at
+    another window would mix two inputs in one cache, so it is refused before anything runs."""
+    from autolabel.bev import BevConfig
+
+    cfg = DatagenConfig(seconds=0.6, bev=BevConfig(window_s=0.3))
+    paths = build_cache([("road", world)], tmp_path, scenes_per_world=1, cfg=cfg, progress=False)
+    assert json.loads((tmp_path / CHANNELS_FILE).read_text())["window_s"] == 0.3
+    assert cache_window_s(tmp_path) == cache_window_s(paths[0]) == 0.3
+    wider = replace(cfg, bev=BevConfig(window_s=2.0))
+    with pytest.raises(ValueError, match=r"\+-0.3 s LiDAR window, this run makes \+-2 s"):
+        build_cache([("road", world)], tmp_path, scenes_per_world=2, cfg=wider, progress=False)
+    assert len(list(tmp_path.glob("*.npz"))) == 1  # nothing written by the refused run
+    # a manifest from before the window was recorded: those caches were all +-1 s
+    (tmp_path / CHANNELS_FILE).write_text(json.dumps({"channels": list(INPUT_CHANNELS["lidar"])}))
+    assert cache_window_s(tmp_path) == 1.0
+    (tmp_path / CHANNELS_FILE).unlink()
+    assert cache_window_s(tmp_path) == 1.0
+
+
+def test_a_mix_of_caches_at_two_windows_is_refused(tmp_path: Path) -> None:
+    for name, window in (("a", 1.0), ("b", 1.0), ("c", 2.0)):
+        sample = TrainSample("t", np.zeros((8, 4, 4)), np.zeros((0, 4, 4)), [])
+        save_shard(tmp_path / name / "s0", [sample])
+        manifest = {"channels": list(INPUT_CHANNELS["lidar"]), "window_s": window}
+        (tmp_path / name / CHANNELS_FILE).write_text(json.dumps(manifest))
+    mix = tmp_path / "mix.json"
+    mix.write_text(json.dumps({"caches": [{"path": "a"}, {"path": "b", "repeat": 2}]}))
+    assert cache_window_s(mix) == 1.0
+    mix.write_text(json.dumps({"caches": [{"path": "a"}, {"path": "c"}]}))
+    with pytest.raises(ValueError, match=r"different LiDAR windows.*c: \+-2 s"):
+        cache_window_s(mix)
+
+
+def test_datagen_cli_window(tmp_path: Path, capsys) -> None:
+    from autolabel.cli import main
+
+    out = tmp_path / "cache"
+    for bad in ("-1", "nan", "31"):
+        assert main(["datagen", "--map", "procedural:0", "--window", bad, "-o", str(out)]) == 2
+        assert "--window must be 0-30 seconds" in capsys.readouterr().err
+        assert not out.exists()
 
 
 def test_parallel_scenes_write_the_same_shards(world: World, tmp_path: Path) -> None:

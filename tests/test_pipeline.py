@@ -138,3 +138,20 @@ def test_bad_config_is_named():
         LabelConfig(crs="epsg:4326")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="batch_size"):
         LabelConfig(batch_size=0)
+
+
+def test_label_cli_window_reaches_the_run_and_its_summary(oracle_run, tmp_path, capsys):
+    from autolabel.bev import BevConfig
+    from autolabel.cli import main
+
+    result, d = oracle_run
+    assert result.summary["lidar_window_s"] == BevConfig().window_s == 2.0
+    out = tmp_path / "w"
+    argv = ["label", str(d / "road.mcap"), "-o", str(out), "--oracle", "--no-recording", "--quiet"]
+    assert main([*argv, "--window", "0.5"]) == 0
+    assert json.loads((out / "summary.json").read_text())["lidar_window_s"] == 0.5
+    capsys.readouterr()
+    bad = tmp_path / "bad"
+    assert main([*argv[:3], str(bad), *argv[4:], "--window", "-2"]) == 2
+    assert "--window must be 0-30 seconds" in capsys.readouterr().err
+    assert not bad.exists()

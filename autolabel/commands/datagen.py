@@ -19,6 +19,7 @@ from autolabel.commands.simulate import (
     drive_options,
     road_relief,
 )
+from autolabel.commands.window import add_window_argument, bev_config
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -49,6 +50,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     add_terrain_arguments(p)
     add_drive_arguments(p)
+    add_window_argument(p)
     p.add_argument("-o", "--out", type=Path, required=True, help="cache directory")
     p.add_argument(
         "--jobs", type=int, default=1, help="scenes simulated at once, one process each (default 1)"
@@ -84,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
     specs = [s for spec in args.maps for s in _expand(spec)]
     worlds = [(spec, load_world(spec)) for spec in specs]
     cfg = DatagenConfig(
+        bev=bev_config(args),
         seconds=args.seconds,
         lidar=args.lidar,
         boundary_mode=args.boundary_mode,

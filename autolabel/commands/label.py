@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from autolabel.cli import UserError
+from autolabel.commands.window import add_window_argument, bev_config
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -36,6 +37,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--backend", choices=("potrace", "opencv"), default="potrace", help="tracer")
     p.add_argument("--batch", type=int, default=8, help="inference batch size")
+    add_window_argument(p)
     p.add_argument("--no-recording", action="store_true", help="skip the Rerun recording")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -87,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
         crs=args.crs,
         backend=args.backend,
         batch_size=args.batch,
+        bev=bev_config(args),
         write_recording=not args.no_recording,
     )
     bar = tqdm(total=100, unit="%", disable=args.quiet, desc=args.scene.name)
