@@ -3,8 +3,10 @@ over the log's duration, per-frame vs scene mAP, duplicate rate, and peak RSS on
 long log (memory must not grow with the log's length).
 
     .venv/bin/python bench/pipeline.py [--model CKPT | --oracle] [--seconds 20 --long-seconds 120]
+        [--window 1 --window 2]
 
-Each labeling run is a separate process (`autolabel label`), so its peak RSS is its own.
+Each labeling run is a separate process (`autolabel label`), so its peak RSS is its own. With
+`--window` given more than once, each log is labeled once per LiDAR window, side by side.
 """
 
 from __future__ import annotations
@@ -54,6 +56,12 @@ def main() -> int:
     ap.add_argument("--long-seconds", type=float, default=120.0)
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--work", type=Path, help="keep logs and outputs here (default: a temp dir)")
+    ap.add_argument(
+        "--window",
+        type=float,
+        action="append",
+        help="label's --window (repeatable; default label's)",
+    )
     args = ap.parse_args()
     extra = ["--oracle"] if args.oracle else (["--model", str(args.model)] if args.model else [])
     work = args.work or Path(tempfile.mkdtemp(prefix="bench_pipeline_"))
@@ -61,29 +69,37 @@ def main() -> int:
     # Each labeling run is wrapped in its own interpreter that reports its child's peak RSS
     # (RUSAGE_CHILDREN's ru_maxrss is a running max over all children of one process).
     rows = []
+    windows = args.window or [None]
     for name, secs in (("short", args.seconds), ("long", args.long_seconds)):
         log = simulate(work / f"log_{name}", seconds=secs, seed=args.seed, map_spec=args.map)
-        peak_cmd = [
-            sys.executable,
-            "-c",
-            (
-                "import resource,subprocess,sys;"
-                "subprocess.run(sys.argv[1:],check=True,stdout=subprocess.DEVNULL);"
-                "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)"
-            ),
-            *_cli("label", str(log), "-o", str(work / f"out_{name}"), "--quiet", *extra),
-        ]
-        t0 = time.perf_counter()
-        res = subprocess.run(peak_cmd, check=True, capture_output=True, text=True, cwd=ROOT)
-        wall = time.perf_counter() - t0
-        summary = json.loads((work / f"out_{name}" / "summary.json").read_text())
-        rows.append((name, secs, wall, int(res.stdout.strip().splitlines()[-1]) / 1024, summary))
+        for window in windows:
+            wflag = [] if window is None else ["--window", str(window)]
+            out = work / (f"out_{name}" if window is None else f"out_{name}_w{window:g}")
+            peak_cmd = [
+                sys.executable,
+                "-c",
+                (
+                    "import resource,subprocess,sys;"
+                    "subprocess.run(sys.argv[1:],check=True,stdout=subprocess.DEVNULL);"
+                    "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)"
+                ),
+                *_cli("label", str(log), "-o", str(out), "--quiet", *extra, *wflag),
+            ]
+            t0 = time.perf_counter()
+            res = subprocess.run(peak_cmd, check=True, capture_output=True, text=True, cwd=ROOT)
+            wall = time.perf_counter() - t0
+            summary = json.loads((out / "summary.json").read_text())
+            rows.append(
+                (name, secs, wall, int(res.stdout.strip().splitlines()[-1]) / 1024, summary)
+            )
 
     print(
         f"map {args.map}, seed {args.seed}, {'oracle' if args.oracle else 'model ' + str(args.model or 'default')}"
     )
     for name, _secs, wall, rss, s in rows:
-        print(f"\n[{name}] log {s['duration_s']:.1f} s, {s['keyframes']} keyframes")
+        print(
+            f"\n[{name}] log {s['duration_s']:.1f} s, {s['keyframes']} keyframes, LiDAR window +-{s['lidar_window_s']:g} s"
+        )
         print(f"{'stage':<14}{'seconds':>9}{'ms/keyframe':>13}")
         for stage, v in s["timings_s"].items():
             print(f"{stage:<14}{v:>9.2f}{1000 * v / max(s['keyframes'], 1):>13.1f}")
@@ -98,10 +114,20 @@ def main() -> int:
                     f"mAP@{{{ts}}}: per frame {s['per_frame']['mAP'][ts]:.3f}, scene {s['scene']['mAP'][ts]:.3f}"
                 )
             print(f"duplicate rate {s['scene']['duplicate_rate']:.4f}; counts {s['counts']}")
-    (short, long_) = rows
-    print(
-        f"\npeak RSS long/short: {long_[3] / short[3]:.2f} ({long_[1] / short[1]:.0f}x the duration)"
-    )
+    n = len(windows)
+    for short, long_ in zip(rows[:n], rows[n:], strict=True):
+        print(
+            f"\nwindow +-{short[4]['lidar_window_s']:g} s: peak RSS long/short {long_[3] / short[3]:.2f} "
+            f"({long_[1] / short[1]:.0f}x the duration)"
+        )
+    for k in range(1, n):
+        for r0, r1 in ((rows[0], rows[k]), (rows[n], rows[n + k])):
+            w0, w1 = r0[4]["lidar_window_s"], r1[4]["lidar_window_s"]
+            print(
+                f"[{r0[0]}] +-{w1:g} s / +-{w0:g} s: label total {r1[4]['total_s'] / r0[4]['total_s']:.2f}x, "
+                f"BEV {r1[4]['timings_s'].get('bev', 0) / max(r0[4]['timings_s'].get('bev', 0), 1e-9):.2f}x, "
+                f"peak RSS {r1[3] / r0[3]:.2f}x"
+            )
     print(f"work dir: {work}")
     return 0
 

@@ -6,11 +6,12 @@
 # so the script can be stopped and run again. Current code draws the GT right, so none of these
 # need tools/relabel_cache.py (the g_* caches of the card were relabeled copies of older ones).
 #
-#   bash bench/mixes/build_full.sh [JOBS] [WINDOW] [HALF]
+#   bash bench/mixes/build_full.sh [JOBS] [WINDOW] [PART]
 #     JOBS    scenes at once (default 2, one per core)
 #     WINDOW  LiDAR window in seconds, 1 or 2 (default 2)
-#     HALF    1: only the first half of every cache's worlds and drives (a smaller mix of the
-#             same styles in the same shares; running again without it completes the caches)
+#     PART    N: only the first 1/N of every cache's worlds and drives (default 1: all), a
+#             smaller mix of the same styles in the same shares; a later run with a smaller N
+#             completes the caches (the shards already made are kept)
 #
 # 288 scenes, ~11,800 keyframes: ~2.6 h with 2 jobs on the 2-core machine at +-1 s (flat_proc, the
 # first cache, 492 kf, took 6 min 31 s there in session 14: 75 kf per minute). Then a fine-tune of polymap_v14 on it, with the
@@ -23,7 +24,7 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 JOBS="${1:-2}"
 WINDOW="${2:-2}"
-HALF="${3:-0}"
+PART="${3:-1}"
 DG=".venv/bin/autolabel datagen"
 L2="lanelet2:../shared/data/lanelet2/mapping_example.osm"
 case "$WINDOW" in
@@ -32,9 +33,10 @@ case "$WINDOW" in
   *) echo "WINDOW must be 1 or 2, got $WINDOW" >&2; exit 2 ;;
 esac
 S="--seconds 20 --lidar av2 --quiet --jobs $JOBS --window $WINDOW"
-# A:B -> A:B, or its first half with HALF=1; N scenes -> N or N/2
-r() { local lo=${1%-*} hi=${1#*-}; [ "$HALF" = 1 ] && hi=$(( lo + (hi - lo + 1) / 2 - 1 )); echo "$lo-$hi"; }
-n() { [ "$HALF" = 1 ] && echo $(( $1 / 2 )) || echo "$1"; }
+case "$PART" in 1|2|3|4|6|12) ;; *) echo "PART must divide 12 (1, 2, 3, 4, 6, 12), got $PART" >&2; exit 2 ;; esac
+# seed range A-B -> its first 1/PART; N scenes -> N/PART
+r() { local lo=${1%-*} hi=${1#*-}; echo "$lo-$(( lo + (hi - lo + 1) / PART - 1 ))"; }
+n() { echo $(( $1 / PART )); }
 DRIVE="--seed 600 --terrain --road-relief 0.3 --speed 2:8 --stop-prob 0.8"
 
 # flat: procedural 0-11 and 12 Karlsruhe drives (polymap_v2's `train` was 0-7 and 10 of them)
