@@ -202,14 +202,15 @@ def test_streaming_keyframes_match_full_window_and_bound_memory():
             (k * 100_000_000, Pose.from_xy_yaw(1.0 * k, 0.0, 0.01 * k), pts.astype(np.float32))
         )
     keys = [(t, p) for t, p, _ in sweeps[::5]]  # 2 Hz
-    full = SweepWindow(window_s=1.0)
+    cfg = BevConfig(window_s=1.0)  # shorter than the log: sweeps leave the buffer on the way
+    full = SweepWindow(window_s=cfg.window_s)
     for t, p, pts in sweeps:
         full.push(t, p, pts)
-    got = {i: bev for i, _, _, bev in stream_keyframe_features(iter(sweeps), keys, g)}
+    got = {i: bev for i, _, _, bev in stream_keyframe_features(iter(sweeps), keys, g, cfg)}
     assert sorted(got) == list(range(len(keys)))
     for i, (t, p) in enumerate(keys):
         assert np.allclose(got[i], full.features_at(t, p, g), atol=1e-5)
     # keyframes found on the way: every 5th sweep, the same features
-    found = list(stream_keyframe_features(iter(sweeps), None, g, keyframe_every=5))
+    found = list(stream_keyframe_features(iter(sweeps), None, g, cfg, keyframe_every=5))
     assert [t for _, t, _, _ in found] == [t for t, _ in keys]
     assert all(np.array_equal(bev, got[i]) for i, _, _, bev in found)
