@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import json
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 
@@ -38,6 +38,7 @@ if TYPE_CHECKING:
     from autolabel.sim.scene_sim import SimConfig
 
 CHANNELS_FILE = "channels.json"
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -299,20 +300,28 @@ def _claim_channels(out_dir: Path, channels: tuple[str, ...], window_s: float) -
     path.write_text(json.dumps(manifest, indent=2) + "\n")
 
 
+def _agreed_by_mix(mix: Path, read: Callable[[Path], T], what: str, show: Callable[[T], str]) -> T:
+    """What `read` says of every cache of a mix file, which must be the same for all of them
+    (ValueError listing each cache's otherwise)."""
+    from autolabel.dataset import mix_parts
+
+    found = {part: read(part) for part, _ in mix_parts(mix)}
+    if len(set(found.values())) > 1:
+        listed = "; ".join(f"{p}: {show(v)}" for p, v in found.items())
+        raise ValueError(f"the caches of mix {mix} hold different {what}: {listed}")
+    return next(iter(found.values()))
+
+
 def cache_window_s(cache: str | Path) -> float:
     """The LiDAR window (+-s around each keyframe) the samples of a cache directory (or of a
     shard file, from its directory) were accumulated over, from its channels.json. Caches
     written before the manifest recorded it used +-1 s. A mix file: its caches' window, which
     must agree (ValueError otherwise)."""
-    from autolabel.dataset import MIX_SUFFIX, mix_parts
+    from autolabel.dataset import MIX_SUFFIX
 
     cache = Path(cache)
     if cache.suffix == MIX_SUFFIX:
-        found = {part: cache_window_s(part) for part, _ in mix_parts(cache)}
-        if len(set(found.values())) > 1:
-            listed = "; ".join(f"{p}: +-{w:g} s" for p, w in found.items())
-            raise ValueError(f"the caches of mix {cache} hold different LiDAR windows: {listed}")
-        return next(iter(found.values()))
+        return _agreed_by_mix(cache, cache_window_s, "LiDAR windows", lambda w: f"+-{w:g} s")
     path = (cache if cache.is_dir() else cache.parent) / CHANNELS_FILE
     if not path.exists():
         return 1.0
@@ -328,15 +337,13 @@ def cache_channels(cache: str | Path) -> tuple[str, ...]:
     the 8 LiDAR channels. A mix file (`dataset.mix_parts`): its caches' channels, which must
     agree. ValueError for a manifest that is not one, a cache without a manifest whose
     samples are not 8-channel, or a mix of caches with different channels."""
-    from autolabel.dataset import MIX_SUFFIX, load_shard, mix_parts, shard_paths
+    from autolabel.dataset import MIX_SUFFIX, load_shard, shard_paths
 
     cache = Path(cache)
     if cache.suffix == MIX_SUFFIX:
-        found = {part: cache_channels(part) for part, _ in mix_parts(cache)}
-        if len(set(found.values())) > 1:
-            listed = "; ".join(f"{p}: {len(c)} channels {list(c)}" for p, c in found.items())
-            raise ValueError(f"the caches of mix {cache} hold different input channels: {listed}")
-        return next(iter(found.values()))
+        return _agreed_by_mix(
+            cache, cache_channels, "input channels", lambda c: f"{len(c)} channels {list(c)}"
+        )
     d = cache if cache.is_dir() else cache.parent
     path = d / CHANNELS_FILE
     if path.exists():
