@@ -206,9 +206,9 @@ def build_cache(
 ) -> list[Path]:
     """Write one shard per simulated scene under `out_dir`; existing shards are kept (resume).
     The cache's channel names and LiDAR window go to `out_dir/channels.json`; ValueError when
-    the directory already holds samples of other channels or another window. `jobs` > 1 simulates that many scenes at once in
-    forked processes; every scene is seeded on its own, so the shards are the same either way.
-    Returns the shard paths in (world, scene) order."""
+    the directory already holds samples of other channels or another window. `jobs` > 1
+    simulates that many scenes at once in forked processes; every scene is seeded on its own,
+    so the shards are the same either way. Returns the shard paths in (world, scene) order."""
     from tqdm import tqdm
 
     if jobs < 1:

@@ -6,8 +6,12 @@ from __future__ import annotations
 
 import argparse
 import math
+from typing import TYPE_CHECKING
 
 from autolabel.cli import UserError
+
+if TYPE_CHECKING:
+    from autolabel.bev import BevConfig
 
 
 def add_window_argument(p: argparse.ArgumentParser) -> None:
@@ -20,7 +24,7 @@ def add_window_argument(p: argparse.ArgumentParser) -> None:
     )
 
 
-def bev_config(args: argparse.Namespace):
+def bev_config(args: argparse.Namespace) -> BevConfig:
     """BevConfig from --window (the default config without it); UserError names a bad one."""
     from autolabel.bev import BevConfig
 
