@@ -38,6 +38,7 @@ if TYPE_CHECKING:
     from autolabel.sim.scene_sim import SimConfig
 
 CHANNELS_FILE = "channels.json"
+LEGACY_WINDOW_S = 1.0  # the LiDAR window of caches whose manifest does not name one
 T = TypeVar("T")
 
 
@@ -324,9 +325,9 @@ def cache_window_s(cache: str | Path) -> float:
         return _agreed_by_mix(cache, cache_window_s, "LiDAR windows", lambda w: f"+-{w:g} s")
     path = (cache if cache.is_dir() else cache.parent) / CHANNELS_FILE
     if not path.exists():
-        return 1.0
+        return LEGACY_WINDOW_S
     try:
-        return float(json.loads(path.read_text()).get("window_s", 1.0))
+        return float(json.loads(path.read_text()).get("window_s", LEGACY_WINDOW_S))
     except (ValueError, AttributeError, TypeError) as exc:
         raise ValueError(f"{path} is not a channel manifest: {exc}") from None
 

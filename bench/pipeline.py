@@ -18,6 +18,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -45,6 +46,17 @@ def simulate(out: Path, *, seconds: float, seed: int, map_spec: str) -> Path:
         cwd=ROOT,
     )
     return next(out.glob("*.mcap"))
+
+
+class Run(NamedTuple):
+    """One labeling run: its log ("short" / "long"), seconds simulated, process wall time,
+    peak RSS and summary.json."""
+
+    name: str
+    secs: float
+    wall: float
+    rss_mib: float
+    summary: dict
 
 
 def main() -> int:
@@ -89,9 +101,8 @@ def main() -> int:
             res = subprocess.run(peak_cmd, check=True, capture_output=True, text=True, cwd=ROOT)
             wall = time.perf_counter() - t0
             summary = json.loads((out / "summary.json").read_text())
-            rows.append(
-                (name, secs, wall, int(res.stdout.strip().splitlines()[-1]) / 1024, summary)
-            )
+            rss_mib = int(res.stdout.strip().splitlines()[-1]) / 1024
+            rows.append(Run(name, secs, wall, rss_mib, summary))
 
     print(
         f"map {args.map}, seed {args.seed}, {'oracle' if args.oracle else 'model ' + str(args.model or 'default')}"
@@ -117,16 +128,17 @@ def main() -> int:
     n = len(windows)
     for short, long_ in zip(rows[:n], rows[n:], strict=True):
         print(
-            f"\nwindow +-{short[4]['lidar_window_s']:g} s: peak RSS long/short {long_[3] / short[3]:.2f} "
-            f"({long_[1] / short[1]:.0f}x the duration)"
+            f"\nwindow +-{short.summary['lidar_window_s']:g} s: peak RSS long/short "
+            f"{long_.rss_mib / short.rss_mib:.2f} ({long_.secs / short.secs:.0f}x the duration)"
         )
     for k in range(1, n):
         for r0, r1 in ((rows[0], rows[k]), (rows[n], rows[n + k])):
-            w0, w1 = r0[4]["lidar_window_s"], r1[4]["lidar_window_s"]
+            s0, s1 = r0.summary, r1.summary
+            bev0, bev1 = s0["timings_s"].get("bev", 0), s1["timings_s"].get("bev", 0)
             print(
-                f"[{r0[0]}] +-{w1:g} s / +-{w0:g} s: label total {r1[4]['total_s'] / r0[4]['total_s']:.2f}x, "
-                f"BEV {r1[4]['timings_s'].get('bev', 0) / max(r0[4]['timings_s'].get('bev', 0), 1e-9):.2f}x, "
-                f"peak RSS {r1[3] / r0[3]:.2f}x"
+                f"[{r0.name}] +-{s1['lidar_window_s']:g} s / +-{s0['lidar_window_s']:g} s: "
+                f"label total {s1['total_s'] / s0['total_s']:.2f}x, BEV {bev1 / max(bev0, 1e-9):.2f}x, "
+                f"peak RSS {r1.rss_mib / r0.rss_mib:.2f}x"
             )
     print(f"work dir: {work}")
     return 0
