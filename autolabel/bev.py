@@ -39,6 +39,13 @@ NUM_BEV_CHANNELS = len(BEV_CHANNELS)
 HEIGHT_SCALE_M = 0.5  # a 0.15 m curb step becomes 0.3 in the height channels
 _LOG_256 = float(np.log(256.0))
 _DENSITY_REF = 64.0  # points per cell that saturate the density channel
+# moving objects (BevConfig.drop_moving, _moving_cells): a point this far above the road
+# stands in its cell; a cell is transient where it is seen free of standing points in at
+# least MOVING_MIN_FREE sweeps and stood in at most MOVING_MAX_SHARE of the sweeps seeing it
+MOVING_HEIGHT_M = 0.5
+MOVING_LOW_M = 0.25  # in a transient cell, nothing above this is kept (curbs are 0.1-0.2 m)
+MOVING_MIN_FREE = 2
+MOVING_MAX_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -50,6 +57,8 @@ class BevConfig:
     # on the tuning drives and its fused maps peak at 2 s (docs/MODEL.md, "Session 15")
     window_s: float = 2.0
     max_height_m: float = 3.0  # points above the road surface by more than this are dropped
+    # leave out the returns of objects that move through the window (_moving_cells)
+    drop_moving: bool = False
 
     def __post_init__(self) -> None:
         if self.window_s < 0:
@@ -134,28 +143,49 @@ def log_intensity(pts: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def _accumulate(cell, xyz, li, n, surf, max_h, st):  # pragma: no cover - jitted
-    """Accumulate per-cell statistics st [H*W, 7] of n gathered points: count, sum and max of
-    log intensity, min / max / sum / sum of squares of the height above the road surface
-    `surf` (_surface_fit's 6 coefficients in the scaled coordinates u = x / 30, v = y / 15)."""
+def _rel_height(xyz, n, surf, out):  # pragma: no cover - jitted
+    """Height of each of n gathered points above the road surface `surf` (_surface_fit's 6
+    coefficients in the scaled coordinates u = x / 30, v = y / 15) into out."""
     for j in range(n):
-        k = cell[j]
         u, v = xyz[j, 0] / _SURF_U_M, xyz[j, 1] / _SURF_V_M
         ground = surf[0] + surf[1] * u + surf[2] * v + surf[3] * u * u + surf[4] * u * v
-        rel = xyz[j, 2] - (ground + surf[5] * v * v)
-        if rel > max_h:
-            continue  # overhangs: trees, signs, bridges
+        out[j] = xyz[j, 2] - (ground + surf[5] * v * v)
+
+
+@numba.njit(cache=True, nogil=True)
+def _occupancy(cell, rel, n, max_h, high_m, occupied, seen):  # pragma: no cover - jitted
+    """One sweep's cells: `occupied` where a point stands more than high_m above the road
+    (and not above max_h, the overhangs), `seen` where it has any kept point."""
+    for j in range(n):
+        if rel[j] > max_h:
+            continue
+        seen[cell[j]] = True
+        if rel[j] > high_m:
+            occupied[cell[j]] = True
+
+
+@numba.njit(cache=True, nogil=True)
+def _accumulate(cell, rel, li, n, max_h, skip, transient, low_m, st):  # pragma: no cover
+    """Accumulate per-cell statistics st [H*W, 7] of n gathered points: count, sum and max of
+    log intensity, min / max / sum / sum of squares of the height above the road surface
+    (`rel`, _rel_height's). Left out: points above max_h, points in cells where `skip` is
+    set, and points above low_m in cells where `transient` is set."""
+    for j in range(n):
+        k = cell[j]
+        r = rel[j]
+        if r > max_h or skip[k] or (transient[k] and r > low_m):
+            continue  # overhangs: trees, signs, bridges; moving objects
         c = st[k]
         c[0] += 1.0
         c[1] += li[j]
         if li[j] > c[2]:
             c[2] = li[j]
-        if rel < c[3]:
-            c[3] = rel
-        if rel > c[4]:
-            c[4] = rel
-        c[5] += rel
-        c[6] += rel * rel
+        if r < c[3]:
+            c[3] = r
+        if r > c[4]:
+            c[4] = r
+        c[5] += r
+        c[6] += r * r
 
 
 def _plane_fit(z_min: np.ndarray, grid: BevGrid) -> np.ndarray:
@@ -244,6 +274,41 @@ def road_ground(points_ego: np.ndarray, grid: BevGrid) -> np.ndarray:
     return z.reshape(h, w)
 
 
+def _moving_cells(
+    gathered: list[tuple[np.ndarray, np.ndarray, np.ndarray, int]],
+    rels: list[np.ndarray],
+    cells: int,
+    cfg: BevConfig,
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The cells a moving object passed through (bool [cells]) and, per sweep, the cells it
+    stood in then (bool [cells]); all False unless cfg.drop_moving.
+
+    A cell is transient when something stands in it (a point more than
+    MOVING_HEIGHT_M above the road) in some sweeps of the window while in at least
+    MOVING_MIN_FREE others it is seen with nothing standing in it, and the occupied sweeps
+    are at most MOVING_MAX_SHARE of those that see it. A car driving through the window is
+    such a cell wherever it passed: in the accumulated BEV it leaves a trail of car-height
+    returns along its lane (a "ladder" of one rung per sweep, docs/MODEL.md). A pole, wall
+    or parked car stands in its cells in every sweep that sees them, and curbs (0.15 m) and
+    sidewalks are never "standing". The occupied sweeps' points of a transient cell are
+    dropped (all of them: the car's lower body too), and so are its other sweeps' points
+    more than MOVING_LOW_M above the road (a bumper at the cell's edge); the ground stays.
+    """
+    if not cfg.drop_moving:
+        none = np.zeros(cells, dtype=np.bool_)
+        return none, [none] * len(gathered)
+    occupied = np.zeros((len(gathered), cells), dtype=np.bool_)
+    seen = np.zeros((len(gathered), cells), dtype=np.bool_)
+    for s, ((cell, _xyz, _li, n), rel) in enumerate(zip(gathered, rels, strict=True)):
+        _occupancy(cell, rel, n, cfg.max_height_m, MOVING_HEIGHT_M, occupied[s], seen[s])
+    n_occ = occupied.sum(axis=0)
+    n_free = (seen & ~occupied).sum(axis=0)
+    moving = (
+        (n_occ > 0) & (n_free >= MOVING_MIN_FREE) & (n_occ <= MOVING_MAX_SHARE * (n_occ + n_free))
+    )
+    return moving, list(occupied & moving)
+
+
 def _features(
     sweeps: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
     grid: BevGrid,
@@ -263,10 +328,16 @@ def _features(
         n = _gather(pts, pts_li, rot, trans, *args, z_min, cell, xyz, li)
         gathered.append((cell, xyz, li, n))
     surf = _surface_fit(z_min, grid)
+    rels = []
+    for _cell, xyz, _li, n in gathered:
+        rel = np.empty(n)
+        _rel_height(xyz, n, surf, rel)
+        rels.append(rel)
+    transient, skips = _moving_cells(gathered, rels, h * w, cfg)
     st = np.zeros((h * w, 7))
     st[:, 3], st[:, 4] = np.inf, -np.inf
-    for cell, xyz, li, n in gathered:
-        _accumulate(cell, xyz, li, n, surf, cfg.max_height_m, st)
+    for (cell, _xyz, li, n), rel, skip in zip(gathered, rels, skips, strict=True):
+        _accumulate(cell, rel, li, n, cfg.max_height_m, skip, transient, MOVING_LOW_M, st)
     st = st.T
     count = st[0]
     obs = count > 0

@@ -57,6 +57,7 @@ def main() -> int:
     ap.add_argument("--fusion", action="append", default=[], metavar="FIELD=VALUE",
                     help="set any FusionConfig field (numbers only; repeatable), e.g. --fusion boundary_seam_share=0")
     ap.add_argument("--window", type=float, help="LiDAR sweeps within +-S seconds of each keyframe (default BevConfig's)")
+    ap.add_argument("--drop-moving", action="store_true", help="leave moving objects out of the BEV input (BevConfig.drop_moving)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--per-log", action="store_true", help="also each log's figures apart")
     ap.add_argument("--json", type=Path, help="also write the figures here")
@@ -81,6 +82,8 @@ def main() -> int:
         cfg = replace(cfg, fusion=replace(cfg.fusion, tracked_classes=tuple(class_id(n) for n in names)))
     if args.window is not None:
         cfg = replace(cfg, bev=replace(cfg.bev, window_s=args.window))
+    if args.drop_moving:
+        cfg = replace(cfg, bev=replace(cfg.bev, drop_moving=True))
     if args.range_scale is not None:
         cfg = replace(cfg, fusion=replace(cfg.fusion, range_scale_m=args.range_scale))
     for item in args.fusion:
@@ -93,7 +96,7 @@ def main() -> int:
     if not args.oracle:
         loaded = load_checkpoint(args.model or ROOT / "autolabel" / "assets" / "polymap_default.pt")
     who_label = "oracle" if args.oracle else f"model {loaded.version}"
-    print(f"{who_label}, {len(logs)} logs, keyframes at {cfg.keyframe_hz} Hz, window +-{cfg.bev.window_s} s, fusion threshold {cfg.fusion.threshold}, range scale {cfg.fusion.range_scale_m} m, tracked classes {cfg.fusion.tracked_classes}" + "".join(f", {a}" for a in args.fusion))
+    print(f"{who_label}, {len(logs)} logs, keyframes at {cfg.keyframe_hz} Hz, window +-{cfg.bev.window_s} s{', moving objects dropped' if cfg.bev.drop_moving else ''}, fusion threshold {cfg.fusion.threshold}, range scale {cfg.fusion.range_scale_m} m, tracked classes {cfg.fusion.tracked_classes}" + "".join(f", {a}" for a in args.fusion))
 
     per_frame: tuple[dict, dict] = ({}, {})
     fused: tuple[dict, dict] = ({}, {})

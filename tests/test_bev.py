@@ -1,7 +1,14 @@
 import numpy as np
 import pytest
 
-from autolabel.bev import BEV_CHANNELS, HEIGHT_SCALE_M, BevConfig, SweepWindow, bev_features
+from autolabel.bev import (
+    BEV_CHANNELS,
+    HEIGHT_SCALE_M,
+    MOVING_LOW_M,
+    BevConfig,
+    SweepWindow,
+    bev_features,
+)
 from autolabel.elements import Pose
 from autolabel.grid import BevGrid
 from autolabel.scene import POINT_DTYPE
@@ -214,3 +221,69 @@ def test_streaming_keyframes_match_full_window_and_bound_memory():
     found = list(stream_keyframe_features(iter(sweeps), None, g, cfg, keyframe_every=5))
     assert [t for _, t, _, _ in found] == [t for t, _ in keys]
     assert all(np.array_equal(bev, got[i]) for i, _, _, bev in found)
+
+
+def _ground(rng, n=20000):
+    xy = rng.uniform([-28.0, -14.0], [28.0, 14.0], (n, 2))
+    return np.column_stack([xy, rng.normal(0, 0.01, n), np.full(n, 10.0)])
+
+
+def _box(x0, x1, y0, y1, top, n, rng):
+    """Points on a box's faces and top, standing on the road (z from 0 to top)."""
+    return np.column_stack(
+        [rng.uniform(x0, x1, n), rng.uniform(y0, y1, n), rng.uniform(0.0, top, n), np.full(n, 40.0)]
+    )
+
+
+def test_moving_objects_are_dropped_and_static_ones_kept():
+    """A car drives 1.5 m per sweep along y = -3 through a window of 21 sweeps; a pole and a
+    parked car stand still. With drop_moving the car's trail is gone (the ground it covered
+    is still observed, from the sweeps before and after it passed), the static objects and
+    a curb step keep their heights; without it the trail stands 1.6 m tall."""
+    rng = np.random.default_rng(2)
+    g = BevGrid()
+    win = SweepWindow(window_s=1.0)
+    for k in range(21):
+        x = -15.0 + 1.5 * k  # the moving car's rear
+        parts = [
+            _ground(rng),
+            _box(x, x + 4.6, -4.0, -2.0, 1.6, 400, rng),  # moving car
+            _box(5.0, 5.3, 6.0, 6.3, 3.0, 60, rng),  # pole
+            _box(-10.0, -5.4, 8.0, 9.9, 1.6, 400, rng),  # parked car
+            np.column_stack(  # sidewalk beyond a curb at y = 11
+                [
+                    rng.uniform(-28, 28, 800),
+                    rng.uniform(11, 14, 800),
+                    np.full(800, 0.15),
+                    np.full(800, 20.0),
+                ]
+            ),
+        ]
+        win.push(k * 100_000_000, Pose.identity(), np.concatenate(parts).astype(np.float32))
+    t, key = 1_000_000_000, Pose.identity()
+    kept = win.features_at(t, key, g, BevConfig(window_s=1.0))
+    dropped = win.features_at(t, key, g, BevConfig(window_s=1.0, drop_moving=True))
+
+    def region(feats, name, x0, x1, y0, y1):
+        """The cells of the box x0-x1, y0-y1 (m): rows run along -x, columns along -y."""
+        rows, cols, _ = g.cell_of(np.array([[x1, y1], [x0, y0]]))
+        return feats[CH[name], rows[0] : rows[1] + 1, cols[0] : cols[1] + 1]
+
+    hmax = "height_max"
+    trail = (-5.0, 10.0, -3.8, -2.2)  # passed by the car, away from its ends
+    assert np.median(region(kept, hmax, *trail)) * HEIGHT_SCALE_M > 1.0
+    # at most a car's lowest 0.25 m where a sweep caught only that of it in a cell
+    assert region(dropped, hmax, *trail).max() * HEIGHT_SCALE_M <= MOVING_LOW_M + 1e-3
+    assert np.median(region(dropped, hmax, *trail)) * HEIGHT_SCALE_M < 0.05
+    assert region(dropped, "observed", *trail).mean() > 0.9
+    for static in [(5.05, 5.25, 6.05, 6.25), (-9.8, -5.6, 8.2, 9.7)]:
+        assert np.array_equal(region(dropped, hmax, *static), region(kept, hmax, *static))
+        assert np.median(region(dropped, hmax, *static)) * HEIGHT_SCALE_M > 1.0
+    sidewalk = (-20.0, 20.0, 11.5, 13.5)
+    assert np.array_equal(
+        region(dropped, "height_min", *sidewalk), region(kept, "height_min", *sidewalk)
+    )
+    # away from moving things the two inputs are the same
+    far = (-25.0, 25.0, 0.5, 5.0)
+    for name in BEV_CHANNELS:
+        assert np.array_equal(region(dropped, name, *far), region(kept, name, *far)), name
