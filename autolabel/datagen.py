@@ -11,9 +11,10 @@ with SceneLogReader and turned into fused input (8 LiDAR + 5 camera channels) by
 keyframes (`keyframe_times`), same JPEG decoding, same camera BEV, same window. Without
 cameras the LiDAR-only path below is unchanged (its shards are byte for byte those of before).
 
-A cache directory records the channel names of its samples and their LiDAR window in
-`channels.json` (`cache_channels`, `cache_window_s` read it), so a 13-channel cache cannot
-pass for an 8-channel one, nor a +-1 s cache be resumed at +-2 s.
+A cache directory records the channel names of its samples and how their LiDAR input was
+built (the window, whether moving objects were dropped) in `channels.json` (`cache_channels`,
+`cache_bev_config` read it), so a 13-channel cache cannot pass for an 8-channel one, nor a
++-1 s cache be resumed at +-2 s.
 """
 
 from __future__ import annotations
@@ -38,7 +39,8 @@ if TYPE_CHECKING:
     from autolabel.sim.scene_sim import SimConfig
 
 CHANNELS_FILE = "channels.json"
-LEGACY_WINDOW_S = 1.0  # the LiDAR window of caches whose manifest does not name one
+# the LiDAR input of caches whose manifest does not name it: +-1 s, moving objects kept
+LEGACY_BEV = BevConfig(window_s=1.0, drop_moving=False)
 T = TypeVar("T")
 
 
@@ -206,8 +208,8 @@ def build_cache(
     jobs: int = 1,
 ) -> list[Path]:
     """Write one shard per simulated scene under `out_dir`; existing shards are kept (resume).
-    The cache's channel names and LiDAR window go to `out_dir/channels.json`; ValueError when
-    the directory already holds samples of other channels or another window. `jobs` > 1
+    The cache's channel names and LiDAR input settings go to `out_dir/channels.json`;
+    ValueError when the directory already holds samples of other channels or other settings. `jobs` > 1
     simulates that many scenes at once in forked processes; every scene is seeded on its own,
     so the shards are the same either way. Returns the shard paths in (world, scene) order."""
     from tqdm import tqdm
@@ -215,7 +217,7 @@ def build_cache(
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     out_dir.mkdir(parents=True, exist_ok=True)
-    _claim_channels(out_dir, cfg.channels, cfg.bev.window_s)
+    _claim_channels(out_dir, cfg.channels, cfg.bev)
     scenes = [
         _Scene(world, base_seed + k, out_dir / f"{_safe(name)}-{base_seed + k:05d}.npz", cfg)
         for name, world in worlds
@@ -277,8 +279,9 @@ def _run_forked_scene(i: int) -> int:
     return i
 
 
-def _claim_channels(out_dir: Path, channels: tuple[str, ...], window_s: float) -> None:
-    """Record the cache's channels and LiDAR window, or check them against the recorded ones."""
+def _claim_channels(out_dir: Path, channels: tuple[str, ...], bev: BevConfig) -> None:
+    """Record the cache's channels and LiDAR input settings, or check them against the
+    recorded ones."""
     path = out_dir / CHANNELS_FILE
     have_shards = any(out_dir.glob("*.npz"))
     if path.exists() or have_shards:
@@ -289,16 +292,31 @@ def _claim_channels(out_dir: Path, channels: tuple[str, ...], window_s: float) -
                 f"({input_kind_of_channels(recorded)}), this run makes {len(channels)} "
                 f"({input_kind_of_channels(channels)}): use another directory"
             )
-        recorded_window = cache_window_s(out_dir)
-        if recorded_window != window_s:
+        recorded_bev = cache_bev_config(out_dir)
+        if _bev_key(recorded_bev) != _bev_key(bev):
             raise ValueError(
-                f"{out_dir} holds samples of a +-{recorded_window:g} s LiDAR window, this run "
-                f"makes +-{window_s:g} s: use another directory"
+                f"{out_dir} holds samples of {describe_bev(recorded_bev)}, this run makes "
+                f"{describe_bev(bev)}: use another directory"
             )
         if path.exists():
             return
-    manifest = {"channels": list(channels), "window_s": window_s}
+    manifest = {
+        "channels": list(channels),
+        "window_s": bev.window_s,
+        "drop_moving": bev.drop_moving,
+    }
     path.write_text(json.dumps(manifest, indent=2) + "\n")
+
+
+def _bev_key(bev: BevConfig) -> tuple[float, bool]:
+    """The LiDAR input settings a cache records."""
+    return (bev.window_s, bev.drop_moving)
+
+
+def describe_bev(bev: BevConfig) -> str:
+    """'a +-2 s LiDAR window' and whether moving objects were dropped, for messages."""
+    moving = "moving objects dropped" if bev.drop_moving else "moving objects kept"
+    return f"a +-{bev.window_s:g} s LiDAR window, {moving}"
 
 
 def _agreed_by_mix(mix: Path, read: Callable[[Path], T], what: str, show: Callable[[T], str]) -> T:
@@ -313,23 +331,29 @@ def _agreed_by_mix(mix: Path, read: Callable[[Path], T], what: str, show: Callab
     return next(iter(found.values()))
 
 
-def cache_window_s(cache: str | Path) -> float:
-    """The LiDAR window (+-s around each keyframe) the samples of a cache directory (or of a
-    shard file, from its directory) were accumulated over, from its channels.json. Caches
-    written before the manifest recorded it used +-1 s. A mix file: its caches' window, which
-    must agree (ValueError otherwise)."""
+def cache_bev_config(cache: str | Path) -> BevConfig:
+    """How the LiDAR input of a cache directory's samples (or a shard file's, from its
+    directory) was built: the window (+-s around each keyframe) and whether moving objects
+    were dropped, from its channels.json; what a manifest does not name is LEGACY_BEV's
+    (caches from before it was recorded). A mix file: its caches' settings, which must agree
+    (ValueError otherwise)."""
     from autolabel.dataset import MIX_SUFFIX
 
     cache = Path(cache)
     if cache.suffix == MIX_SUFFIX:
-        return _agreed_by_mix(cache, cache_window_s, "LiDAR windows", lambda w: f"+-{w:g} s")
+        return _agreed_by_mix(cache, cache_bev_config, "LiDAR inputs", describe_bev)
     path = (cache if cache.is_dir() else cache.parent) / CHANNELS_FILE
     if not path.exists():
-        return LEGACY_WINDOW_S
+        return LEGACY_BEV
     try:
-        return float(json.loads(path.read_text()).get("window_s", LEGACY_WINDOW_S))
+        manifest = json.loads(path.read_text())
+        window = float(manifest.get("window_s", LEGACY_BEV.window_s))
+        drop = manifest.get("drop_moving", LEGACY_BEV.drop_moving)
     except (ValueError, AttributeError, TypeError) as exc:
         raise ValueError(f"{path} is not a channel manifest: {exc}") from None
+    if not isinstance(drop, bool):
+        raise ValueError(f"{path} is not a channel manifest: drop_moving is {drop!r}")
+    return BevConfig(window_s=window, drop_moving=drop)
 
 
 def cache_channels(cache: str | Path) -> tuple[str, ...]:

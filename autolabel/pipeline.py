@@ -434,6 +434,7 @@ def label_scene(
             "model_version": model_version,
             "input": kind,
             "lidar_window_s": config.bev.window_s,
+            "lidar_drop_moving": config.bev.drop_moving,
             "keyframes": len(keyframes),
             "duration_s": reader.duration_ns / 1e9,
             "counts": scene_map.counts(),

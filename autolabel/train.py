@@ -172,11 +172,11 @@ def train(
     t0 = time.perf_counter()
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    from autolabel.datagen import cache_channels, cache_window_s
+    from autolabel.datagen import cache_bev_config, cache_channels
 
     # the channels stored in every checkpoint: labeling builds these
     cache = cache_channels(cfg.data)
-    window_s = cache_window_s(cfg.data)
+    lidar_input = cache_bev_config(cfg.data)
     # a mix file can change after the run: record the caches it listed then
     data_mix = None
     if Path(cfg.data).suffix == MIX_SUFFIX:
@@ -265,7 +265,8 @@ def train(
             "dilation_op": "max",  # the matcher's dilate(); checkpoints without it: summing conv
             "divider_width_px": cfg.divider_width_px,
             "boundary_mode": cfg.boundary_mode or "polygon",
-            "window_s": window_s,  # the LiDAR window of the training samples
+            "window_s": lidar_input.window_s,  # the LiDAR window of the training samples
+            "drop_moving": lidar_input.drop_moving,  # and whether moving objects were left out
             "init": None if cfg.init is None else str(cfg.init),
         }
         return save_checkpoint(

@@ -15,8 +15,8 @@ from autolabel.datagen import (
     CHANNELS_FILE,
     DatagenConfig,
     build_cache,
+    cache_bev_config,
     cache_channels,
-    cache_window_s,
     scene_samples,
 )
 from autolabel.dataset import TrainSample, load_shard, save_shard
@@ -142,31 +142,56 @@ def test_cache_records_its_lidar_window_and_refuses_another(world: World, tmp_pa
 
     cfg = DatagenConfig(seconds=0.6, bev=BevConfig(window_s=0.3))
     paths = build_cache([("road", world)], tmp_path, scenes_per_world=1, cfg=cfg, progress=False)
-    assert json.loads((tmp_path / CHANNELS_FILE).read_text())["window_s"] == 0.3
-    assert cache_window_s(tmp_path) == cache_window_s(paths[0]) == 0.3
+    manifest = json.loads((tmp_path / CHANNELS_FILE).read_text())
+    assert manifest["window_s"] == 0.3 and manifest["drop_moving"] is False
+    assert cache_bev_config(tmp_path) == cache_bev_config(paths[0]) == cfg.bev
     wider = replace(cfg, bev=BevConfig(window_s=2.0))
-    with pytest.raises(ValueError, match=r"\+-0.3 s LiDAR window, this run makes \+-2 s"):
+    with pytest.raises(ValueError, match=r"\+-0.3 s LiDAR window, .* this run makes a \+-2 s"):
         build_cache([("road", world)], tmp_path, scenes_per_world=2, cfg=wider, progress=False)
-    assert len(list(tmp_path.glob("*.npz"))) == 1  # nothing written by the refused run
-    # a manifest from before the window was recorded: those caches were all +-1 s
+    dropping = replace(cfg, bev=BevConfig(window_s=0.3, drop_moving=True))
+    with pytest.raises(
+        ValueError, match=r"moving objects kept, this run .* moving objects dropped"
+    ):
+        build_cache([("road", world)], tmp_path, scenes_per_world=2, cfg=dropping, progress=False)
+    assert len(list(tmp_path.glob("*.npz"))) == 1  # nothing written by the refused runs
+    # a manifest from before the window was recorded: those caches were all +-1 s, moving
+    # objects kept
     (tmp_path / CHANNELS_FILE).write_text(json.dumps({"channels": list(INPUT_CHANNELS["lidar"])}))
-    assert cache_window_s(tmp_path) == 1.0
+    assert cache_bev_config(tmp_path) == BevConfig(window_s=1.0, drop_moving=False)
     (tmp_path / CHANNELS_FILE).unlink()
-    assert cache_window_s(tmp_path) == 1.0
+    assert cache_bev_config(tmp_path) == BevConfig(window_s=1.0, drop_moving=False)
+    bad = {"channels": list(INPUT_CHANNELS["lidar"]), "drop_moving": "yes"}
+    (tmp_path / CHANNELS_FILE).write_text(json.dumps(bad))
+    with pytest.raises(ValueError, match="drop_moving is 'yes'"):
+        cache_bev_config(tmp_path)
 
 
-def test_a_mix_of_caches_at_two_windows_is_refused(tmp_path: Path) -> None:
-    for name, window in (("a", 1.0), ("b", 1.0), ("c", 2.0)):
+def test_a_mix_of_caches_of_two_lidar_inputs_is_refused(tmp_path: Path) -> None:
+    from autolabel.bev import BevConfig
+
+    for name, window, drop in (
+        ("a", 1.0, False),
+        ("b", 1.0, False),
+        ("c", 2.0, False),
+        ("d", 1.0, True),
+    ):
         sample = TrainSample("t", np.zeros((8, 4, 4)), np.zeros((0, 4, 4)), [])
         save_shard(tmp_path / name / "s0", [sample])
-        manifest = {"channels": list(INPUT_CHANNELS["lidar"]), "window_s": window}
+        manifest = {
+            "channels": list(INPUT_CHANNELS["lidar"]),
+            "window_s": window,
+            "drop_moving": drop,
+        }
         (tmp_path / name / CHANNELS_FILE).write_text(json.dumps(manifest))
     mix = tmp_path / "mix.json"
     mix.write_text(json.dumps({"caches": [{"path": "a"}, {"path": "b", "repeat": 2}]}))
-    assert cache_window_s(mix) == 1.0
+    assert cache_bev_config(mix) == BevConfig(window_s=1.0, drop_moving=False)
     mix.write_text(json.dumps({"caches": [{"path": "a"}, {"path": "c"}]}))
-    with pytest.raises(ValueError, match=r"different LiDAR windows.*c: \+-2 s"):
-        cache_window_s(mix)
+    with pytest.raises(ValueError, match=r"different LiDAR inputs.*c: a \+-2 s"):
+        cache_bev_config(mix)
+    mix.write_text(json.dumps({"caches": [{"path": "a"}, {"path": "d"}]}))
+    with pytest.raises(ValueError, match=r"different LiDAR inputs.*d: .*moving objects dropped"):
+        cache_bev_config(mix)
 
 
 def test_datagen_cli_window(tmp_path: Path, capsys) -> None:

@@ -140,17 +140,24 @@ def test_bad_config_is_named():
         LabelConfig(batch_size=0)
 
 
-def test_label_cli_window_reaches_the_run_and_its_summary(oracle_run, tmp_path, capsys):
+def test_label_cli_lidar_input_reaches_the_run_and_its_summary(oracle_run, tmp_path, capsys):
     from autolabel.bev import BevConfig
     from autolabel.cli import main
 
     result, d = oracle_run
     assert result.summary["lidar_window_s"] == BevConfig().window_s == 2.0
+    assert result.summary["lidar_drop_moving"] is BevConfig().drop_moving
     out = tmp_path / "w"
     argv = ["label", str(d / "road.mcap"), "-o", str(out), "--oracle", "--no-recording", "--quiet"]
-    assert main([*argv, "--window", "0.5"]) == 0
-    assert json.loads((out / "summary.json").read_text())["lidar_window_s"] == 0.5
+    for moving in ("drop", "keep"):
+        assert main([*argv, "--window", "0.5", "--moving", moving]) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["lidar_window_s"] == 0.5
+        assert summary["lidar_drop_moving"] is (moving == "drop")
     capsys.readouterr()
+    with pytest.raises(SystemExit):
+        main([*argv, "--moving", "sometimes"])
+    assert "invalid choice: 'sometimes'" in capsys.readouterr().err
     bad = tmp_path / "bad"
     assert main([*argv[:3], str(bad), *argv[4:], "--window", "-2"]) == 2
     assert "--window must be 0-30 seconds" in capsys.readouterr().err

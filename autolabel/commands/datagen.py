@@ -13,13 +13,13 @@ import argparse
 from pathlib import Path
 
 from autolabel.cli import UserError
+from autolabel.commands.bev_input import add_bev_arguments, bev_config
 from autolabel.commands.simulate import (
     add_drive_arguments,
     add_terrain_arguments,
     drive_options,
     road_relief,
 )
-from autolabel.commands.window import add_window_argument, bev_config
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -50,7 +50,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     add_terrain_arguments(p)
     add_drive_arguments(p)
-    add_window_argument(p)
+    add_bev_arguments(p)
     p.add_argument("-o", "--out", type=Path, required=True, help="cache directory")
     p.add_argument(
         "--jobs", type=int, default=1, help="scenes simulated at once, one process each (default 1)"

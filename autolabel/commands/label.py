@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from autolabel.cli import UserError
-from autolabel.commands.window import add_window_argument, bev_config
+from autolabel.commands.bev_input import add_bev_arguments, bev_config
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -37,7 +37,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--backend", choices=("potrace", "opencv"), default="potrace", help="tracer")
     p.add_argument("--batch", type=int, default=8, help="inference batch size")
-    add_window_argument(p)
+    add_bev_arguments(p)
     p.add_argument("--no-recording", action="store_true", help="skip the Rerun recording")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 

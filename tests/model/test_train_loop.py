@@ -291,7 +291,8 @@ def test_boundary_mode_is_recorded_and_checked(cache):
     res = train(_cfg(cache, cache / "run", max_steps=1))
     meta = load_checkpoint(res.model_path).meta
     assert meta["boundary_mode"] == "polygon"
-    assert meta["window_s"] == 1.0  # the LiDAR window of these samples (no manifest: +-1 s)
+    # the LiDAR input of these samples (no manifest: +-1 s, moving objects kept)
+    assert meta["window_s"] == 1.0 and meta["drop_moving"] is False
     with pytest.raises(ValueError, match="boundary_mode"):
         _cfg(cache, cache / "bad", boundary_mode="lines")
     # these samples carry no boundary vectors to draw lines from: named, nothing trained
