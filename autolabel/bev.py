@@ -57,8 +57,10 @@ class BevConfig:
     # on the tuning drives and its fused maps peak at 2 s (docs/MODEL.md, "Session 15")
     window_s: float = 2.0
     max_height_m: float = 3.0  # points above the road surface by more than this are dropped
-    # leave out the returns of objects that move through the window (_moving_cells)
-    drop_moving: bool = False
+    # leave out the returns of objects that move through the window (_moving_cells); on since
+    # session 16: the tuning and Lanelet2 drives gain per frame with polymap_v14 and v23b
+    # alike (docs/PIPELINE.md, "Moving objects left out of the BEV")
+    drop_moving: bool = True
 
     def __post_init__(self) -> None:
         if self.window_s < 0:

@@ -125,8 +125,10 @@ def test_window_features_equal_features_of_gathered_points():
             k * 200_000_000, Pose.from_xy_yaw(2.0 * k, 0.5 * k, 0.05 * k), pts.astype(np.float32)
         )
     key = Pose.from_xy_yaw(4.0, 1.0, 0.1)
-    a = win.features_at(400_000_000, key, g)
-    b = bev_features(win.points_at(400_000_000, key), g)
+    # moving objects kept: points_at hands over one point set, whose sweeps it cannot tell apart
+    keep = BevConfig(drop_moving=False)
+    a = win.features_at(400_000_000, key, g, keep)
+    b = bev_features(win.points_at(400_000_000, key), g, keep)
     assert np.allclose(a, b, atol=1e-4)
 
 
@@ -261,8 +263,9 @@ def test_moving_objects_are_dropped_and_static_ones_kept():
         ]
         win.push(k * 100_000_000, Pose.identity(), np.concatenate(parts).astype(np.float32))
     t, key = 1_000_000_000, Pose.identity()
-    kept = win.features_at(t, key, g, BevConfig(window_s=1.0))
+    kept = win.features_at(t, key, g, BevConfig(window_s=1.0, drop_moving=False))
     dropped = win.features_at(t, key, g, BevConfig(window_s=1.0, drop_moving=True))
+    assert BevConfig().drop_moving  # the default since session 16
 
     def region(feats, name, x0, x1, y0, y1):
         """The cells of the box x0-x1, y0-y1 (m): rows run along -x, columns along -y."""

@@ -140,12 +140,12 @@ def test_cache_records_its_lidar_window_and_refuses_another(world: World, tmp_pa
     another window would mix two inputs in one cache, so it is refused before anything runs."""
     from autolabel.bev import BevConfig
 
-    cfg = DatagenConfig(seconds=0.6, bev=BevConfig(window_s=0.3))
+    cfg = DatagenConfig(seconds=0.6, bev=BevConfig(window_s=0.3, drop_moving=False))
     paths = build_cache([("road", world)], tmp_path, scenes_per_world=1, cfg=cfg, progress=False)
     manifest = json.loads((tmp_path / CHANNELS_FILE).read_text())
     assert manifest["window_s"] == 0.3 and manifest["drop_moving"] is False
     assert cache_bev_config(tmp_path) == cache_bev_config(paths[0]) == cfg.bev
-    wider = replace(cfg, bev=BevConfig(window_s=2.0))
+    wider = replace(cfg, bev=BevConfig(window_s=2.0, drop_moving=False))
     with pytest.raises(ValueError, match=r"\+-0.3 s LiDAR window, .* this run makes a \+-2 s"):
         build_cache([("road", world)], tmp_path, scenes_per_world=2, cfg=wider, progress=False)
     dropping = replace(cfg, bev=BevConfig(window_s=0.3, drop_moving=True))
