@@ -5,6 +5,9 @@
 # (+-2 s, the default window since session 15, under data/cache/w2/). Each datagen resumes,
 # so the script can be stopped and run again. Current code draws the GT right, so none of these
 # need tools/relabel_cache.py (the g_* caches of the card were relabeled copies of older ones).
+# Since session 16 datagen drops moving objects by default (BevConfig.drop_moving); the caches
+# under data/cache/ and data/cache/w2/ keep them (built before), and a cache refuses to be
+# resumed with the other setting: a rebuild with moving objects dropped goes to a new directory.
 #
 #   bash bench/mixes/build_full.sh [JOBS] [WINDOW] [PART]
 #     JOBS    scenes at once (default 2, one per core)
