@@ -57,7 +57,7 @@ def main() -> int:
     ap.add_argument("--fusion", action="append", default=[], metavar="FIELD=VALUE",
                     help="set any FusionConfig field (numbers only; repeatable), e.g. --fusion boundary_seam_share=0")
     ap.add_argument("--window", type=float, help="LiDAR sweeps within +-S seconds of each keyframe (default BevConfig's)")
-    ap.add_argument("--drop-moving", action="store_true", help="leave moving objects out of the BEV input (BevConfig.drop_moving)")
+    ap.add_argument("--moving", choices=("drop", "keep"), help="leave moving objects out of the BEV input or keep them (default BevConfig's drop_moving)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--per-log", action="store_true", help="also each log's figures apart")
     ap.add_argument("--json", type=Path, help="also write the figures here")
@@ -82,8 +82,8 @@ def main() -> int:
         cfg = replace(cfg, fusion=replace(cfg.fusion, tracked_classes=tuple(class_id(n) for n in names)))
     if args.window is not None:
         cfg = replace(cfg, bev=replace(cfg.bev, window_s=args.window))
-    if args.drop_moving:
-        cfg = replace(cfg, bev=replace(cfg.bev, drop_moving=True))
+    if args.moving is not None:
+        cfg = replace(cfg, bev=replace(cfg.bev, drop_moving=args.moving == "drop"))
     if args.range_scale is not None:
         cfg = replace(cfg, fusion=replace(cfg.fusion, range_scale_m=args.range_scale))
     for item in args.fusion:
