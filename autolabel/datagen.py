@@ -293,24 +293,20 @@ def _claim_channels(out_dir: Path, channels: tuple[str, ...], bev: BevConfig) ->
                 f"({input_kind_of_channels(channels)}): use another directory"
             )
         recorded_bev = cache_bev_config(out_dir)
-        if _bev_key(recorded_bev) != _bev_key(bev):
+        if _bev_record(recorded_bev) != _bev_record(bev):
             raise ValueError(
                 f"{out_dir} holds samples of {describe_bev(recorded_bev)}, this run makes "
                 f"{describe_bev(bev)}: use another directory"
             )
         if path.exists():
             return
-    manifest = {
-        "channels": list(channels),
-        "window_s": bev.window_s,
-        "drop_moving": bev.drop_moving,
-    }
+    manifest = {"channels": list(channels), **_bev_record(bev)}
     path.write_text(json.dumps(manifest, indent=2) + "\n")
 
 
-def _bev_key(bev: BevConfig) -> tuple[float, bool]:
-    """The LiDAR input settings a cache records."""
-    return (bev.window_s, bev.drop_moving)
+def _bev_record(bev: BevConfig) -> dict[str, float | bool]:
+    """The LiDAR input settings a cache records in its manifest (cache_bev_config reads them)."""
+    return {"window_s": bev.window_s, "drop_moving": bev.drop_moving}
 
 
 def describe_bev(bev: BevConfig) -> str:

@@ -23,6 +23,8 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from autolabel.commands.bev_input import add_bev_arguments, bev_config
+
 ROOT = Path(__file__).resolve().parents[1]
 SETS = ("0.5,1.0,1.5", "0.2,0.5,1.0")
 
@@ -56,8 +58,7 @@ def main() -> int:
     ap.add_argument("--tracked", help="classes fused per instance, comma-separated names or 'none' (default FusionConfig's)")
     ap.add_argument("--fusion", action="append", default=[], metavar="FIELD=VALUE",
                     help="set any FusionConfig field (numbers only; repeatable), e.g. --fusion boundary_seam_share=0")
-    ap.add_argument("--window", type=float, help="LiDAR sweeps within +-S seconds of each keyframe (default BevConfig's)")
-    ap.add_argument("--moving", choices=("drop", "keep"), help="leave moving objects out of the BEV input or keep them (default BevConfig's drop_moving)")
+    add_bev_arguments(ap)  # --window S, --moving drop|keep: label's
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--per-log", action="store_true", help="also each log's figures apart")
     ap.add_argument("--json", type=Path, help="also write the figures here")
@@ -72,7 +73,7 @@ def main() -> int:
 
     torch.set_num_threads(args.threads)
     logs = _logs(args.logs)
-    cfg = LabelConfig(write_recording=False, keyframe_hz=args.keyframe_hz, oracle=args.oracle)
+    cfg = LabelConfig(write_recording=False, keyframe_hz=args.keyframe_hz, oracle=args.oracle, bev=bev_config(args))
     if args.fusion_threshold is not None:
         cfg = replace(cfg, fusion=replace(cfg.fusion, threshold=args.fusion_threshold))
     if args.tracked is not None:
@@ -80,10 +81,6 @@ def main() -> int:
 
         names = [] if args.tracked == "none" else args.tracked.split(",")
         cfg = replace(cfg, fusion=replace(cfg.fusion, tracked_classes=tuple(class_id(n) for n in names)))
-    if args.window is not None:
-        cfg = replace(cfg, bev=replace(cfg.bev, window_s=args.window))
-    if args.moving is not None:
-        cfg = replace(cfg, bev=replace(cfg.bev, drop_moving=args.moving == "drop"))
     if args.range_scale is not None:
         cfg = replace(cfg, fusion=replace(cfg.fusion, range_scale_m=args.range_scale))
     for item in args.fusion:
