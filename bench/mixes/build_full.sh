@@ -7,14 +7,16 @@
 # need tools/relabel_cache.py (the g_* caches of the card were relabeled copies of older ones).
 # Since session 16 datagen drops moving objects by default (BevConfig.drop_moving); the caches
 # under data/cache/ and data/cache/w2/ keep them (built before), and a cache refuses to be
-# resumed with the other setting: a rebuild with moving objects dropped goes to a new directory.
+# resumed with the other setting, so MOVING=drop builds into data/cache/d/ or data/cache/w2d/
+# (mix bench/mixes/full_d.json or full_w2d.json).
 #
-#   bash bench/mixes/build_full.sh [JOBS] [WINDOW] [PART]
+#   bash bench/mixes/build_full.sh [JOBS] [WINDOW] [PART] [MOVING]
 #     JOBS    scenes at once (default 2, one per core)
 #     WINDOW  LiDAR window in seconds, 1 or 2 (default 2)
 #     PART    N: only the first 1/N of every cache's worlds and drives (default 1: all), a
 #             smaller mix of the same styles in the same shares; a later run with a smaller N
 #             completes the caches (the shards already made are kept)
+#     MOVING  keep (default: the caches built before session 16) or drop (the labeling default)
 #
 # 288 scenes, ~11,800 keyframes: ~2.6 h with 2 jobs on the 2-core machine at +-1 s (flat_proc, the
 # first cache, 492 kf, took 6 min 31 s there in session 14: 75 kf per minute). Then a fine-tune of polymap_v14 on it, with the
@@ -28,6 +30,7 @@ cd "$(dirname "$0")/../.."
 JOBS="${1:-2}"
 WINDOW="${2:-2}"
 PART="${3:-1}"
+MOVING="${4:-keep}"
 DG=".venv/bin/autolabel datagen"
 L2="lanelet2:../shared/data/lanelet2/mapping_example.osm"
 case "$WINDOW" in
@@ -35,7 +38,13 @@ case "$WINDOW" in
   2) C=data/cache/w2 ;;
   *) echo "WINDOW must be 1 or 2, got $WINDOW" >&2; exit 2 ;;
 esac
-S="--seconds 20 --lidar av2 --quiet --jobs $JOBS --window $WINDOW"
+MIX=$([ "$WINDOW" = 1 ] && echo full || echo full_w2)
+case "$MOVING" in
+  keep) ;;
+  drop) C=$([ "$WINDOW" = 1 ] && echo data/cache/d || echo data/cache/w2d); MIX=${MIX}d ;;
+  *) echo "MOVING must be keep or drop, got $MOVING" >&2; exit 2 ;;
+esac
+S="--seconds 20 --lidar av2 --quiet --jobs $JOBS --window $WINDOW --moving $MOVING"
 case "$PART" in 1|2|3|4|6|12) ;; *) echo "PART must divide 12 (1, 2, 3, 4, 6, 12), got $PART" >&2; exit 2 ;; esac
 # seed range A-B -> its first 1/PART; N scenes -> N/PART
 r() { local lo=${1%-*} hi=${1#*-}; echo "$lo-$(( lo + (hi - lo + 1) / PART - 1 ))"; }
@@ -62,4 +71,4 @@ $DG --map skewed:$(r 256-267) --scenes 1 $DRIVE $S -o $C/skewed_256
 $DG --map skewed:$(r 268-279) --scenes 1 $DRIVE $S -o $C/skewed_268
 $DG --map bikelane:$(r 256-267) --scenes 1 $DRIVE $S -o $C/bikelane_a
 $DG --map bikelane:$(r 268-279) --scenes 1 $DRIVE $S -o $C/bikelane_b
-echo "caches ready for bench/mixes/$([ "$WINDOW" = 1 ] && echo full || echo full_w2).json"
+echo "caches ready for bench/mixes/$MIX.json"
