@@ -1,0 +1,92 @@
+"""Where the boundary AP goes, by piece length: for each GT curb, the Chamfer distance to the
+nearest vectorized prediction of any score (recall within 1.0 / 1.5 m, against the oracle's:
+GT masks vectorized), and for each predicted curb piece, whether a GT curb lies within 1.0 m
+and its mean score. A low AP with a high recall is ranking or splitting, not finding.
+
+    .venv/bin/python bench/boundary_pieces.py --val data/cache/tune_l2 [--val ...] [--model CKPT]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+BUCKETS_M = ((0, 2), (2, 5), (5, 10), (10, 20), (20, 40), (40, 1e9))
+
+
+def _nearest(a: list, b: list) -> np.ndarray:
+    """For each element of a, the Chamfer distance (m) to the nearest element of b."""
+    from autolabel.metrics import chamfer_matrix, resample_elements
+
+    if not a:
+        return np.zeros(0)
+    if not b:
+        return np.full(len(a), np.inf)
+    return chamfer_matrix(resample_elements(a), resample_elements(b)).min(axis=1)
+
+
+def _bucket(lo: float, hi: float) -> str:
+    return f"{lo:g}-{hi:g} m" if hi < 1e9 else f">= {lo:g} m"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--val", type=Path, action="append", required=True, help="sample cache (repeatable: pooled)")
+    ap.add_argument("--model", type=Path, default=ROOT / "autolabel" / "assets" / "polymap_default.pt")
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args()
+
+    import torch
+
+    from autolabel.dataset import iter_samples
+    from autolabel.grid import BOUNDARY, BevGrid
+    from autolabel.maps.geometry import polyline_length_m
+    from autolabel.predict import load_checkpoint, predict_instances
+    from autolabel.tracing.vectorize import options_for_boundary_mode, vectorize_instances
+
+    torch.set_num_threads(args.threads)
+    grid = BevGrid()
+    samples = [s for v in args.val for s in iter_samples(v)]
+    if not samples:
+        sys.exit("no samples in the --val caches")
+    loaded = load_checkpoint(args.model)
+    options = options_for_boundary_mode(loaded.meta.get("boundary_mode"))
+    gt_rows, pred_rows = [], []  # (length m, distance m[, score])
+    for i in range(0, len(samples), 8):
+        chunk = samples[i : i + 8]
+        tiles = predict_instances(loaded.model, np.stack([s.bev for s in chunk]))
+        for s, t in zip(chunk, tiles, strict=True):
+            gt = [e for e in s.elements if e.class_id == BOUNDARY]
+            pred = [e for e in vectorize_instances(t.masks, t.class_ids, t.scores, grid, options=options) if e.class_id == BOUNDARY]
+            oracle = [e for e in vectorize_instances(s.masks, s.class_ids, np.ones(len(s.class_ids)), grid, options=options)
+                      if e.class_id == BOUNDARY]
+            for e, d, o in zip(gt, _nearest(gt, pred), _nearest(gt, oracle), strict=True):
+                gt_rows.append((polyline_length_m(e.points), d, o))
+            for e, d in zip(pred, _nearest(pred, gt), strict=True):
+                pred_rows.append((polyline_length_m(e.points), d, e.score))
+    g, p = np.array(gt_rows).reshape(-1, 3), np.array(pred_rows).reshape(-1, 3)
+    n = len(samples)
+    print(f"model {loaded.version}, {n} keyframes of {' + '.join(map(str, args.val))}")
+    print(f"GT curbs {len(g)} ({len(g) / n:.1f} per keyframe), predicted pieces {len(p)} ({len(p) / n:.1f} per keyframe)")
+    print(f"\n{'GT length':<12}{'GT':>6}{'share':>7}{'model <1.0 m':>14}{'<1.5 m':>8}{'oracle <1.0 m':>15}")
+    for lo, hi in BUCKETS_M:
+        m = (g[:, 0] >= lo) & (g[:, 0] < hi)
+        if m.any():
+            print(f"{_bucket(lo, hi):<12}{m.sum():>6}{m.mean():>7.2f}{np.mean(g[m, 1] < 1.0):>14.2f}"
+                  f"{np.mean(g[m, 1] < 1.5):>8.2f}{np.mean(g[m, 2] < 1.0):>15.2f}")
+    if len(g):
+        print(f"{'all':<12}{len(g):>6}{1:>7.2f}{np.mean(g[:, 1] < 1.0):>14.2f}{np.mean(g[:, 1] < 1.5):>8.2f}{np.mean(g[:, 2] < 1.0):>15.2f}")
+    print(f"\n{'piece length':<14}{'pieces':>7}{'a GT within 1.0 m':>19}{'mean score':>12}")
+    for lo, hi in BUCKETS_M:
+        m = (p[:, 0] >= lo) & (p[:, 0] < hi)
+        if m.any():
+            print(f"{_bucket(lo, hi):<14}{m.sum():>7}{np.mean(p[m, 1] < 1.0):>19.2f}{p[m, 2].mean():>12.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
