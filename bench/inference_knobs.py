@@ -1,7 +1,9 @@
 """Per-frame Chamfer AP of one model under inference variants, from one forward pass per frame:
 per-class score thresholds (which instances are vectorized and ranked) and a same-class mask
 NMS (an instance dropped when it shares more than TAU of the smaller mask with a kept,
-higher-scored one). Neither is in `predict`; this measures whether they would pay.
+higher-scored one). Neither is in `predict`; this measures whether they would pay. Then a few
+VectorizeOptions of the boundary rule (the curb splitting at junctions, the length below which
+a curb piece scores less), at the default score threshold.
 
     .venv/bin/python bench/inference_knobs.py --val data/cache/tune4 [--val ...] [--model CKPT]
 
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +24,9 @@ A, B = "0.5,1.0,1.5", "0.2,0.5,1.0"
 THRESHOLDS = [(0.5, 0.5, 0.5), (0.3, 0.3, 0.5), (0.2, 0.2, 0.5), (0.1, 0.1, 0.5), (0.05, 0.05, 0.5),
               (0.1, 0.1, 0.3), (0.1, 0.3, 0.5), (0.3, 0.1, 0.5)]
 NMS = [0.8, 0.5, 0.3]
+VECTORIZE = [{"boundary_nms_overlap": 0.8}, {"boundary_nms_overlap": 0.5}, {"boundary_nms_overlap": 0.3},
+             {"split_at_junctions": False}, {"boundary_full_score_m": 5.0},
+             {"boundary_full_score_m": 10.0}, {"boundary_full_score_m": 40.0}]
 
 
 def _nms(tile, tau: float):
@@ -73,8 +79,8 @@ def main() -> int:
         tiles += predict_instances(loaded.model, np.stack([s.bev for s in samples[i : i + 8]]), score_threshold=0.05)
     gt = {s.token: list(s.elements) for s in samples}
 
-    def score(variant) -> str:
-        pred = {s.token: vectorize_instances(t.masks, t.class_ids, t.scores, grid, options=options, score_threshold=0.0)
+    def score(variant, opts=options) -> str:
+        pred = {s.token: vectorize_instances(t.masks, t.class_ids, t.scores, grid, options=opts, score_threshold=0.0)
                 for s, t in zip(samples, variant, strict=True)}
         r = chamfer_ap(pred, gt).to_dict()
         c = r["class_ap"][A]
@@ -87,6 +93,10 @@ def main() -> int:
         print(f"{'score > ' + '/'.join(map(str, thr)) + ' (div/ped/bnd)':<36}{score([_above(t, thr) for t in tiles])}", flush=True)
     for tau in NMS:
         print(f"{'score > 0.5, mask NMS ' + str(tau):<36}{score([_nms(_above(t, (0.5,) * 3), tau) for t in tiles])}", flush=True)
+    default = [_above(t, (0.5,) * 3) for t in tiles]
+    for change in VECTORIZE:
+        name = ", ".join(f"{k}={v}" for k, v in change.items())
+        print(f"{name:<36}{score(default, replace(options, **change))}", flush=True)
     return 0
 
 

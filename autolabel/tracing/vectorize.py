@@ -71,6 +71,9 @@ class VectorizeOptions:
     - dedup_boundary_px: a curb traced from two regions (both sides of a curb that does not
       bound the ego road) is emitted once: a boundary polyline whose mean distance to an already
       emitted one is below this is dropped (0 disables).
+    - boundary_nms_overlap (0 turns it off): a boundary instance sharing more than this share of the
+      smaller mask with a higher-scored boundary instance is dropped before tracing (two
+      queries painting one off-road region trace it twice, with pieces the dedup cannot match).
     - boundary_full_score_m: a boundary polyline shorter than this scores its instance's score
       x length / boundary_full_score_m (0 disables). A noisy predicted region traces into one
       long curb and many short pieces (islands and holes of the mask); ranking the pieces below
@@ -111,6 +114,7 @@ class VectorizeOptions:
     dedup_boundary_px: float = 2.5
     split_at_junctions: bool = True
     merge_pinched: bool = True
+    boundary_nms_overlap: float = 0.5
     simplify_px: float = 0.1
     min_divider_fragment_px: int = 3
     boundary_full_score_m: float = 20.0
@@ -303,6 +307,23 @@ def _dedup(
     return kept
 
 
+def _boundary_nms(
+    bnd: dict[int, tuple[np.ndarray, float]], overlap: float
+) -> dict[int, tuple[np.ndarray, float]]:
+    """Keep boundary instances by descending score, dropping one that shares more than
+    `overlap` of the smaller of the two masks with a kept one."""
+    kept: dict[int, tuple[np.ndarray, float]] = {}
+    for k, (mask, score) in sorted(bnd.items(), key=lambda kv: -kv[1][1]):
+        area = int(mask.sum())
+        if any(
+            int((mask & m).sum()) > overlap * max(min(area, int(m.sum())), 1)
+            for m, _ in kept.values()
+        ):
+            continue
+        kept[k] = (mask, score)
+    return kept
+
+
 def vectorize_instances(
     masks: np.ndarray,
     class_ids: np.ndarray,
@@ -344,6 +365,9 @@ def vectorize_instances(
     active = [int(k) for k in np.nonzero(scores > score_threshold)[0]]
     # boundary instances after re-joining pinched pieces: k -> (mask, score)
     bnd = {k: (masks[k], float(scores[k])) for k in active if int(class_ids[k]) == BOUNDARY}
+    if options.boundary_nms_overlap > 0 and len(bnd) > 1:
+        bnd = _boundary_nms(bnd, options.boundary_nms_overlap)
+        active = [k for k in active if int(class_ids[k]) != BOUNDARY or k in bnd]
     if options.merge_pinched and len(bnd) > 1:
         keys = list(bnd)
         for members, merged in merge_pinched([bnd[k][0] for k in keys]):

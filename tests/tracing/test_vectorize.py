@@ -231,6 +231,35 @@ def test_curb_between_two_regions_is_emitted_once(backend):
     assert len(none) == 3
 
 
+def test_boundary_nms_drops_a_second_query_painting_the_same_region():
+    # two queries paint the region beyond one curb, the second one short of the bottom: its
+    # outline gives a curb piece across the road that is not there, which the dedup keeps
+    curb = np.array([[70.0, 0.0], [70.0, 200.0]])
+    (region,) = _regions([curb])
+    copy = region.copy()
+    copy[150:] = False
+    masks, classes, scores = np.stack([region, copy]), [BOUNDARY] * 2, [0.9, 0.8]
+    both = vectorize_instances(masks, classes, scores, GRID)
+    assert len(both) > 1
+    (line,) = vectorize_instances(
+        masks, classes, scores, GRID, options=VectorizeOptions(boundary_nms_overlap=0.5)
+    )
+    (alone,) = vectorize_instances(region[None], [BOUNDARY], [0.9], GRID)
+    np.testing.assert_allclose(line.points, alone.points)
+    assert line.score == pytest.approx(0.9)
+    # regions that only touch are both kept
+    left = np.zeros(GRID.shape, bool)
+    left[:, :20] = True
+    two = vectorize_instances(
+        np.stack([region, left]),
+        classes,
+        scores,
+        GRID,
+        options=VectorizeOptions(boundary_nms_overlap=0.5),
+    )
+    assert {round(float(e.score), 2) for e in two} == {0.9, 0.8}
+
+
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_curb_t_junction_splits_runs_where_the_neighbour_changes(backend):
     # a curb across the patch with a second curb meeting it from the front: the two regions
