@@ -239,11 +239,11 @@ def test_boundary_nms_drops_a_second_query_painting_the_same_region():
     copy = region.copy()
     copy[150:] = False
     masks, classes, scores = np.stack([region, copy]), [BOUNDARY] * 2, [0.9, 0.8]
-    both = vectorize_instances(masks, classes, scores, GRID)
-    assert len(both) > 1
-    (line,) = vectorize_instances(
-        masks, classes, scores, GRID, options=VectorizeOptions(boundary_nms_overlap=0.5)
+    both = vectorize_instances(
+        masks, classes, scores, GRID, options=VectorizeOptions(boundary_nms_overlap=0)
     )
+    assert len(both) > 1
+    (line,) = vectorize_instances(masks, classes, scores, GRID)  # on by default (0.5)
     (alone,) = vectorize_instances(region[None], [BOUNDARY], [0.9], GRID)
     np.testing.assert_allclose(line.points, alone.points)
     assert line.score == pytest.approx(0.9)
