@@ -8,13 +8,14 @@ and its mean score. A low AP with a high recall is ranking or splitting, not fin
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from inference_knobs import predict_val, val_arguments  # noqa: E402
+
 BUCKETS_M = ((0, 2), (2, 5), (5, 10), (10, 20), (20, 40), (40, 1e9))
 
 
@@ -34,40 +35,23 @@ def _bucket(lo: float, hi: float) -> str:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--val", type=Path, action="append", required=True, help="sample cache (repeatable: pooled)")
-    ap.add_argument("--model", type=Path, default=ROOT / "autolabel" / "assets" / "polymap_default.pt")
-    ap.add_argument("--threads", type=int, default=1)
-    args = ap.parse_args()
+    args = val_arguments(__doc__.split("\n")[0]).parse_args()
 
-    import torch
-
-    from autolabel.dataset import iter_samples
-    from autolabel.grid import BOUNDARY, BevGrid
+    from autolabel.grid import BOUNDARY
     from autolabel.maps.geometry import polyline_length_m
-    from autolabel.predict import load_checkpoint, predict_instances
-    from autolabel.tracing.vectorize import options_for_boundary_mode, vectorize_instances
+    from autolabel.tracing.vectorize import vectorize_instances
 
-    torch.set_num_threads(args.threads)
-    grid = BevGrid()
-    samples = [s for v in args.val for s in iter_samples(v)]
-    if not samples:
-        sys.exit("no samples in the --val caches")
-    loaded = load_checkpoint(args.model)
-    options = options_for_boundary_mode(loaded.meta.get("boundary_mode"))
-    gt_rows, pred_rows = [], []  # (length m, distance m[, score])
-    for i in range(0, len(samples), 8):
-        chunk = samples[i : i + 8]
-        tiles = predict_instances(loaded.model, np.stack([s.bev for s in chunk]))
-        for s, t in zip(chunk, tiles, strict=True):
-            gt = [e for e in s.elements if e.class_id == BOUNDARY]
-            pred = [e for e in vectorize_instances(t.masks, t.class_ids, t.scores, grid, options=options) if e.class_id == BOUNDARY]
-            oracle = [e for e in vectorize_instances(s.masks, s.class_ids, np.ones(len(s.class_ids)), grid, options=options)
-                      if e.class_id == BOUNDARY]
-            for e, d, o in zip(gt, _nearest(gt, pred), _nearest(gt, oracle), strict=True):
-                gt_rows.append((polyline_length_m(e.points), d, o))
-            for e, d in zip(pred, _nearest(pred, gt), strict=True):
-                pred_rows.append((polyline_length_m(e.points), d, e.score))
+    loaded, options, grid, samples, tiles = predict_val(args)
+    gt_rows, pred_rows = [], []  # (length m, distance m, oracle distance m / score)
+    for s, t in zip(samples, tiles, strict=True):
+        gt = [e for e in s.elements if e.class_id == BOUNDARY]
+        pred = [e for e in vectorize_instances(t.masks, t.class_ids, t.scores, grid, options=options) if e.class_id == BOUNDARY]
+        oracle = [e for e in vectorize_instances(s.masks, s.class_ids, np.ones(len(s.class_ids)), grid, options=options)
+                  if e.class_id == BOUNDARY]
+        for e, d, o in zip(gt, _nearest(gt, pred), _nearest(gt, oracle), strict=True):
+            gt_rows.append((polyline_length_m(e.points), d, o))
+        for e, d in zip(pred, _nearest(pred, gt), strict=True):
+            pred_rows.append((polyline_length_m(e.points), d, e.score))
     g, p = np.array(gt_rows).reshape(-1, 3), np.array(pred_rows).reshape(-1, 3)
     n = len(samples)
     print(f"model {loaded.version}, {n} keyframes of {' + '.join(map(str, args.val))}")

@@ -51,32 +51,46 @@ def _above(tile, thr: tuple[float, float, float]):
     return TileInstances(tile.masks[k], tile.class_ids[k], tile.scores[k])
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def val_arguments(description: str) -> argparse.ArgumentParser:
+    """--val CACHE (repeatable), --model, --threads: what the per-frame benches here take."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--val", type=Path, action="append", required=True, help="sample cache (repeatable: pooled)")
     ap.add_argument("--model", type=Path, default=ROOT / "autolabel" / "assets" / "polymap_default.pt")
     ap.add_argument("--threads", type=int, default=1)
-    args = ap.parse_args()
+    return ap
 
+
+def predict_val(args: argparse.Namespace, score_threshold: float = 0.5):
+    """One forward pass over the --val caches: (loaded model, its VectorizeOptions, grid,
+    samples, TileInstances per sample)."""
     import torch
 
     from autolabel.dataset import iter_samples
     from autolabel.grid import BevGrid
-    from autolabel.metrics import chamfer_ap
     from autolabel.predict import load_checkpoint, predict_instances
-    from autolabel.tracing.vectorize import options_for_boundary_mode, vectorize_instances
+    from autolabel.tracing.vectorize import options_for_boundary_mode
 
     torch.set_num_threads(args.threads)
-    grid = BevGrid()
     samples = [s for v in args.val for s in iter_samples(v)]
     if not samples:
         sys.exit("no samples in the --val caches")
     loaded = load_checkpoint(args.model)
     options = options_for_boundary_mode(loaded.meta.get("boundary_mode"))
-    # every instance above 0.05: the variants below only ever drop from these
     tiles = []
     for i in range(0, len(samples), 8):
-        tiles += predict_instances(loaded.model, np.stack([s.bev for s in samples[i : i + 8]]), score_threshold=0.05)
+        bev = np.stack([s.bev for s in samples[i : i + 8]])
+        tiles += predict_instances(loaded.model, bev, score_threshold=score_threshold)
+    return loaded, options, BevGrid(), samples, tiles
+
+
+def main() -> int:
+    args = val_arguments(__doc__.split("\n")[0]).parse_args()
+
+    from autolabel.metrics import chamfer_ap
+    from autolabel.tracing.vectorize import vectorize_instances
+
+    # every instance above 0.05: the variants below only ever drop from these
+    loaded, options, grid, samples, tiles = predict_val(args, score_threshold=0.05)
     gt = {s.token: list(s.elements) for s in samples}
 
     def score(variant, opts=options) -> str:
