@@ -24,7 +24,7 @@ A, B = "0.5,1.0,1.5", "0.2,0.5,1.0"
 THRESHOLDS = [(0.5, 0.5, 0.5), (0.3, 0.3, 0.5), (0.2, 0.2, 0.5), (0.1, 0.1, 0.5), (0.05, 0.05, 0.5),
               (0.1, 0.1, 0.3), (0.1, 0.3, 0.5), (0.3, 0.1, 0.5)]
 NMS = [0.8, 0.5, 0.3]
-VECTORIZE = [{"boundary_nms_overlap": 0.8}, {"boundary_nms_overlap": 0.5}, {"boundary_nms_overlap": 0.3},
+VECTORIZE = [{"boundary_nms_overlap": 0.0}, {"boundary_nms_overlap": 0.8}, {"boundary_nms_overlap": 0.5}, {"boundary_nms_overlap": 0.3},
              {"split_at_junctions": False}, {"boundary_full_score_m": 5.0},
              {"boundary_full_score_m": 10.0}, {"boundary_full_score_m": 40.0}]
 

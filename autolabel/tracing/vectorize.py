@@ -313,14 +313,13 @@ def _boundary_nms(
     """Keep boundary instances by descending score, dropping one that shares more than
     `overlap` of the smaller of the two masks with a kept one."""
     kept: dict[int, tuple[np.ndarray, float]] = {}
+    kept_areas: list[tuple[np.ndarray, int]] = []
     for k, (mask, score) in sorted(bnd.items(), key=lambda kv: -kv[1][1]):
         area = int(mask.sum())
-        if any(
-            int((mask & m).sum()) > overlap * max(min(area, int(m.sum())), 1)
-            for m, _ in kept.values()
-        ):
+        if any(int((mask & m).sum()) > overlap * max(min(area, a), 1) for m, a in kept_areas):
             continue
         kept[k] = (mask, score)
+        kept_areas.append((mask, area))
     return kept
 
 

@@ -247,7 +247,7 @@ def test_boundary_nms_drops_a_second_query_painting_the_same_region():
     (alone,) = vectorize_instances(region[None], [BOUNDARY], [0.9], GRID)
     np.testing.assert_allclose(line.points, alone.points)
     assert line.score == pytest.approx(0.9)
-    # regions that only touch are both kept
+    # regions that do not overlap are both kept
     left = np.zeros(GRID.shape, bool)
     left[:, :20] = True
     two = vectorize_instances(
