@@ -30,17 +30,15 @@ VECTORIZE = [{"boundary_nms_overlap": 0.0}, {"boundary_nms_overlap": 0.8}, {"bou
 
 
 def _nms(tile, tau: float):
+    """Vectorize's mask_nms within each class of a tile (the instances keep their order)."""
     from autolabel.predict import TileInstances
+    from autolabel.tracing.vectorize import mask_nms
 
-    flat = tile.masks.reshape(len(tile), -1)
-    area = flat.sum(1)
     keep: list[int] = []
-    for i in range(len(tile)):  # sorted by descending score
-        same = [j for j in keep if tile.class_ids[j] == tile.class_ids[i]]
-        if any((flat[i] & flat[j]).sum() > tau * max(min(area[i], area[j]), 1) for j in same):
-            continue
-        keep.append(i)
-    k = np.array(keep, int)
+    for c in np.unique(tile.class_ids):
+        idx = np.nonzero(tile.class_ids == c)[0]
+        keep += [int(idx[i]) for i in mask_nms(tile.masks[idx], tile.scores[idx], tau)]
+    k = np.array(sorted(keep), int)
     return TileInstances(tile.masks[k], tile.class_ids[k], tile.scores[k])
 
 

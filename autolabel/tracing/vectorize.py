@@ -14,6 +14,7 @@ Output: MapElement in ego-frame metres (via BevGrid), carrying the instance scor
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -307,19 +308,20 @@ def _dedup(
     return kept
 
 
-def _boundary_nms(
-    bnd: dict[int, tuple[np.ndarray, float]], overlap: float
-) -> dict[int, tuple[np.ndarray, float]]:
-    """Keep boundary instances by descending score, dropping one that shares more than
-    `overlap` of the smaller of the two masks with a kept one."""
-    kept: dict[int, tuple[np.ndarray, float]] = {}
-    kept_areas: list[tuple[np.ndarray, int]] = []
-    for k, (mask, score) in sorted(bnd.items(), key=lambda kv: -kv[1][1]):
-        area = int(mask.sum())
-        if any(int((mask & m).sum()) > overlap * max(min(area, a), 1) for m, a in kept_areas):
+def mask_nms(
+    masks: Sequence[np.ndarray] | np.ndarray, scores: Sequence[float], overlap: float
+) -> list[int]:
+    """The indices of the masks kept by descending score (ties in input order): a mask is
+    dropped when it shares more than `overlap` of the smaller of the two with a kept one."""
+    flat = [np.asarray(m, dtype=bool).ravel() for m in masks]
+    areas = [int(f.sum()) for f in flat]
+    kept: list[int] = []
+    for i in sorted(range(len(flat)), key=lambda i: -scores[i]):
+        if any(
+            int((flat[i] & flat[j]).sum()) > overlap * max(min(areas[i], areas[j]), 1) for j in kept
+        ):
             continue
-        kept[k] = (mask, score)
-        kept_areas.append((mask, area))
+        kept.append(i)
     return kept
 
 
@@ -365,8 +367,11 @@ def vectorize_instances(
     # boundary instances after re-joining pinched pieces: k -> (mask, score)
     bnd = {k: (masks[k], float(scores[k])) for k in active if int(class_ids[k]) == BOUNDARY}
     if options.boundary_nms_overlap > 0 and len(bnd) > 1:
-        bnd = _boundary_nms(bnd, options.boundary_nms_overlap)
-        active = [k for k in active if int(class_ids[k]) != BOUNDARY or k in bnd]
+        keys = list(bnd)
+        kept = mask_nms(
+            [bnd[k][0] for k in keys], [bnd[k][1] for k in keys], options.boundary_nms_overlap
+        )
+        bnd = {keys[i]: bnd[keys[i]] for i in kept}
     if options.merge_pinched and len(bnd) > 1:
         keys = list(bnd)
         for members, merged in merge_pinched([bnd[k][0] for k in keys]):
@@ -374,7 +379,7 @@ def vectorize_instances(
             for i in members[1:]:
                 bnd.pop(keys[i])
             bnd[keys[members[0]]] = (merged, score)
-        active = [k for k in active if int(class_ids[k]) != BOUNDARY or k in bnd]
+    active = [k for k in active if int(class_ids[k]) != BOUNDARY or k in bnd]
     regions = [
         k
         for k, (m, _) in bnd.items()
