@@ -8,6 +8,8 @@
   degrees, as in the Pittsburgh logs);
 - ``bikelane`` or ``bikelane:SEED``: the skewed style with the Pittsburgh logs' markings (bike
   lanes, yellow centres drawn as one line per direction);
+- ``sheared`` or ``sheared:SEED``: the skewed style with each junction crossing laid along the
+  street it meets (its edges follow the cross street's curbs), as the Pittsburgh crossings are;
 - ``lanelet2:PATH`` or ``lanelet2:PATH@LAT,LON``: a Lanelet2 OSM map, projected around the given
   origin (default: the centre of the map's extent);
 - ``av2:LOGDIR``: an Argoverse 2 log directory (map archive, ego poses, ground height).
@@ -22,7 +24,7 @@ from autolabel.maps.geometry import MapFormatError
 from autolabel.world import World
 
 # SEED specs of the procedural generator
-GENERATED_KINDS = ("procedural", "urban", "skewed", "bikelane")
+GENERATED_KINDS = ("procedural", "urban", "skewed", "bikelane", "sheared")
 SPEC_KINDS = (*GENERATED_KINDS, "lanelet2", "av2")
 
 
@@ -45,8 +47,9 @@ def load_world(spec: str, *, seed: int | None = None) -> World:
         return generate_world(
             seed=int(arg) if sep else (seed or 0),
             urban=kind != "procedural",
-            skewed=kind in ("skewed", "bikelane"),
+            skewed=kind in ("skewed", "bikelane", "sheared"),
             bike_lanes=kind == "bikelane",
+            sheared_crossings=kind == "sheared",
         )
     if kind == "lanelet2" and arg:
         origin = None
@@ -66,7 +69,7 @@ def load_world(spec: str, *, seed: int | None = None) -> World:
         return load_av2(arg, seed=seed or 0)
     raise ValueError(
         f"bad map spec {spec!r}: expected procedural[:SEED], urban[:SEED], skewed[:SEED], "
-        "bikelane[:SEED], lanelet2:PATH[@LAT,LON] or av2:LOGDIR"
+        "bikelane[:SEED], sheared[:SEED], lanelet2:PATH[@LAT,LON] or av2:LOGDIR"
     )
 
 

@@ -212,8 +212,9 @@ class _Road:
     clear_b: float
     lines_from: float  # painted lines run in [lines_from, L - lines_to]
     lines_to: float
-    crossings: tuple[Interval, ...]
+    crossings: tuple[Interval, ...]  # station extent of each crossing (a sheared one included)
     gaps: tuple[Interval, ...]  # no longitudinal paint here (crossings)
+    shears: tuple[float, ...]  # per crossing: station shift per metre of lateral offset (0: square)
     base_fwd: int
     base_bwd: int
     bay_fwd: bool
@@ -241,6 +242,29 @@ def _clearance(
     return need + style.curb_radius_m + 1.0
 
 
+def _cross_street_shear(layout: Layout, e_idx: int, node: int) -> float:
+    """Station shift per metre of lateral offset that lays a crossing of this road along the
+    street it meets at `node` (its walking edges parallel to that street's curbs), 0 where the
+    junction is square or the cross street too oblique (under 40 degrees: capped at cot 40)."""
+    if not layout.inside[node]:
+        return 0.0
+    e = layout.edges[e_idx]
+    t = _end_tangent(e.points, at_start=e.a == node) * (1.0 if e.a == node else -1.0)
+    n = np.array([-t[1], t[0]])  # the profile's left normal (t is the station direction)
+    best, shear = 0.0, 0.0
+    for k, other in enumerate(layout.edges):
+        if k == e_idx or node not in (other.a, other.b):
+            continue
+        d = _end_tangent(other.points, at_start=other.a == node)
+        along, across = float(d @ t), float(d @ n)
+        if abs(across) > best:
+            best, shear = abs(across), along / across if abs(across) > 1e-9 else 0.0
+    if best < 0.3:  # no cross street, only the same street going on
+        return 0.0
+    cap = 1.0 / np.tan(np.radians(40.0))
+    return float(np.clip(shear, -cap, cap))
+
+
 def _end_tangent(points: np.ndarray, *, at_start: bool) -> np.ndarray:
     """Unit direction pointing AWAY from the node at that end."""
     p = points if at_start else points[::-1]
@@ -250,7 +274,12 @@ def _end_tangent(points: np.ndarray, *, at_start: bool) -> np.ndarray:
 
 
 def _build_roads(
-    layout: Layout, specs: list[RoadSpec], style: WorldStyle, rng: np.random.Generator
+    layout: Layout,
+    specs: list[RoadSpec],
+    style: WorldStyle,
+    rng: np.random.Generator,
+    *,
+    sheared_crossings: bool = False,
 ) -> list[_Road]:
     roads = []
     for idx, e in enumerate(layout.edges):
@@ -260,19 +289,28 @@ def _build_roads(
         ca = _clearance(layout, specs, idx, e.a, style)
         cb = _clearance(layout, specs, idx, e.b, style)
         crossings: list[Interval] = []
+        shears: list[float] = []
         cw = style.crosswalk_width_m
         la = ca
         lb = cb
+        # A sheared crossing runs |shear| x (curb-to-curb width) further along the road.
+        ka = _cross_street_shear(layout, idx, e.a) if sheared_crossings else 0.0
+        kb = _cross_street_shear(layout, idx, e.b) if sheared_crossings else 0.0
+        span = base.left_curb - base.right_curb - 0.6  # the crossing's curb-to-curb reach
+        wa = abs(ka) * float(np.interp(ca, s, span))
+        wb = abs(kb) * float(np.interp(length - cb, s, span))
         if layout.inside[e.a]:
             if rng.random() < style.crosswalk_p:
-                crossings.append((ca, ca + cw))
-                la = ca + cw + 1.0
+                crossings.append((ca, ca + cw + wa))
+                shears.append(ka)
+                la = ca + cw + wa + 1.0
             else:
                 la = ca + 0.5
         if layout.inside[e.b]:
             if rng.random() < style.crosswalk_p:
-                crossings.append((length - cb - cw, length - cb))
-                lb = cb + cw + 1.0
+                crossings.append((length - cb - cw - wb, length - cb))
+                shears.append(kb)
+                lb = cb + cw + wb + 1.0
             else:
                 lb = cb + 0.5
         usable = length - la - lb
@@ -284,6 +322,7 @@ def _build_roads(
         if both_inside and usable > 80 and rng.random() < style.midblock_p:
             sm = la + usable / 2 - cw / 2
             crossings.append((sm, sm + cw))
+            shears.append(0.0)
             gaps.append((sm - 1.0, sm + cw + 1.0))
         elif usable > 90 and rng.random() < style.addition_p:
             sc = la + usable * rng.uniform(0.35, 0.65)
@@ -309,6 +348,7 @@ def _build_roads(
                 lb,
                 tuple(crossings),
                 tuple(gaps),
+                tuple(shears),
                 spec.lanes_fwd,
                 spec.lanes_bwd,
                 bay_f,
@@ -370,11 +410,26 @@ def _road_lines(r: _Road, style: WorldStyle) -> list[_Line]:
     return out
 
 
-def _crossing(r: _Road, s0: float, s1: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(ring, edge at s0, edge at s1) of a crossing spanning curb to curb."""
+def _crossing(
+    r: _Road, s0: float, s1: float, shear: float = 0.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(ring, edge at s0, edge at s1) of a crossing spanning curb to curb over the station
+    extent [s0, s1]; a `shear` lays its walking edges along the cross street (a parallelogram:
+    each curb's side starts shear x its lateral offset later, the whole inside the extent)."""
     p = r.prof
-    right = p.line(p.right_curb + 0.3, s0, s1)
-    left = p.line(p.left_curb - 0.3, s0, s1)
+    o_r = p.right_curb + 0.3
+    o_l = p.left_curb - 0.3
+    if shear == 0.0:
+        right = p.line(o_r, s0, s1)
+        left = p.line(o_l, s0, s1)
+    else:
+        sm = (s0 + s1) / 2
+        a, b = float(np.interp(sm, p.s, o_r)), float(np.interp(sm, p.s, o_l))
+        base = min(shear * a, shear * b)
+        width = s1 - s0 - abs(shear) * (b - a)  # the crossing's own width along the road
+        ra, la = s0 + shear * a - base, s0 + shear * b - base
+        right = p.line(a, ra, ra + width)
+        left = p.line(b, la, la + width)
     ring = np.vstack([right, left[::-1]])
     e0 = np.stack([right[0], left[0]])
     e1 = np.stack([right[-1], left[-1]])
@@ -592,15 +647,22 @@ def with_bike_lanes(specs: list[RoadSpec], rng: np.random.Generator) -> list[Roa
     return out
 
 
-def _kind_name(urban: bool, skewed: bool, bike_lanes: bool) -> str:
+def _kind_name(urban: bool, skewed: bool, bike_lanes: bool, sheared: bool) -> str:
     """The map spec kind that loads this world (`load_world("KIND:SEED")`)."""
     if bike_lanes:
         return "bikelane"
+    if sheared:
+        return "sheared"
     return "skewed" if skewed else "urban" if urban else "procedural"
 
 
 def generate_world(
-    *, seed: int = 0, urban: bool = False, skewed: bool = False, bike_lanes: bool = False
+    *,
+    seed: int = 0,
+    urban: bool = False,
+    skewed: bool = False,
+    bike_lanes: bool = False,
+    sheared_crossings: bool = False,
 ) -> World:
     """The procedural World of `seed` (deterministic: same seed, same world).
 
@@ -619,11 +681,26 @@ def generate_world(
 
     `bike_lanes` (with `urban` and `skewed`: the `bikelane:SEED` spec): the skewed world with
     the Pittsburgh logs' markings, bike lanes and split yellow centres (`with_bike_lanes`),
-    drawn from a third stream of their own."""
+    drawn from a third stream of their own.
+
+    `sheared_crossings` (with `urban` and `skewed`: the `sheared:SEED` spec): the skewed world
+    with each junction crossing laid along the street it meets (a parallelogram whose walking
+    edges follow the cross street's curbs) instead of square to the street it crosses, as the
+    Pittsburgh junctions are painted: the ego's own crossings then lie at a slant and the side
+    crossings along its heading (7fab2350: 39 % of its crossings at 0-15 degrees to the heading,
+    47 % at 45-75; `skewed:SEED` 5 % and 6 %). The streets and their lanes are those of
+    `skewed:SEED`; lane lines and raised medians stop where the longer crossing starts, and
+    what is drawn after the crossings (dash phases, parked cars, paint wear) follows from
+    them."""
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     if bike_lanes and not (urban and skewed):
         raise ValueError("bike_lanes is the bikelane style: it needs urban=True and skewed=True")
+    if sheared_crossings and not (urban and skewed) or sheared_crossings and bike_lanes:
+        raise ValueError(
+            "sheared_crossings is the sheared style: it needs urban=True and skewed=True, "
+            "without bike_lanes"
+        )
     rng = np.random.default_rng(int(seed))
     style = sample_style(rng)
     if urban:  # the default 3-12 m curb returns mapped onto 3-6 m
@@ -638,7 +715,7 @@ def generate_world(
     specs = [sample_spec(rng, style, urban=urban) for _ in range(layout.streets)]
     if bike_lanes:
         specs = with_bike_lanes(specs, np.random.default_rng([int(seed), 2]))
-    roads = _build_roads(layout, specs, style, rng)
+    roads = _build_roads(layout, specs, style, rng, sheared_crossings=sheared_crossings)
     world_box = box(*layout.box_m)
 
     # Drivable area: carriageways united, concave corners closed by the curb-return radius
@@ -673,8 +750,8 @@ def generate_world(
                 n_div += 1
     n_cross = 0
     for r in roads:
-        for s0, s1 in r.crossings:
-            ring, e0, e1 = _crossing(r, s0, s1)
+        for (s0, s1), shear in zip(r.crossings, r.shears, strict=True):
+            ring, e0, e1 = _crossing(r, s0, s1, shear)
             poly = shapely.intersection(shapely.make_valid(Polygon(ring)), world_box)
             parts = [g for g in shapely.get_parts(poly) if isinstance(g, Polygon) and g.area > 1.0]
             if not parts:
@@ -732,7 +809,7 @@ def generate_world(
         lat_deg=float(rng.uniform(-55.0, 60.0)), lon_deg=float(rng.uniform(-179.0, 179.0))
     )
     return World(
-        name=f"{_kind_name(urban, skewed, bike_lanes)}:{int(seed)}",
+        name=f"{_kind_name(urban, skewed, bike_lanes, sheared_crossings)}:{int(seed)}",
         gt=VectorMap(tuple(elements), frame="map", origin=origin),
         surface=surface,
         lanes=tuple(lanes),

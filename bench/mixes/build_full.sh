@@ -8,7 +8,9 @@
 # Since session 16 datagen drops moving objects by default (BevConfig.drop_moving); the caches
 # under data/cache/ and data/cache/w2/ keep them (built before), and a cache refuses to be
 # resumed with the other setting, so MOVING=drop builds into data/cache/d/ or data/cache/w2d/
-# (mix bench/mixes/full_d.json or full_w2d.json).
+# (mix bench/mixes/full_d.json or full_w2d.json). Since session 19 it also builds 24 worlds of
+# the sheared style (crossings laid along the cross street, docs/MAPS.md), which only the mix
+# full_w2d_sheared.json (full_w2d + them) lists.
 #
 #   bash bench/mixes/build_full.sh [JOBS] [WINDOW] [PART] [MOVING]
 #     JOBS    scenes at once (default 2, one per core)
@@ -18,7 +20,7 @@
 #             completes the caches (the shards already made are kept)
 #     MOVING  keep (default: the caches built before session 16) or drop (the labeling default)
 #
-# 288 scenes, ~11,800 keyframes: ~2.6 h with 2 jobs on the 2-core machine at +-1 s (flat_proc, the
+# 288 scenes (312 with the sheared worlds), ~11,800 keyframes (~12,800): ~2.6 h with 2 jobs on the 2-core machine at +-1 s (flat_proc, the
 # first cache, 492 kf, took 6 min 31 s there in session 14: 75 kf per minute). Then a fine-tune of polymap_v14 on it, with the
 # flags of v20_m11 (docs/MODEL.md), ~25 min per 2,500 steps on the 2 cores; polymap_v14 itself
 # was two such passes (the second --init from the first's model.pt):
@@ -71,4 +73,7 @@ $DG --map skewed:$(r 256-267) --scenes 1 $DRIVE $S -o $C/skewed_256
 $DG --map skewed:$(r 268-279) --scenes 1 $DRIVE $S -o $C/skewed_268
 $DG --map bikelane:$(r 256-267) --scenes 1 $DRIVE $S -o $C/bikelane_a
 $DG --map bikelane:$(r 268-279) --scenes 1 $DRIVE $S -o $C/bikelane_b
-echo "caches ready for bench/mixes/$MIX.json"
+# skewed junctions with their crossings along the cross streets (session 19)
+$DG --map sheared:$(r 280-291) --scenes 1 $DRIVE $S -o $C/sheared_280
+$DG --map sheared:$(r 292-303) --scenes 1 $DRIVE $S -o $C/sheared_292
+echo "caches ready for bench/mixes/$MIX.json (and ${MIX}_sheared.json where it exists)"

@@ -264,6 +264,61 @@ def test_bikelane_worlds_add_the_pittsburgh_markings_to_the_skewed_ones() -> Non
     assert _twin_dividers(load_world("bikelane:260"), 0.3, 0.95) >= 1  # its split yellow centre
 
 
+def _axis_to_x_deg(polygon: np.ndarray) -> float:
+    """Angle of a polygon's long axis (minimum rotated rectangle) to the x axis, 0-90."""
+    r = np.asarray(shapely.Polygon(polygon).minimum_rotated_rectangle.exterior.coords)[:4]
+    e1, e2 = r[1] - r[0], r[2] - r[1]
+    v = e1 if np.linalg.norm(e1) > np.linalg.norm(e2) else e2
+    a = float(np.degrees(np.arctan2(v[1], v[0])) % 180.0)
+    return min(a, 180.0 - a)
+
+
+def test_sheared_worlds_lay_the_crossings_along_the_cross_streets() -> None:
+    """sheared:SEED = skewed:SEED with every junction crossing a parallelogram whose walking
+    edges follow the street it meets. The rows run along x, so the column streets' crossings
+    turn from square to their leaning street (15-40 degrees off x) to along x; the streets and
+    the crossings' areas stay; no lane line enters a crossing."""
+    a, b = (
+        load_world("sheared:281"),
+        generate_world(seed=281, urban=True, skewed=True, sheared_crossings=True),
+    )
+    assert a.name == b.name == "sheared:281"
+    assert [e.points.tobytes() for e in a.gt] == [e.points.tobytes() for e in b.gt]
+    along_x = {"skewed": 0, "sheared": 0}
+    total = {"skewed": 0, "sheared": 0}
+    for s in (280, 281, 282, 283):
+        skewed, sheared = load_world(f"skewed:{s}"), load_world(f"sheared:{s}")
+        # the same carriageways; raised medians stop before the longer crossings
+        d0, d1 = skewed.surface.drivable, sheared.surface.drivable
+        assert d1.is_valid and d0.symmetric_difference(d1).area < 0.02 * d0.area, s
+        sq = [shapely.Polygon(e.points) for e in skewed.gt.of_class(PED_CROSSING)]
+        sh = [shapely.Polygon(e.points) for e in sheared.gt.of_class(PED_CROSSING)]
+        assert sh and all(c.is_valid for c in sh), s
+        # a shear keeps the area (the world box may clip a crossing differently)
+        assert abs(sum(c.area for c in sh) - sum(c.area for c in sq)) < 0.1 * sum(
+            c.area for c in sq
+        ), s
+        moved = sum(not any(c.equals_exact(d, 0.01) for d in sq) for c in sh)
+        assert moved >= 0.8 * len(sh), s
+        inside = [c.buffer(-0.3) for c in sh]
+        for e in sheared.gt.of_class(DIVIDER):
+            line = shapely.LineString(e.points)
+            assert not any(line.intersects(c) for c in inside), s
+        for kind, world in (("skewed", skewed), ("sheared", sheared)):
+            angles = [_axis_to_x_deg(e.points) for e in world.gt.of_class(PED_CROSSING)]
+            along_x[kind] += sum(x < 10.0 for x in angles)
+            total[kind] += len(angles)
+    assert along_x["skewed"] <= 0.1 * total["skewed"]
+    assert along_x["sheared"] >= 0.3 * total["sheared"]
+    # the other kinds' worlds do not change (the shear is 0 unless asked for)
+    plain = load_world("skewed:280")
+    assert plain.name == "skewed:280"
+    with pytest.raises(ValueError, match="sheared_crossings"):
+        generate_world(seed=1, urban=True, sheared_crossings=True)
+    with pytest.raises(ValueError, match="sheared_crossings"):
+        generate_world(seed=1, urban=True, skewed=True, bike_lanes=True, sheared_crossings=True)
+
+
 def test_bad_specs() -> None:
     for spec in (
         "procedural:x",
@@ -271,6 +326,7 @@ def test_bad_specs() -> None:
         "urban:x",
         "skewed:-3",
         "bikelane:x",
+        "sheared:-2",
         "lanelet2:",
         "av2:",
         "opendrive:foo",
