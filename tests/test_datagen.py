@@ -313,5 +313,6 @@ def test_seed_ranges_expand_for_both_procedural_styles() -> None:
     assert _expand("skewed:3-4") == ["skewed:3", "skewed:4"]
     assert _expand("bikelane:5-6") == ["bikelane:5", "bikelane:6"]
     assert _expand("sheared:5-6") == ["sheared:5", "sheared:6"]
+    assert _expand("unmarked:7-7") == ["unmarked:7"]
     with pytest.raises(ValueError, match="urban:A-B"):
         _expand("urban:9-2")

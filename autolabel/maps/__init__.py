@@ -10,6 +10,8 @@
   lanes, yellow centres drawn as one line per direction);
 - ``sheared`` or ``sheared:SEED``: the skewed style with each junction crossing laid along the
   street it meets (its edges follow the cross street's curbs), as the Pittsburgh crossings are;
+- ``unmarked`` or ``unmarked:SEED``: the sheared style with half the streets' lane lines and a
+  third of the yellow centres unpainted, as on the wide Pittsburgh streets;
 - ``lanelet2:PATH`` or ``lanelet2:PATH@LAT,LON``: a Lanelet2 OSM map, projected around the given
   origin (default: the centre of the map's extent);
 - ``av2:LOGDIR``: an Argoverse 2 log directory (map archive, ego poses, ground height).
@@ -24,7 +26,7 @@ from autolabel.maps.geometry import MapFormatError
 from autolabel.world import World
 
 # SEED specs of the procedural generator
-GENERATED_KINDS = ("procedural", "urban", "skewed", "bikelane", "sheared")
+GENERATED_KINDS = ("procedural", "urban", "skewed", "bikelane", "sheared", "unmarked")
 SPEC_KINDS = (*GENERATED_KINDS, "lanelet2", "av2")
 
 
@@ -47,9 +49,10 @@ def load_world(spec: str, *, seed: int | None = None) -> World:
         return generate_world(
             seed=int(arg) if sep else (seed or 0),
             urban=kind != "procedural",
-            skewed=kind in ("skewed", "bikelane", "sheared"),
+            skewed=kind in ("skewed", "bikelane", "sheared", "unmarked"),
             bike_lanes=kind == "bikelane",
-            sheared_crossings=kind == "sheared",
+            sheared_crossings=kind in ("sheared", "unmarked"),
+            unmarked_lanes=kind == "unmarked",
         )
     if kind == "lanelet2" and arg:
         origin = None
@@ -69,7 +72,7 @@ def load_world(spec: str, *, seed: int | None = None) -> World:
         return load_av2(arg, seed=seed or 0)
     raise ValueError(
         f"bad map spec {spec!r}: expected procedural[:SEED], urban[:SEED], skewed[:SEED], "
-        "bikelane[:SEED], sheared[:SEED], lanelet2:PATH[@LAT,LON] or av2:LOGDIR"
+        "bikelane[:SEED], sheared[:SEED], unmarked[:SEED], lanelet2:PATH[@LAT,LON] or av2:LOGDIR"
     )
 
 

@@ -380,10 +380,10 @@ def _road_lines(r: _Road, style: WorldStyle) -> list[_Line]:
                 out.append(_Line(pts, pattern, double))
 
     full = [(0.0, p.length_m)]
-    for k in range(1, int(np.ceil(p.n_fwd.max() - 1e-6))):
+    for k in range(1, int(np.ceil(p.n_fwd.max() - 1e-6)) if sp.lane_lines else 1):
         solid = k >= r.base_fwd and r.bay_fwd
         add(p.fwd_line(k), _where(p.n_fwd >= k + 1 - 1e-6, p.s), "solid" if solid else "dashed")
-    for k in range(1, int(np.ceil(p.n_bwd.max() - 1e-6))):
+    for k in range(1, int(np.ceil(p.n_bwd.max() - 1e-6)) if sp.lane_lines else 1):
         solid = k >= r.base_bwd and r.bay_bwd
         add(p.bwd_line(k), _where(p.n_bwd >= k + 1 - 1e-6, p.s), "solid" if solid else "dashed")
     if sp.lanes_bwd:
@@ -621,6 +621,8 @@ BIKE_LANE_P = 0.5  # bikelane style: the share of streets with bike lanes
 BIKE_WIDTH_M = (1.4, 2.0)  # line to line; the Pittsburgh logs' pairs of white lines 1.4-1.7 m apart
 SPLIT_YELLOW_P = 0.6  # bikelane style: double yellow centres drawn as two lines, one per direction
 SPLIT_YELLOW_GAP_M = (0.4, 0.9)  # the Pittsburgh logs' pairs of solid yellow lines 0.4-0.8 m apart
+UNMARKED_P = 0.5  # unmarked style: the share of streets without lines between their lanes
+UNCENTRED_P = 0.3  # unmarked style: the share of yellow-centred two-way streets without it
 
 
 def with_bike_lanes(specs: list[RoadSpec], rng: np.random.Generator) -> list[RoadSpec]:
@@ -647,10 +649,30 @@ def with_bike_lanes(specs: list[RoadSpec], rng: np.random.Generator) -> list[Roa
     return out
 
 
-def _kind_name(urban: bool, skewed: bool, bike_lanes: bool, sheared: bool) -> str:
+def with_unmarked_lanes(specs: list[RoadSpec], rng: np.random.Generator) -> list[RoadSpec]:
+    """The unmarked style's streets: on a share of them no lines between the lanes of one
+    direction (`RoadSpec.lane_lines`), and on a share of the two-way streets with a yellow
+    centre no centre line, as on the wide Pittsburgh streets of the Argoverse 2 logs, whose
+    lanes are mostly unpainted where they border no same-direction lane (7fab2350: 242 of
+    the 266 such lane-segment sides, `lane_mark_type` NONE). Raised medians stay. Draws two
+    numbers per street, so a street's change does not depend on the others'."""
+    out = []
+    for sp in specs:
+        u = rng.random(2)
+        if u[0] < UNMARKED_P:
+            sp = replace(sp, lane_lines=False)
+        if sp.lanes_bwd and sp.centre in ("double_yellow", "dashed_yellow") and u[1] < UNCENTRED_P:
+            sp = replace(sp, centre="none")
+        out.append(sp)
+    return out
+
+
+def _kind_name(urban: bool, skewed: bool, bike_lanes: bool, sheared: bool, unmarked: bool) -> str:
     """The map spec kind that loads this world (`load_world("KIND:SEED")`)."""
     if bike_lanes:
         return "bikelane"
+    if unmarked:
+        return "unmarked"
     if sheared:
         return "sheared"
     return "skewed" if skewed else "urban" if urban else "procedural"
@@ -663,6 +685,7 @@ def generate_world(
     skewed: bool = False,
     bike_lanes: bool = False,
     sheared_crossings: bool = False,
+    unmarked_lanes: bool = False,
 ) -> World:
     """The procedural World of `seed` (deterministic: same seed, same world).
 
@@ -691,9 +714,18 @@ def generate_world(
     47 % at 45-75; `skewed:SEED` 5 % and 6 %). The streets and their lanes are those of
     `skewed:SEED`; lane lines and raised medians stop where the longer crossing starts, and
     what is drawn after the crossings (dash phases, parked cars, paint wear) follows from
-    them."""
+    them.
+
+    `unmarked_lanes` (with `sheared_crossings`: the `unmarked:SEED` spec): the sheared world
+    with half its streets' lane lines and a third of its yellow centre lines left unpainted
+    (`with_unmarked_lanes`, from a fourth random stream), so a wide street is not always
+    lined."""
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    if unmarked_lanes and not sheared_crossings:
+        raise ValueError(
+            "unmarked_lanes is the unmarked style: it needs sheared_crossings (urban, skewed)"
+        )
     if bike_lanes and not (urban and skewed):
         raise ValueError("bike_lanes is the bikelane style: it needs urban=True and skewed=True")
     if sheared_crossings and not (urban and skewed) or sheared_crossings and bike_lanes:
@@ -715,6 +747,8 @@ def generate_world(
     specs = [sample_spec(rng, style, urban=urban) for _ in range(layout.streets)]
     if bike_lanes:
         specs = with_bike_lanes(specs, np.random.default_rng([int(seed), 2]))
+    if unmarked_lanes:
+        specs = with_unmarked_lanes(specs, np.random.default_rng([int(seed), 3]))
     roads = _build_roads(layout, specs, style, rng, sheared_crossings=sheared_crossings)
     world_box = box(*layout.box_m)
 
@@ -809,7 +843,7 @@ def generate_world(
         lat_deg=float(rng.uniform(-55.0, 60.0)), lon_deg=float(rng.uniform(-179.0, 179.0))
     )
     return World(
-        name=f"{_kind_name(urban, skewed, bike_lanes, sheared_crossings)}:{int(seed)}",
+        name=f"{_kind_name(urban, skewed, bike_lanes, sheared_crossings, unmarked_lanes)}:{int(seed)}",
         gt=VectorMap(tuple(elements), frame="map", origin=origin),
         surface=surface,
         lanes=tuple(lanes),

@@ -35,6 +35,7 @@ class RoadSpec:
     bike_right: bool = False
     bike_left: bool = False
     bike_width_m: float = 1.7
+    lane_lines: bool = True  # the lines between lanes of one direction painted (unmarked: not)
 
     def __post_init__(self) -> None:
         if self.lanes_fwd < 1 or self.lanes_bwd < 0:

@@ -19,6 +19,7 @@ from autolabel.maps.procedural import (
     sample_spec,
     sample_style,
     with_bike_lanes,
+    with_unmarked_lanes,
 )
 from autolabel.maps.procedural_layout import grid_layout
 
@@ -319,6 +320,52 @@ def test_sheared_worlds_lay_the_crossings_along_the_cross_streets() -> None:
         generate_world(seed=1, urban=True, skewed=True, bike_lanes=True, sheared_crossings=True)
 
 
+def test_unmarked_worlds_leave_lane_lines_unpainted_on_some_streets() -> None:
+    """unmarked:SEED = sheared:SEED with half the streets' lane lines and a third of the yellow
+    centres unpainted: fewer dividers (GT = painted lines), the same streets and crossings."""
+    a, b = (
+        load_world("unmarked:283"),
+        generate_world(
+            seed=283, urban=True, skewed=True, sheared_crossings=True, unmarked_lanes=True
+        ),
+    )
+    assert a.name == b.name == "unmarked:283"
+    assert [e.points.tobytes() for e in a.gt] == [e.points.tobytes() for e in b.gt]
+    fewer = 0
+    for s in (280, 281, 282, 283):
+        sheared, unmarked = load_world(f"sheared:{s}"), load_world(f"unmarked:{s}")
+        assert shapely.equals(sheared.surface.drivable, unmarked.surface.drivable), s
+        for cls in (PED_CROSSING, BOUNDARY):
+            assert [e.points.tobytes() for e in sheared.gt.of_class(cls)] == [
+                e.points.tobytes() for e in unmarked.gt.of_class(cls)
+            ], s
+        n0, n1 = len(sheared.gt.of_class(DIVIDER)), len(unmarked.gt.of_class(DIVIDER))
+        assert n1 <= n0, s
+        fewer += n0 - n1
+        # every divider left is painted: its line lies on (or between, a double line's) paint;
+        # longer than a dash period (at most 18 m), so that a dash falls on it
+        paint = shapely.unary_union([m.polygon for m in unmarked.surface.paint]).buffer(0.3)
+        for e in unmarked.gt.of_class(DIVIDER):
+            line = shapely.LineString(e.points)
+            if line.length > 20.0:
+                assert line.intersection(paint).length > 0.1 * line.length, s
+    assert fewer >= 20
+    rng = np.random.default_rng(0)
+    style = sample_style(rng)
+    specs = [sample_spec(rng, style, urban=True) for _ in range(400)]
+    out = with_unmarked_lanes(specs, np.random.default_rng(1))
+    assert out == with_unmarked_lanes(specs, np.random.default_rng(1))
+    assert 0.4 < sum(not o.lane_lines for o in out) / len(out) < 0.6
+    yellow = [i for i, sp in enumerate(specs) if sp.centre in ("double_yellow", "dashed_yellow")]
+    assert 0.2 < sum(out[i].centre == "none" for i in yellow) / len(yellow) < 0.4
+    assert all(
+        o.lanes_fwd == sp.lanes_fwd and o.centre in (sp.centre, "none")
+        for o, sp in zip(out, specs, strict=True)
+    )
+    with pytest.raises(ValueError, match="unmarked_lanes"):
+        generate_world(seed=1, urban=True, skewed=True, unmarked_lanes=True)
+
+
 def test_bad_specs() -> None:
     for spec in (
         "procedural:x",
@@ -327,6 +374,7 @@ def test_bad_specs() -> None:
         "skewed:-3",
         "bikelane:x",
         "sheared:-2",
+        "unmarked:x",
         "lanelet2:",
         "av2:",
         "opendrive:foo",
