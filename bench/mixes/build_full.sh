@@ -9,8 +9,9 @@
 # under data/cache/ and data/cache/w2/ keep them (built before), and a cache refuses to be
 # resumed with the other setting, so MOVING=drop builds into data/cache/d/ or data/cache/w2d/
 # (mix bench/mixes/full_d.json or full_w2d.json). Since session 19 it also builds 24 worlds of
-# the sheared style (crossings laid along the cross street, docs/MAPS.md), which only the mix
-# full_w2d_sheared.json (full_w2d + them) lists.
+# the sheared style (crossings laid along the cross street, docs/MAPS.md) and 24 of the
+# unmarked style (sheared, some lane lines unpainted), which only the mixes
+# full_w2d_sheared.json (full_w2d + the sheared worlds) and full_w2d_unmarked.json (+ both) list.
 #
 #   bash bench/mixes/build_full.sh [JOBS] [WINDOW] [PART] [MOVING]
 #     JOBS    scenes at once (default 2, one per core)
@@ -20,7 +21,7 @@
 #             completes the caches (the shards already made are kept)
 #     MOVING  keep (default: the caches built before session 16) or drop (the labeling default)
 #
-# 288 scenes (312 with the sheared worlds), ~11,800 keyframes (~12,800): ~2.6 h with 2 jobs on the 2-core machine at +-1 s (flat_proc, the
+# 288 scenes (336 with the sheared and unmarked worlds), ~11,800 keyframes (~13,700): ~2.6 h with 2 jobs on the 2-core machine at +-1 s (flat_proc, the
 # first cache, 492 kf, took 6 min 31 s there in session 14: 75 kf per minute). Then a fine-tune of polymap_v14 on it, with the
 # flags of v20_m11 (docs/MODEL.md), ~25 min per 2,500 steps on the 2 cores; polymap_v14 itself
 # was two such passes (the second --init from the first's model.pt):
@@ -76,4 +77,7 @@ $DG --map bikelane:$(r 268-279) --scenes 1 $DRIVE $S -o $C/bikelane_b
 # skewed junctions with their crossings along the cross streets (session 19)
 $DG --map sheared:$(r 280-291) --scenes 1 $DRIVE $S -o $C/sheared_280
 $DG --map sheared:$(r 292-303) --scenes 1 $DRIVE $S -o $C/sheared_292
-echo "caches ready for bench/mixes/$MIX.json (and ${MIX}_sheared.json where it exists)"
+# the same with some lane lines and yellow centres unpainted (session 19)
+$DG --map unmarked:$(r 304-315) --scenes 1 $DRIVE $S -o $C/unmarked_304
+$DG --map unmarked:$(r 316-327) --scenes 1 $DRIVE $S -o $C/unmarked_316
+echo "caches ready for bench/mixes/$MIX.json (and ${MIX}_sheared.json, ${MIX}_unmarked.json where they exist)"
