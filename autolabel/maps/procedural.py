@@ -244,8 +244,9 @@ def _clearance(
 
 def _cross_street_shear(layout: Layout, e_idx: int, node: int) -> float:
     """Station shift per metre of lateral offset that lays a crossing of this road along the
-    street it meets at `node` (its walking edges parallel to that street's curbs), 0 where the
-    junction is square or the cross street too oblique (under 40 degrees: capped at cot 40)."""
+    street it meets at `node` (its walking edges parallel to that street's curbs): 0 at a
+    square junction or where only the same street goes on, capped at cot 40 degrees where
+    the streets meet at a sharper angle."""
     if not layout.inside[node]:
         return 0.0
     e = layout.edges[e_idx]
@@ -622,7 +623,7 @@ BIKE_WIDTH_M = (1.4, 2.0)  # line to line; the Pittsburgh logs' pairs of white l
 SPLIT_YELLOW_P = 0.6  # bikelane style: double yellow centres drawn as two lines, one per direction
 SPLIT_YELLOW_GAP_M = (0.4, 0.9)  # the Pittsburgh logs' pairs of solid yellow lines 0.4-0.8 m apart
 UNMARKED_P = 0.5  # unmarked style: the share of streets without lines between their lanes
-UNCENTRED_P = 0.3  # unmarked style: the share of yellow-centred two-way streets without it
+UNCENTRED_P = 0.3  # unmarked style: the share of yellow-centred two-way streets left uncentred
 
 
 def with_bike_lanes(specs: list[RoadSpec], rng: np.random.Generator) -> list[RoadSpec]:
