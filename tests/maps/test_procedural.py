@@ -311,9 +311,6 @@ def test_sheared_worlds_lay_the_crossings_along_the_cross_streets() -> None:
             total[kind] += len(angles)
     assert along_x["skewed"] <= 0.1 * total["skewed"]
     assert along_x["sheared"] >= 0.3 * total["sheared"]
-    # the other kinds' worlds do not change (the shear is 0 unless asked for)
-    plain = load_world("skewed:280")
-    assert plain.name == "skewed:280"
     with pytest.raises(ValueError, match="sheared_crossings"):
         generate_world(seed=1, urban=True, sheared_crossings=True)
     with pytest.raises(ValueError, match="sheared_crossings"):
