@@ -729,7 +729,7 @@ def generate_world(
         )
     if bike_lanes and not (urban and skewed):
         raise ValueError("bike_lanes is the bikelane style: it needs urban=True and skewed=True")
-    if sheared_crossings and not (urban and skewed) or sheared_crossings and bike_lanes:
+    if sheared_crossings and (bike_lanes or not (urban and skewed)):
         raise ValueError(
             "sheared_crossings is the sheared style: it needs urban=True and skewed=True, "
             "without bike_lanes"
