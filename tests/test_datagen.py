@@ -314,5 +314,6 @@ def test_seed_ranges_expand_for_both_procedural_styles() -> None:
     assert _expand("bikelane:5-6") == ["bikelane:5", "bikelane:6"]
     assert _expand("sheared:5-6") == ["sheared:5", "sheared:6"]
     assert _expand("unmarked:7-7") == ["unmarked:7"]
+    assert _expand("wide:8-9") == ["wide:8", "wide:9"]
     with pytest.raises(ValueError, match="urban:A-B"):
         _expand("urban:9-2")

@@ -30,7 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         dest="maps",
         help="procedural[:SEED] | procedural:A-B (a seed range) | urban[:SEED] | urban:A-B "
         "| skewed[:SEED] | skewed:A-B | bikelane[:SEED] | bikelane:A-B | sheared[:SEED] "
-        "| sheared:A-B | unmarked[:SEED] | unmarked:A-B | lanelet2:PATH | av2:LOGDIR; repeatable",
+        "| sheared:A-B | unmarked[:SEED] | unmarked:A-B | wide[:SEED] | wide:A-B | lanelet2:PATH "
+        "| av2:LOGDIR; repeatable",
     )
     p.add_argument("--scenes", type=int, default=1, help="scenes per map")
     p.add_argument("--seconds", type=float, default=20.0, help="seconds per scene")

@@ -20,7 +20,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--map",
         required=True,
         help="procedural[:SEED] | urban[:SEED] | skewed[:SEED] | bikelane[:SEED] | sheared[:SEED] "
-        "| unmarked[:SEED] | lanelet2:PATH | av2:LOGDIR",
+        "| unmarked[:SEED] | wide[:SEED] | lanelet2:PATH | av2:LOGDIR",
     )
     p.add_argument("--scenes", type=int, default=1, help="number of scenes (default 1)")
     p.add_argument("--seconds", type=float, default=20.0, help="seconds per scene (default 20)")

@@ -12,6 +12,8 @@
   street it meets (its edges follow the cross street's curbs), as the Pittsburgh crossings are;
 - ``unmarked`` or ``unmarked:SEED``: the sheared style with half the streets' lane lines and a
   third of the yellow centres unpainted, as on the wide Pittsburgh streets;
+- ``wide`` or ``wide:SEED``: the unmarked style with the bikelane style's markings and most
+  one-lane-each-way streets 15-18 m curb to curb, as on the Pittsburgh logs' wide streets;
 - ``lanelet2:PATH`` or ``lanelet2:PATH@LAT,LON``: a Lanelet2 OSM map, projected around the given
   origin (default: the centre of the map's extent);
 - ``av2:LOGDIR``: an Argoverse 2 log directory (map archive, ego poses, ground height).
@@ -25,8 +27,8 @@ from autolabel.elements import GeoOrigin
 from autolabel.maps.geometry import MapFormatError
 from autolabel.world import World
 
-# SEED specs of the procedural generator
-GENERATED_KINDS = ("procedural", "urban", "skewed", "bikelane", "sheared", "unmarked")
+# SEED specs of the procedural generator (its styles)
+GENERATED_KINDS = ("procedural", "urban", "skewed", "bikelane", "sheared", "unmarked", "wide")
 SPEC_KINDS = (*GENERATED_KINDS, "lanelet2", "av2")
 
 
@@ -44,16 +46,10 @@ def load_world(spec: str, *, seed: int | None = None) -> World:
             raise ValueError(
                 f"bad map spec {spec!r}: {kind}:SEED needs a non-negative integer seed"
             )
-        from autolabel.maps.procedural import generate_world
+        from autolabel.maps.procedural import STYLES, generate_world
 
-        return generate_world(
-            seed=int(arg) if sep else (seed or 0),
-            urban=kind != "procedural",
-            skewed=kind in ("skewed", "bikelane", "sheared", "unmarked"),
-            bike_lanes=kind == "bikelane",
-            sheared_crossings=kind in ("sheared", "unmarked"),
-            unmarked_lanes=kind == "unmarked",
-        )
+        flags = dict.fromkeys(STYLES[kind], True)
+        return generate_world(seed=int(arg) if sep else (seed or 0), **flags)
     if kind == "lanelet2" and arg:
         origin = None
         m = re.fullmatch(r"(.+)@(-?[\d.]+),(-?[\d.]+)", arg)
@@ -72,7 +68,8 @@ def load_world(spec: str, *, seed: int | None = None) -> World:
         return load_av2(arg, seed=seed or 0)
     raise ValueError(
         f"bad map spec {spec!r}: expected procedural[:SEED], urban[:SEED], skewed[:SEED], "
-        "bikelane[:SEED], sheared[:SEED], unmarked[:SEED], lanelet2:PATH[@LAT,LON] or av2:LOGDIR"
+        "bikelane[:SEED], sheared[:SEED], unmarked[:SEED], wide[:SEED], lanelet2:PATH[@LAT,LON] "
+        "or av2:LOGDIR"
     )
 
 

@@ -668,15 +668,52 @@ def with_unmarked_lanes(specs: list[RoadSpec], rng: np.random.Generator) -> list
     return out
 
 
-def _kind_name(urban: bool, skewed: bool, bike_lanes: bool, sheared: bool, unmarked: bool) -> str:
-    """The map spec kind that loads this world (`load_world("KIND:SEED")`)."""
-    if bike_lanes:
-        return "bikelane"
-    if unmarked:
-        return "unmarked"
-    if sheared:
-        return "sheared"
-    return "skewed" if skewed else "urban" if urban else "procedural"
+WIDE_P = 0.7  # wide style: the share of one-lane-each-way streets widened
+WIDE_CURB_M = (15.0, 18.0)  # their width curb to curb, as 7fab2350's one-lane streets
+
+
+def with_wide_lanes(specs: list[RoadSpec], rng: np.random.Generator) -> list[RoadSpec]:
+    """The wide style's streets: most two-way streets with one lane each way widened to
+    15-18 m curb to curb (the lanes take the width; their parking, if any, unmarked), as the
+    Pittsburgh streets whose map has only a centre line between curbs 15-18 m apart. Never
+    narrows a lane. Draws two numbers per street, so a street's change does not depend on the
+    others'."""
+    out = []
+    for sp in specs:
+        u = rng.random(2)
+        if sp.lanes_fwd == sp.lanes_bwd == 1 and u[0] < WIDE_P:
+            lo, hi = WIDE_CURB_M
+            rest = 2 * sp.median_half_m + sp.side_width_m(True) + sp.side_width_m(False)
+            lane = max(sp.lane_width_m, (lo + u[1] * (hi - lo) - rest) / 2)
+            sp = replace(sp, lane_width_m=float(lane), parking_line=False)
+        out.append(sp)
+    return out
+
+
+# The generator's styles: each is a map spec kind (`load_world("KIND:SEED")`) and the flags of
+# `generate_world` that make it; no other combination of flags is a style.
+STYLES: dict[str, frozenset[str]] = {
+    "procedural": frozenset(),
+    "urban": frozenset({"urban"}),
+    "skewed": frozenset({"urban", "skewed"}),
+    "bikelane": frozenset({"urban", "skewed", "bike_lanes"}),
+    "sheared": frozenset({"urban", "skewed", "sheared_crossings"}),
+    "unmarked": frozenset({"urban", "skewed", "sheared_crossings", "unmarked_lanes"}),
+    "wide": frozenset(
+        {"urban", "skewed", "sheared_crossings", "unmarked_lanes", "bike_lanes", "wide_lanes"}
+    ),
+}
+
+
+def _style_of(flags: frozenset[str]) -> str:
+    """The style (map spec kind) the flags make; ValueError names the flags that make none."""
+    for kind, need in STYLES.items():
+        if flags == need:
+            return kind
+    known = "; ".join(f"{k} = {' + '.join(sorted(v)) or 'no flags'}" for k, v in STYLES.items())
+    raise ValueError(
+        f"the flags {' + '.join(sorted(flags))} make no world style; the styles are: {known}"
+    )
 
 
 def generate_world(
@@ -687,6 +724,7 @@ def generate_world(
     bike_lanes: bool = False,
     sheared_crossings: bool = False,
     unmarked_lanes: bool = False,
+    wide_lanes: bool = False,
 ) -> World:
     """The procedural World of `seed` (deterministic: same seed, same world).
 
@@ -720,20 +758,23 @@ def generate_world(
     `unmarked_lanes` (with `sheared_crossings`: the `unmarked:SEED` spec): the sheared world
     with half its streets' lane lines and a third of its yellow centre lines left unpainted
     (`with_unmarked_lanes`, from a fourth random stream), so a wide street is not always
-    lined."""
+    lined.
+
+    `wide_lanes` (the `wide:SEED` spec, with every flag above): the unmarked world with the
+    bikelane style's markings and most one-lane-each-way streets 15-18 m curb to curb
+    (`with_wide_lanes`, from a fifth random stream). Any other combination of the flags is
+    refused (`STYLES`)."""
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    if unmarked_lanes and not sheared_crossings:
-        raise ValueError(
-            "unmarked_lanes is the unmarked style: it needs sheared_crossings (urban, skewed)"
-        )
-    if bike_lanes and not (urban and skewed):
-        raise ValueError("bike_lanes is the bikelane style: it needs urban=True and skewed=True")
-    if sheared_crossings and (bike_lanes or not (urban and skewed)):
-        raise ValueError(
-            "sheared_crossings is the sheared style: it needs urban=True and skewed=True, "
-            "without bike_lanes"
-        )
+    flags = {
+        "urban": urban,
+        "skewed": skewed,
+        "bike_lanes": bike_lanes,
+        "sheared_crossings": sheared_crossings,
+        "unmarked_lanes": unmarked_lanes,
+        "wide_lanes": wide_lanes,
+    }
+    kind = _style_of(frozenset(k for k, on in flags.items() if on))
     rng = np.random.default_rng(int(seed))
     style = sample_style(rng)
     if urban:  # the default 3-12 m curb returns mapped onto 3-6 m
@@ -750,6 +791,8 @@ def generate_world(
         specs = with_bike_lanes(specs, np.random.default_rng([int(seed), 2]))
     if unmarked_lanes:
         specs = with_unmarked_lanes(specs, np.random.default_rng([int(seed), 3]))
+    if wide_lanes:
+        specs = with_wide_lanes(specs, np.random.default_rng([int(seed), 4]))
     roads = _build_roads(layout, specs, style, rng, sheared_crossings=sheared_crossings)
     world_box = box(*layout.box_m)
 
@@ -844,7 +887,7 @@ def generate_world(
         lat_deg=float(rng.uniform(-55.0, 60.0)), lon_deg=float(rng.uniform(-179.0, 179.0))
     )
     return World(
-        name=f"{_kind_name(urban, skewed, bike_lanes, sheared_crossings, unmarked_lanes)}:{int(seed)}",
+        name=f"{kind}:{int(seed)}",
         gt=VectorMap(tuple(elements), frame="map", origin=origin),
         surface=surface,
         lanes=tuple(lanes),

@@ -80,4 +80,8 @@ $DG --map sheared:$(r 292-303) --scenes 1 $DRIVE $S -o $C/sheared_292
 # the same with some lane lines and yellow centres unpainted (session 19)
 $DG --map unmarked:$(r 304-315) --scenes 1 $DRIVE $S -o $C/unmarked_304
 $DG --map unmarked:$(r 316-327) --scenes 1 $DRIVE $S -o $C/unmarked_316
-echo "caches ready for bench/mixes/$MIX.json (and ${MIX}_sheared.json, ${MIX}_unmarked.json where they exist)"
+# the same with bike lanes, split yellow centres and wide one-lane streets (session 20)
+for w in 340 352 364 376; do
+  $DG --map wide:$(r $w-$((w + 11))) --scenes 1 $DRIVE $S -o $C/wide_$w
+done
+echo "caches ready for bench/mixes/$MIX.json (and ${MIX}_sheared.json, ${MIX}_unmarked.json, ${MIX}_wide.json where they exist)"

@@ -15,13 +15,16 @@ from autolabel.maps.geometry import nearest_line_distances
 from autolabel.maps.procedural import (
     BIKE_WIDTH_M,
     SPLIT_YELLOW_GAP_M,
+    STYLES,
     generate_world,
     sample_spec,
     sample_style,
     with_bike_lanes,
     with_unmarked_lanes,
+    with_wide_lanes,
 )
 from autolabel.maps.procedural_layout import grid_layout
+from autolabel.maps.procedural_road import build_profile
 
 SEEDS = range(10)
 
@@ -363,6 +366,61 @@ def test_unmarked_worlds_leave_lane_lines_unpainted_on_some_streets() -> None:
         generate_world(seed=1, urban=True, skewed=True, unmarked_lanes=True)
 
 
+def test_wide_worlds_widen_one_lane_streets_and_carry_the_other_styles_paint() -> None:
+    """wide:SEED = unmarked:SEED with the bikelane style's markings and most 1+1 streets
+    15-18 m curb to curb: only those streets change width, never narrower, parking unmarked."""
+    a = load_world("wide:341")
+    b = generate_world(
+        seed=341,
+        urban=True,
+        skewed=True,
+        bike_lanes=True,
+        sheared_crossings=True,
+        unmarked_lanes=True,
+        wide_lanes=True,
+    )
+    assert a.name == b.name == "wide:341"
+    assert [e.points.tobytes() for e in a.gt] == [e.points.tobytes() for e in b.gt]
+    for s in (340, 341, 342, 343):
+        wide, unmarked = load_world(f"wide:{s}"), load_world(f"unmarked:{s}")
+        # the same layout, wider streets: more asphalt, the same number of curbs
+        assert wide.surface.drivable.area > unmarked.surface.drivable.area, s
+        assert len(wide.gt.of_class(BOUNDARY)) == len(unmarked.gt.of_class(BOUNDARY)), s
+    rng = np.random.default_rng(0)
+    style = sample_style(rng)
+    specs = with_bike_lanes(
+        [sample_spec(rng, style, urban=True) for _ in range(400)], np.random.default_rng(1)
+    )
+    out = with_wide_lanes(specs, np.random.default_rng(2))
+    assert out == with_wide_lanes(specs, np.random.default_rng(2))
+    one = [i for i, sp in enumerate(specs) if sp.lanes_fwd == sp.lanes_bwd == 1]
+    assert len(one) >= 40
+    widened = [i for i in one if out[i] != specs[i]]
+    assert 0.55 < len(widened) / len(one) < 0.85
+    for i in widened:
+        o = build_profile(np.array([[0.0, 0.0], [50.0, 0.0]]), out[i])
+        width = float(o.left_curb[0] - o.right_curb[0])
+        assert 15.0 - 1e-6 <= width <= 18.0 + 1e-6, (width, out[i])
+        assert out[i].lane_width_m >= specs[i].lane_width_m and not out[i].parking_line
+        assert out[i].centre == specs[i].centre and out[i].bike_right == specs[i].bike_right
+    assert all(out[i] == specs[i] for i in range(len(specs)) if i not in widened)
+
+
+def test_styles_are_the_generated_spec_kinds_and_other_flag_sets_are_refused() -> None:
+    from autolabel.maps import GENERATED_KINDS
+
+    assert tuple(STYLES) == GENERATED_KINDS
+    for kind in STYLES:
+        assert load_world(f"{kind}:5").name == f"{kind}:5"
+    for flags in (
+        {"urban": True, "skewed": True, "bike_lanes": True, "sheared_crossings": True},
+        {"urban": True, "skewed": True, "sheared_crossings": True, "wide_lanes": True},
+        {"skewed": True},
+    ):
+        with pytest.raises(ValueError, match="make no world style"):
+            generate_world(seed=1, **flags)
+
+
 def test_bad_specs() -> None:
     for spec in (
         "procedural:x",
@@ -372,6 +430,7 @@ def test_bad_specs() -> None:
         "bikelane:x",
         "sheared:-2",
         "unmarked:x",
+        "wide:-1",
         "lanelet2:",
         "av2:",
         "opendrive:foo",
