@@ -13,7 +13,8 @@
 - ``unmarked`` or ``unmarked:SEED``: the sheared style with half the streets' lane lines and a
   third of the yellow centres unpainted, as on the wide Pittsburgh streets;
 - ``wide`` or ``wide:SEED``: the unmarked style with the bikelane style's markings and most
-  one-lane-each-way streets 15-18 m curb to curb, as on the Pittsburgh logs' wide streets;
+  narrower two-way streets one wide lane each way, 12-16 m curb to curb with only a centre
+  line, as 7fab2350's streets;
 - ``lanelet2:PATH`` or ``lanelet2:PATH@LAT,LON``: a Lanelet2 OSM map, projected around the given
   origin (default: the centre of the map's extent);
 - ``av2:LOGDIR``: an Argoverse 2 log directory (map archive, ego poses, ground height).

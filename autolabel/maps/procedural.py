@@ -668,24 +668,28 @@ def with_unmarked_lanes(specs: list[RoadSpec], rng: np.random.Generator) -> list
     return out
 
 
-WIDE_P = 0.7  # wide style: the share of one-lane-each-way streets widened
-WIDE_CURB_M = (15.0, 18.0)  # their width curb to curb, as 7fab2350's one-lane streets
+WIDE_P = 0.7  # wide style: the share of two-way streets of at most two lanes each way widened
+WIDE_CURB_M = (12.0, 16.0)  # their width curb to curb, as 7fab2350's streets
 
 
 def with_wide_lanes(specs: list[RoadSpec], rng: np.random.Generator) -> list[RoadSpec]:
-    """The wide style's streets: most two-way streets with one lane each way widened to
-    15-18 m curb to curb (the lanes take the width; their parking, if any, unmarked), as the
-    Pittsburgh streets whose map has only a centre line between curbs 15-18 m apart. Never
-    narrows a lane. Draws two numbers per street, so a street's change does not depend on the
-    others'."""
+    """The wide style's streets: most two-way streets of at most two lanes each way made one
+    wide lane each way, 12-16 m curb to curb, with no bike lane and their parking (if any)
+    unmarked, so only the centre line is painted between the curbs. 7fab2350's streets are
+    so: 21 and 8 of its 29 keyframes with a curb on both sides lie on streets 12-16 m curb to
+    curb with 2 and 1 lines between (`bench/cache_gt_stats.py`, "wide bare" 1.00 against 0.29-0.34
+    for the other styles' caches). Never narrows a lane. Draws two numbers per street, so a
+    street's change does not depend on the others'."""
     out = []
     for sp in specs:
         u = rng.random(2)
-        if sp.lanes_fwd == sp.lanes_bwd == 1 and u[0] < WIDE_P:
-            lo, hi = WIDE_CURB_M
-            rest = 2 * sp.median_half_m + sp.side_width_m(True) + sp.side_width_m(False)
-            lane = max(sp.lane_width_m, (lo + u[1] * (hi - lo) - rest) / 2)
-            sp = replace(sp, lane_width_m=float(lane), parking_line=False)
+        lo, hi = WIDE_CURB_M
+        one = replace(sp, lanes_fwd=1, lanes_bwd=1, bike_right=False, bike_left=False)
+        rest = 2 * one.median_half_m + one.side_width_m(True) + one.side_width_m(False)
+        fits = rest + 2 * one.lane_width_m <= hi  # a wide raised median may not fit
+        if sp.lanes_bwd and max(sp.lanes_fwd, sp.lanes_bwd) <= 2 and fits and u[0] < WIDE_P:
+            lane = max(one.lane_width_m, (lo + u[1] * (hi - lo) - rest) / 2)
+            sp = replace(one, lane_width_m=float(lane), parking_line=False, edge_lines=False)
         out.append(sp)
     return out
 
@@ -761,8 +765,9 @@ def generate_world(
     lined.
 
     `wide_lanes` (the `wide:SEED` spec, with every flag above): the unmarked world with the
-    bikelane style's markings and most one-lane-each-way streets 15-18 m curb to curb
-    (`with_wide_lanes`, from a fifth random stream). Any other combination of the flags is
+    bikelane style's markings, and most two-way streets of up to two lanes each way made one
+    wide lane each way, 12-16 m curb to curb, lined at the centre only (`with_wide_lanes`,
+    from a fifth random stream). Any other combination of the flags is
     refused (`STYLES`)."""
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")

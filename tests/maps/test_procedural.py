@@ -366,9 +366,10 @@ def test_unmarked_worlds_leave_lane_lines_unpainted_on_some_streets() -> None:
         generate_world(seed=1, urban=True, skewed=True, unmarked_lanes=True)
 
 
-def test_wide_worlds_widen_one_lane_streets_and_carry_the_other_styles_paint() -> None:
-    """wide:SEED = unmarked:SEED with the bikelane style's markings and most 1+1 streets
-    15-18 m curb to curb: only those streets change width, never narrower, parking unmarked."""
+def test_wide_worlds_make_narrower_streets_one_wide_lane_each_way() -> None:
+    """wide:SEED = unmarked:SEED with the bikelane style's markings and most two-way streets
+    of up to two lanes each way one lane each way, 12-16 m curb to curb, lined at the centre
+    only: the other streets are left as they were."""
     a = load_world("wide:341")
     b = generate_world(
         seed=341,
@@ -383,9 +384,8 @@ def test_wide_worlds_widen_one_lane_streets_and_carry_the_other_styles_paint() -
     assert [e.points.tobytes() for e in a.gt] == [e.points.tobytes() for e in b.gt]
     for s in (340, 341, 342, 343):
         wide, unmarked = load_world(f"wide:{s}"), load_world(f"unmarked:{s}")
-        # the same layout, wider streets: more asphalt, the same number of curbs
-        assert wide.surface.drivable.area > unmarked.surface.drivable.area, s
         assert len(wide.gt.of_class(BOUNDARY)) == len(unmarked.gt.of_class(BOUNDARY)), s
+        assert wide.surface.drivable.area != unmarked.surface.drivable.area, s
     rng = np.random.default_rng(0)
     style = sample_style(rng)
     specs = with_bike_lanes(
@@ -393,16 +393,22 @@ def test_wide_worlds_widen_one_lane_streets_and_carry_the_other_styles_paint() -
     )
     out = with_wide_lanes(specs, np.random.default_rng(2))
     assert out == with_wide_lanes(specs, np.random.default_rng(2))
-    one = [i for i, sp in enumerate(specs) if sp.lanes_fwd == sp.lanes_bwd == 1]
-    assert len(one) >= 40
-    widened = [i for i in one if out[i] != specs[i]]
-    assert 0.55 < len(widened) / len(one) < 0.85
+    fit = [i for i, sp in enumerate(specs) if sp.lanes_bwd and max(sp.lanes_fwd, sp.lanes_bwd) <= 2]
+    assert len(fit) >= 100
+    widened = [i for i in fit if out[i] != specs[i]]
+    assert 0.6 < len(widened) / len(fit) < 0.8
     for i in widened:
-        o = build_profile(np.array([[0.0, 0.0], [50.0, 0.0]]), out[i])
-        width = float(o.left_curb[0] - o.right_curb[0])
-        assert 15.0 - 1e-6 <= width <= 18.0 + 1e-6, (width, out[i])
-        assert out[i].lane_width_m >= specs[i].lane_width_m and not out[i].parking_line
-        assert out[i].centre == specs[i].centre and out[i].bike_right == specs[i].bike_right
+        o, sp = out[i], specs[i]
+        prof = build_profile(np.array([[0.0, 0.0], [50.0, 0.0]]), o)
+        width = float(prof.left_curb[0] - prof.right_curb[0])
+        assert 12.0 - 1e-6 <= width <= 16.0 + 1e-6, (width, o)
+        assert (o.lanes_fwd, o.lanes_bwd) == (1, 1) and o.lane_width_m >= sp.lane_width_m
+        assert not (o.parking_line or o.bike_right or o.bike_left or o.edge_lines), o
+        assert (o.centre, o.parking_right, o.parking_left) == (
+            sp.centre,
+            sp.parking_right,
+            sp.parking_left,
+        )
     assert all(out[i] == specs[i] for i in range(len(specs)) if i not in widened)
 
 
