@@ -274,6 +274,24 @@ def _end_tangent(points: np.ndarray, *, at_start: bool) -> np.ndarray:
     return d / np.linalg.norm(d)
 
 
+def _sheared_reach(
+    prof: RoadProfile, start: float, shear: float, cw: float, *, toward_b: bool
+) -> float:
+    """How much further along the road a crossing of width `cw` from station `start` runs
+    when sheared: |shear| x the widest curb-to-curb reach over its own extent (which that
+    reach lengthens; 0 when square)."""
+    span = prof.left_curb - prof.right_curb - 0.6  # the crossing's curb-to-curb reach
+    w = 0.0
+    for _ in range(8):
+        ends = (start, start + (cw + w if toward_b else -(cw + w)))
+        reach = np.interp(np.linspace(min(ends), max(ends), 33), prof.s, span)
+        nxt = abs(shear) * float(reach.max())
+        if nxt <= w:
+            break
+        w = nxt
+    return w
+
+
 def _build_roads(
     layout: Layout,
     specs: list[RoadSpec],
@@ -297,11 +315,12 @@ def _build_roads(
         # A sheared crossing runs |shear| x (curb-to-curb width) further along the road.
         ka = _cross_street_shear(layout, idx, e.a) if sheared_crossings else 0.0
         kb = _cross_street_shear(layout, idx, e.b) if sheared_crossings else 0.0
-        span = base.left_curb - base.right_curb - 0.6  # the crossing's curb-to-curb reach
-        wa = abs(ka) * float(np.interp(ca, s, span))
-        wb = abs(kb) * float(np.interp(length - cb, s, span))
+        wa = _sheared_reach(base, ca, ka, cw, toward_b=True)
+        wb = _sheared_reach(base, length - cb, kb, cw, toward_b=False)
+        at_a = at_b = -1  # the junction crossings' places in `crossings`
         if layout.inside[e.a]:
             if rng.random() < style.crosswalk_p:
+                at_a = len(crossings)
                 crossings.append((ca, ca + cw + wa))
                 shears.append(ka)
                 la = ca + cw + wa + 1.0
@@ -309,6 +328,7 @@ def _build_roads(
                 la = ca + 0.5
         if layout.inside[e.b]:
             if rng.random() < style.crosswalk_p:
+                at_b = len(crossings)
                 crossings.append((length - cb - cw - wb, length - cb))
                 shears.append(kb)
                 lb = cb + cw + wb + 1.0
@@ -337,6 +357,15 @@ def _build_roads(
             nb += 1.0 - ramp(s, la + bay, la + bay + 15.0)
             bay_b = True
         prof = build_profile(e.points, spec, n_fwd=nf, n_bwd=nb)
+        # A lane added or a bay widens the road at a sheared crossing: it reaches further.
+        if at_a >= 0 and ka:
+            wa = _sheared_reach(prof, ca, ka, cw, toward_b=True)
+            crossings[at_a] = gaps[at_a] = (ca, ca + cw + wa)
+            la = ca + cw + wa + 1.0
+        if at_b >= 0 and kb:
+            wb = _sheared_reach(prof, length - cb, kb, cw, toward_b=False)
+            crossings[at_b] = gaps[at_b] = (length - cb - cw - wb, length - cb)
+            lb = cb + cw + wb + 1.0
         roads.append(
             _Road(
                 idx,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import collections
+import types
 
 import numpy as np
 import pytest
@@ -16,6 +17,8 @@ from autolabel.maps.procedural import (
     BIKE_WIDTH_M,
     SPLIT_YELLOW_GAP_M,
     STYLES,
+    _crossing,
+    _sheared_reach,
     generate_world,
     sample_spec,
     sample_style,
@@ -24,7 +27,7 @@ from autolabel.maps.procedural import (
     with_wide_lanes,
 )
 from autolabel.maps.procedural_layout import grid_layout
-from autolabel.maps.procedural_road import build_profile
+from autolabel.maps.procedural_road import RoadSpec, build_profile, ramp
 
 SEEDS = range(10)
 
@@ -318,6 +321,29 @@ def test_sheared_worlds_lay_the_crossings_along_the_cross_streets() -> None:
         generate_world(seed=1, urban=True, sheared_crossings=True)
     with pytest.raises(ValueError, match="sheared_crossings"):
         generate_world(seed=1, urban=True, skewed=True, bike_lanes=True, sheared_crossings=True)
+
+
+def test_a_sheared_crossing_reaches_over_a_road_widened_under_it() -> None:
+    """A lane added before a sheared crossing widens the road under it: the crossing's
+    extent along the road covers the wider reach, so both walking edges keep the crossing's
+    width (wide:349 had a 7 m lane added there and drew a crossing of negative width)."""
+    sp = RoadSpec(lanes_fwd=1, lanes_bwd=1, lane_width_m=3.5, centre="double_yellow")
+    pts = np.stack([np.linspace(0.0, 100.0, 201), np.zeros(201)], axis=1)
+    s = build_profile(pts, sp).s
+    wider = build_profile(pts, sp, n_fwd=1.0 + ramp(s, 60.0, 75.0), n_bwd=np.ones(len(s)))
+    cw, shear, start = 3.0, -0.8, 92.0
+    narrow = _sheared_reach(build_profile(pts, sp), start, shear, cw, toward_b=False)
+    reach = _sheared_reach(wider, start, shear, cw, toward_b=False)
+    assert narrow == pytest.approx(0.8 * (7.0 - 0.6))
+    assert reach == pytest.approx(0.8 * (10.5 - 0.6))
+    assert _sheared_reach(wider, start, 0.0, cw, toward_b=False) == 0.0
+    road = types.SimpleNamespace(prof=wider)
+    ring, e0, e1 = _crossing(road, start - cw - reach, start, shear)  # type: ignore[arg-type]
+    for edge in (0, 1):  # the right and the left walking edge, cw apart along the road
+        assert np.hypot(*(e1[edge] - e0[edge])) == pytest.approx(cw, abs=1e-6)
+    assert shapely.Polygon(ring).is_valid
+    for seed in (349, 351, 365):  # wide worlds that failed so
+        assert load_world(f"wide:{seed}").gt.of_class(PED_CROSSING)
 
 
 def test_unmarked_worlds_leave_lane_lines_unpainted_on_some_streets() -> None:
