@@ -705,20 +705,20 @@ def with_wide_lanes(specs: list[RoadSpec], rng: np.random.Generator) -> list[Roa
     """The wide style's streets: most two-way streets of at most two lanes each way made one
     wide lane each way, 12-16 m curb to curb, with no bike lane and their parking (if any)
     unmarked, so only the centre line is painted between the curbs. 7fab2350's streets are
-    so: 21 and 8 of its 29 keyframes with a curb on both sides lie on streets 12-16 m curb to
-    curb with 2 and 1 lines between (`bench/cache_gt_stats.py`, "wide bare" 1.00 against 0.29-0.34
-    for the other styles' caches). Never narrows a lane. Draws two numbers per street, so a
-    street's change does not depend on the others'."""
+    so: of its 29 keyframes with a curb on both sides, 21 lie on streets 12-16 m curb to curb
+    with 2 lines between and 6 with 1 (`bench/cache_gt_stats.py`, "wide bare" 1.00 against
+    0.25-0.34 for the other styles' caches). Never narrows a lane. Draws two numbers per
+    street, so a street's change does not depend on the others'."""
+    lo, hi = WIDE_CURB_M
     out = []
     for sp in specs:
         u = rng.random(2)
-        lo, hi = WIDE_CURB_M
-        one = replace(sp, lanes_fwd=1, lanes_bwd=1, bike_right=False, bike_left=False)
-        rest = 2 * one.median_half_m + one.side_width_m(True) + one.side_width_m(False)
-        fits = rest + 2 * one.lane_width_m <= hi  # a wide raised median may not fit
-        if sp.lanes_bwd and max(sp.lanes_fwd, sp.lanes_bwd) <= 2 and fits and u[0] < WIDE_P:
-            lane = max(one.lane_width_m, (lo + u[1] * (hi - lo) - rest) / 2)
-            sp = replace(one, lane_width_m=float(lane), parking_line=False, edge_lines=False)
+        if sp.lanes_bwd and max(sp.lanes_fwd, sp.lanes_bwd) <= 2 and u[0] < WIDE_P:
+            one = replace(sp, lanes_fwd=1, lanes_bwd=1, bike_right=False, bike_left=False)
+            rest = 2 * one.median_half_m + one.side_width_m(True) + one.side_width_m(False)
+            if rest + 2 * one.lane_width_m <= hi:  # a wide raised median may not fit
+                lane = max(one.lane_width_m, (lo + u[1] * (hi - lo) - rest) / 2)
+                sp = replace(one, lane_width_m=float(lane), parking_line=False, edge_lines=False)
         out.append(sp)
     return out
 
