@@ -292,6 +292,23 @@ def _sheared_reach(
     return w
 
 
+def _junction_crossings(
+    prof: RoadProfile, clear: tuple[float, float], shear: tuple[float, float], cw: float
+) -> tuple[Interval, float, Interval, float]:
+    """On `prof`, with the junction clearances and crossing shears at its ends a and b: the
+    station extent of a crossing at end a and where the lines start after it, and the extent
+    of one at end b and how far before the end the lines stop."""
+    (ca, cb), (ka, kb), length = clear, shear, prof.length_m
+    wa = _sheared_reach(prof, ca, ka, cw, toward_b=True)
+    wb = _sheared_reach(prof, length - cb, kb, cw, toward_b=False)
+    return (
+        (ca, ca + cw + wa),
+        ca + cw + wa + 1.0,
+        (length - cb - cw - wb, length - cb),
+        cb + cw + wb + 1.0,
+    )
+
+
 def _build_roads(
     layout: Layout,
     specs: list[RoadSpec],
@@ -315,23 +332,23 @@ def _build_roads(
         # A sheared crossing runs |shear| x (curb-to-curb width) further along the road.
         ka = _cross_street_shear(layout, idx, e.a) if sheared_crossings else 0.0
         kb = _cross_street_shear(layout, idx, e.b) if sheared_crossings else 0.0
-        wa = _sheared_reach(base, ca, ka, cw, toward_b=True)
-        wb = _sheared_reach(base, length - cb, kb, cw, toward_b=False)
+
+        xa, la_x, xb, lb_x = _junction_crossings(base, (ca, cb), (ka, kb), cw)
         at_a = at_b = -1  # the junction crossings' places in `crossings`
         if layout.inside[e.a]:
             if rng.random() < style.crosswalk_p:
                 at_a = len(crossings)
-                crossings.append((ca, ca + cw + wa))
+                crossings.append(xa)
                 shears.append(ka)
-                la = ca + cw + wa + 1.0
+                la = la_x
             else:
                 la = ca + 0.5
         if layout.inside[e.b]:
             if rng.random() < style.crosswalk_p:
                 at_b = len(crossings)
-                crossings.append((length - cb - cw - wb, length - cb))
+                crossings.append(xb)
                 shears.append(kb)
-                lb = cb + cw + wb + 1.0
+                lb = lb_x
             else:
                 lb = cb + 0.5
         usable = length - la - lb
@@ -358,14 +375,13 @@ def _build_roads(
             bay_b = True
         prof = build_profile(e.points, spec, n_fwd=nf, n_bwd=nb)
         # A lane added or a bay widens the road at a sheared crossing: it reaches further.
-        if at_a >= 0 and ka:
-            wa = _sheared_reach(prof, ca, ka, cw, toward_b=True)
-            crossings[at_a] = gaps[at_a] = (ca, ca + cw + wa)
-            la = ca + cw + wa + 1.0
-        if at_b >= 0 and kb:
-            wb = _sheared_reach(prof, length - cb, kb, cw, toward_b=False)
-            crossings[at_b] = gaps[at_b] = (length - cb - cw - wb, length - cb)
-            lb = cb + cw + wb + 1.0
+        xa, la_x, xb, lb_x = _junction_crossings(prof, (ca, cb), (ka, kb), cw)
+        if at_a >= 0:
+            crossings[at_a] = gaps[at_a] = xa
+            la = la_x
+        if at_b >= 0:
+            crossings[at_b] = gaps[at_b] = xb
+            lb = lb_x
         roads.append(
             _Road(
                 idx,
