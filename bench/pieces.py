@@ -1,0 +1,105 @@
+"""Where one class's AP goes, by piece length: for each GT element, the Chamfer distance to the
+nearest vectorized prediction of any score (recall within 0.5 / 1.0 / 1.5 m, against the
+oracle's: GT masks vectorized), and for each predicted piece, whether a GT element lies within
+1.0 m and its mean score. A low AP with a high recall is ranking or splitting, not finding.
+Lengths are polyline lengths (a crossing's: its perimeter).
+
+    .venv/bin/python bench/pieces.py --val data/cache/tune_l2 [--val ...] [--model CKPT]
+                                     [--class boundary|divider|ped_crossing]
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from inference_knobs import predict_val, val_arguments  # noqa: E402
+
+BUCKETS_M = ((0, 2), (2, 5), (5, 10), (10, 20), (20, 40), (40, 1e9))
+
+
+def _nearest(a: list, b: list) -> np.ndarray:
+    """For each element of a, the Chamfer distance (m) to the nearest element of b."""
+    from autolabel.metrics import chamfer_matrix, resample_elements
+
+    if not a:
+        return np.zeros(0)
+    if not b:
+        return np.full(len(a), np.inf)
+    return chamfer_matrix(resample_elements(a), resample_elements(b)).min(axis=1)
+
+
+def _bucket(lo: float, hi: float) -> str:
+    return f"{lo:g}-{hi:g} m" if hi < 1e9 else f">= {lo:g} m"
+
+
+def main() -> int:
+    from autolabel.grid import CLASSES, class_id
+
+    ap = val_arguments(__doc__.split("\n")[0])
+    ap.add_argument("--class", dest="cls", choices=CLASSES, default="boundary")
+    args = ap.parse_args()
+
+    from autolabel.maps.geometry import polyline_length_m
+    from autolabel.tracing.vectorize import vectorize_instances
+
+    cls = class_id(args.cls)
+    loaded, options, grid, samples, tiles = predict_val(args)
+    gt_rows, pred_rows = [], []  # (length m, distance m, oracle distance m / score)
+    for s, t in zip(samples, tiles, strict=True):
+        gt = [e for e in s.elements if e.class_id == cls]
+        pred = [
+            e
+            for e in vectorize_instances(t.masks, t.class_ids, t.scores, grid, options=options)
+            if e.class_id == cls
+        ]
+        oracle = [
+            e
+            for e in vectorize_instances(
+                s.masks, s.class_ids, np.ones(len(s.class_ids)), grid, options=options
+            )
+            if e.class_id == cls
+        ]
+        for e, d, o in zip(gt, _nearest(gt, pred), _nearest(gt, oracle), strict=True):
+            gt_rows.append((polyline_length_m(e.points), d, o))
+        for e, d in zip(pred, _nearest(pred, gt), strict=True):
+            pred_rows.append((polyline_length_m(e.points), d, e.score))
+    g, p = np.array(gt_rows).reshape(-1, 3), np.array(pred_rows).reshape(-1, 3)
+    n = len(samples)
+    print(
+        f"model {loaded.version}, {n} keyframes of {' + '.join(map(str, args.val))}, class {args.cls}"
+    )
+    print(
+        f"GT {len(g)} ({len(g) / n:.1f} per keyframe), predicted pieces {len(p)} ({len(p) / n:.1f} per keyframe)"
+    )
+    print(
+        f"\n{'GT length':<12}{'GT':>6}{'share':>7}{'model <0.5 m':>14}{'<1.0 m':>8}{'<1.5 m':>8}{'oracle <1.0 m':>15}"
+    )
+
+    def gt_row(name: str, m: np.ndarray) -> str:
+        return (
+            f"{name:<12}{m.sum():>6}{m.mean():>7.2f}{np.mean(g[m, 1] < 0.5):>14.2f}{np.mean(g[m, 1] < 1.0):>8.2f}"
+            f"{np.mean(g[m, 1] < 1.5):>8.2f}{np.mean(g[m, 2] < 1.0):>15.2f}"
+        )
+
+    for lo, hi in BUCKETS_M:
+        m = (g[:, 0] >= lo) & (g[:, 0] < hi)
+        if m.any():
+            print(gt_row(_bucket(lo, hi), m))
+    if len(g):
+        print(gt_row("all", np.ones(len(g), bool)))
+    print(f"\n{'piece length':<14}{'pieces':>7}{'a GT within 1.0 m':>19}{'mean score':>12}")
+    for lo, hi in BUCKETS_M:
+        m = (p[:, 0] >= lo) & (p[:, 0] < hi)
+        if m.any():
+            print(
+                f"{_bucket(lo, hi):<14}{m.sum():>7}{np.mean(p[m, 1] < 1.0):>19.2f}{p[m, 2].mean():>12.2f}"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
