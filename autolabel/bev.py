@@ -145,13 +145,17 @@ def log_intensity(pts: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def _rel_height(xyz, n, surf, out):  # pragma: no cover - jitted
-    """Height of each of n gathered points above the road surface `surf` (_surface_fit's 6
-    coefficients in the scaled coordinates u = x / 30, v = y / 15) into out."""
+def _rel_height(xyz, n, profile, x0, dx, lateral, out):  # pragma: no cover - jitted
+    """Height of each of n gathered points above the road surface (RoadSurface's along-road
+    profile, sampled every dx from x0, plus its lateral terms) into out."""
+    last = profile.shape[0] - 1
     for j in range(n):
+        f = (xyz[j, 0] - x0) / dx
+        i = min(max(int(np.floor(f)), 0), last - 1)
+        t = min(max(f - i, 0.0), 1.0)
         u, v = xyz[j, 0] / _SURF_U_M, xyz[j, 1] / _SURF_V_M
-        ground = surf[0] + surf[1] * u + surf[2] * v + surf[3] * u * u + surf[4] * u * v
-        out[j] = xyz[j, 2] - (ground + surf[5] * v * v)
+        ground = profile[i] + t * (profile[i + 1] - profile[i])
+        out[j] = xyz[j, 2] - (ground + lateral[0] * v + lateral[1] * v * v + lateral[2] * u * v)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -190,58 +194,105 @@ def _accumulate(cell, rel, li, n, max_h, skip, transient, low_m, st):  # pragma:
         c[6] += r * r
 
 
-def _plane_fit(z_min: np.ndarray, grid: BevGrid) -> np.ndarray:
-    """Coefficients (a, b, c) of the road plane z = a + b x + c y under the patch.
-
-    A plane, not a local surface: a local estimate follows the sidewalk and erases the 0.15 m
-    curb step the model needs, while a plane keeps curbs, sidewalks and medians as positive
-    heights and still absorbs the grade of a hilly street. The fit is iteratively trimmed to
-    the low cells (the road), ignoring cars, walls and raised areas.
-    """
-    h, w = grid.shape
-    flat = np.nonzero(np.isfinite(z_min))[0]
-    if len(flat) < 3:
-        return np.array([float(z_min[flat].min()) if len(flat) else 0.0, 0.0, 0.0])
-    rr, cc = np.divmod(flat, w)
-    xy = grid.to_m(np.stack([cc + 0.5, rr + 0.5], axis=1))
-    a = np.column_stack([np.ones(len(rr)), xy])
-    z = z_min[flat].astype(np.float64)
-    coef = np.array([np.percentile(z, 20), 0.0, 0.0])
-    for _ in range(4):
-        res = z - a @ coef
-        keep = (res < 0.05) & (res > -0.5)
-        if keep.sum() < 3:
-            break
-        coef, *_ = np.linalg.lstsq(a[keep], z[keep], rcond=None)
-    return coef
-
-
+# the road surface _surface_fit fits, which the height channels are measured from; sample
+# caches record it (datagen) so that one cache never holds two. "quadratic" until session 21
+ROAD_SURFACE = "spline"
 _SURF_U_M, _SURF_V_M = 30.0, 15.0  # coordinate scales of the surface fit (the default patch)
 _SURF_RIDGE = 0.001  # per kept cell: keeps the curvature terms near 0 where the data is thin
+_SURF_KNOT_M = 15.0  # knot spacing of the along-road profile: a grade change within ~15 m
+_SURF_BEND = 0.001  # per kept cell: weight of the profile's second differences
+_SURF_STEP_M = 0.1  # the profile's sampling for _rel_height (linear between samples)
 
 
-def _surface_fit(z_min: np.ndarray, grid: BevGrid) -> np.ndarray:
-    """Coefficients of the road surface z = s0 + s1 u + s2 v + s3 u^2 + s4 u v + s5 v^2
-    (u = x / 30 m, v = y / 15 m) under the patch, fitted like _plane_fit to the low cells.
+@dataclass(frozen=True)
+class RoadSurface:
+    """The LiDAR BEV's road surface under the patch: z = P(x) + a v + b v^2 + c u v with
+    u = x / 30 m, v = y / 15 m, P a cubic spline along the ego's heading (knots every
+    _SURF_KNOT_M) sampled every `dx` from `x0` (`profile`), (a, b, c) = `lateral`."""
 
-    A quadratic, not a plane: real streets crest, sag and are crowned, and a plane leaves
-    residuals of 0.1-0.2 m on the road of a hilly city, as large as the curb step (simulated
-    AV2 keyframes, 34 from logs 7fab2350 and 3b3570b4: road-cell |residual| median 0.066 ->
-    0.017 m, p90 0.175 -> 0.046 m; off-road cells within 2 px of the road median 0.171 ->
-    0.217 m; procedural (flat) keyframes unchanged to 1 mm). Still a smooth surface, not a local one, so curbs and sidewalks stay
-    positive; a ridge on the curvature terms makes it a plane where the road seen is a strip.
+    x0: float
+    dx: float
+    profile: np.ndarray
+    lateral: np.ndarray
+
+    def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Surface height at ego-frame points (float64, any shape)."""
+        x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+        grid_x = self.x0 + self.dx * np.arange(len(self.profile))
+        u, v = x / _SURF_U_M, y / _SURF_V_M
+        a, b, c = self.lateral
+        return np.interp(x, grid_x, self.profile) + a * v + b * v * v + c * u * v
+
+
+def _spline_basis(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Cubic B-spline basis [N, K] over [lo, hi], uniform knots about _SURF_KNOT_M apart
+    (x outside is clipped onto the ends)."""
+    from scipy.interpolate import BSpline
+
+    n_span = max(int(np.ceil((hi - lo) / _SURF_KNOT_M - 1e-9)), 1)
+    inner = np.linspace(lo, hi, n_span + 1)
+    step = inner[1] - inner[0]
+    knots = np.concatenate([lo - step * np.arange(3, 0, -1), inner, hi + step * np.arange(1, 4)])
+    return BSpline.design_matrix(np.clip(x, lo, hi), knots, 3).toarray()
+
+
+_SLAB_M = 3.0  # the starting profile: a low percentile of the lowest points per 3 m along x
+
+
+def _slab_profile(x: np.ndarray, z: np.ndarray, basis: np.ndarray, grid: BevGrid) -> np.ndarray:
+    """Spline coefficients of the starting profile: the 20th percentile of the cells' lowest
+    points in each _SLAB_M slab across the patch (the road where a slab sees it), fitted by
+    least squares with a ridge toward the patch-wide percentile. A start at one height would
+    keep the trimmed fit from ever reaching a street that climbs 1-2 m away from it."""
+    edges = np.arange(grid.x_min_m, grid.x_max_m + _SLAB_M, _SLAB_M)
+    slab = np.clip(np.digitize(x, edges) - 1, 0, len(edges) - 2)
+    base = float(np.percentile(z, 20))
+    target = np.full(len(z), base)
+    for s in np.unique(slab):
+        m = slab == s
+        if m.sum() >= 10:
+            target[m] = np.percentile(z[m], 20)
+    k = basis.shape[1]
+    lam = np.sqrt(1e-3 * len(z))
+    coef = np.linalg.solve(basis.T @ basis + lam * lam * np.eye(k), basis.T @ (target - base))
+    return coef + base
+
+
+def _surface_fit(z_min: np.ndarray, grid: BevGrid) -> RoadSurface:
+    """The road surface (RoadSurface) fitted to the per-cell lowest points `z_min` [H*W]
+    (inf where unobserved): iteratively trimmed least squares to the low cells (the road),
+    ignoring cars, walls and raised areas.
+
+    Along the heading a cubic spline with knots every 15 m, across it a quadratic: real
+    streets crest, sag and are crowned, and where a street climbs away from a flat junction
+    a quadratic over the 60 m patch lies 1-2 m under the road (7fab2350; `bench/ground_fit.py`),
+    the road reads as raised and drop_moving sees no car pass. Still a smooth surface, not a
+    local one, so curbs and sidewalks stay positive: the profile's second differences and the
+    lateral curvature carry a ridge, which makes the surface a plane where the road seen is a
+    strip or the data is thin.
     """
-    h, w = grid.shape
+    w = grid.shape[1]
+    xs = grid.x_min_m + _SURF_STEP_M * np.arange(
+        int(round((grid.x_max_m - grid.x_min_m) / _SURF_STEP_M)) + 1
+    )
     flat = np.nonzero(np.isfinite(z_min))[0]
-    if len(flat) < 6:
-        return np.concatenate([_plane_fit(z_min, grid), np.zeros(3)])
+    if len(flat) < 6:  # next to nothing seen: level at the lowest point
+        low = float(z_min[flat].min()) if len(flat) else 0.0
+        return RoadSurface(grid.x_min_m, _SURF_STEP_M, np.full(len(xs), low), np.zeros(3))
     rr, cc = np.divmod(flat, w)
     xy = grid.to_m(np.stack([cc + 0.5, rr + 0.5], axis=1))
     u, v = xy[:, 0] / _SURF_U_M, xy[:, 1] / _SURF_V_M
-    a = np.column_stack([np.ones(len(u)), u, v, u * u, u * v, v * v])
+    basis = _spline_basis(xy[:, 0], grid.x_min_m, grid.x_max_m)
+    k = basis.shape[1]
+    a = np.column_stack([basis, v, v * v, u * v])
     z = z_min[flat].astype(np.float64)
-    coef = np.zeros(6)
-    coef[0] = np.percentile(z, 20)
+    coef = np.zeros(k + 3)
+    coef[:k] = _slab_profile(xy[:, 0], z, basis, grid)
+    second = np.zeros((k - 2, k + 3))
+    for i in range(k - 2):
+        second[i, i : i + 3] = (1.0, -2.0, 1.0)
+    curv = np.zeros((2, k + 3))
+    curv[[0, 1], [k + 1, k + 2]] = 1.0
     for it in range(8):
         res = z - a @ coef
         # Trimmed to the low cells, the band narrowing as the fit settles: a wide band at first
@@ -249,13 +300,18 @@ def _surface_fit(z_min: np.ndarray, grid: BevGrid) -> np.ndarray:
         keep = (res < (0.1 if it < 3 else 0.04)) & (res > -0.5)
         if keep.sum() < 6:
             break
-        lam = np.sqrt(_SURF_RIDGE * keep.sum())
-        ridge = np.zeros((3, 6))
-        ridge[[0, 1, 2], [3, 4, 5]] = lam
-        coef, *_ = np.linalg.lstsq(
-            np.vstack([a[keep], ridge]), np.concatenate([z[keep], np.zeros(3)]), rcond=None
+        # no lateral curvature until the band has narrowed: a few sidewalk cells far out
+        # would lever it up, and the band then creeps onto the sidewalks (the quadratic
+        # before did, on a plain 4 % grade: curbs read 0.035 m instead of 0.15 m)
+        ridge = _SURF_RIDGE if it >= 4 else 1e3
+        pen = np.vstack(
+            [np.sqrt(_SURF_BEND * keep.sum()) * second, np.sqrt(ridge * keep.sum()) * curv]
         )
-    return coef
+        ak = a[keep]
+        # normal equations: 10 unknowns, the penalty rows keep them well posed
+        coef = np.linalg.solve(ak.T @ ak + pen.T @ pen, ak.T @ z[keep])
+    profile = _spline_basis(xs, grid.x_min_m, grid.x_max_m) @ coef[:k]
+    return RoadSurface(grid.x_min_m, _SURF_STEP_M, profile, coef[k:].copy())
 
 
 def road_ground(points_ego: np.ndarray, grid: BevGrid) -> np.ndarray:
@@ -268,12 +324,9 @@ def road_ground(points_ego: np.ndarray, grid: BevGrid) -> np.ndarray:
     _pass_min(
         pts, np.eye(3), np.zeros(3), grid.x_max_m, grid.y_max_m, grid.resolution_m, h, w, z_min
     )
-    s = _surface_fit(z_min, grid)
     cc, rr = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
     xy = grid.to_m(np.stack([cc.ravel(), rr.ravel()], axis=1))
-    u, v = xy[:, 0] / _SURF_U_M, xy[:, 1] / _SURF_V_M
-    z = s[0] + s[1] * u + s[2] * v + s[3] * u * u + s[4] * u * v + s[5] * v * v
-    return z.reshape(h, w)
+    return _surface_fit(z_min, grid).height(xy[:, 0], xy[:, 1]).reshape(h, w)
 
 
 def _moving_cells(
@@ -333,7 +386,7 @@ def _features(
     rels = []
     for _cell, xyz, _li, n in gathered:
         rel = np.empty(n)
-        _rel_height(xyz, n, surf, rel)
+        _rel_height(xyz, n, surf.profile, surf.x0, surf.dx, surf.lateral, rel)
         rels.append(rel)
     transient, skips = _moving_cells(gathered, rels, h * w, cfg)
     st = np.zeros((h * w, 7))

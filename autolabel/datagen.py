@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 
-from autolabel.bev import BevConfig, points_xyzi, stream_keyframe_features
+from autolabel.bev import ROAD_SURFACE, BevConfig, points_xyzi, stream_keyframe_features
 from autolabel.dataset import TrainSample, save_shard
 from autolabel.elements import Pose, clip_to_patch
 from autolabel.grid import BevGrid
@@ -298,15 +298,38 @@ def _claim_channels(out_dir: Path, channels: tuple[str, ...], bev: BevConfig) ->
                 f"{out_dir} holds samples of {describe_bev(recorded_bev)}, this run makes "
                 f"{describe_bev(bev)}: use another directory"
             )
+        surface = cache_road_surface(out_dir)
+        if surface != ROAD_SURFACE:
+            raise ValueError(
+                f"{out_dir} holds samples whose heights are above the {surface!r} road surface, "
+                f"this code measures them above the {ROAD_SURFACE!r} one (autolabel/bev.py): "
+                "use another directory"
+            )
         if path.exists():
             return
-    manifest = {"channels": list(channels), **_bev_record(bev)}
+    manifest = {"channels": list(channels), **_bev_record(bev), "road_surface": ROAD_SURFACE}
     path.write_text(json.dumps(manifest, indent=2) + "\n")
 
 
 def _bev_record(bev: BevConfig) -> dict[str, float | bool]:
     """The LiDAR input settings a cache records in its manifest (cache_bev_config reads them)."""
     return {"window_s": bev.window_s, "drop_moving": bev.drop_moving}
+
+
+def cache_road_surface(cache: str | Path) -> str:
+    """Which road surface (`bev.ROAD_SURFACE`) a cache directory's height channels are
+    measured from, from its channels.json: caches from before it was recorded (session 21)
+    are "quadratic"."""
+    path = Path(cache) / CHANNELS_FILE
+    if not path.exists():
+        return "quadratic"
+    try:
+        surface = json.loads(path.read_text()).get("road_surface", "quadratic")
+    except (ValueError, AttributeError) as exc:
+        raise ValueError(f"{path} is not a channel manifest: {exc}") from None
+    if not isinstance(surface, str):
+        raise ValueError(f"{path} is not a channel manifest: road_surface is {surface!r}")
+    return surface
 
 
 def describe_bev(bev: BevConfig) -> str:

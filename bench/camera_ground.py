@@ -7,7 +7,7 @@ base_link: right under a car resting on flat ground, metres off on real terrain 
 back as labeling does, and builds every keyframe's camera BEV three ways:
 
   flat    z = 0 in base_link (what the models are trained and labeled with today)
-  lidar   the keyframe's LiDAR road surface (`bev.road_ground`: the trimmed quadratic fit to
+  lidar   the keyframe's LiDAR road surface (`bev.road_ground`: the trimmed road-surface fit to
           the lowest point per cell that the LiDAR height channels are measured from)
   truth   the simulated world's own ground under each cell (the ceiling; no log has it)
 

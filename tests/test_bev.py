@@ -136,7 +136,7 @@ def test_every_channel_equals_a_numpy_reference():
     """The compiled passes against np.minimum.at / np.add.at on a random cloud of many points
     per cell (with the surface the kernel fitted): count, intensity mean / max, and the
     height statistics relative to that surface, points above max_height_m left out."""
-    from autolabel.bev import _DENSITY_REF, _SURF_U_M, _SURF_V_M, _surface_fit
+    from autolabel.bev import _DENSITY_REF, _surface_fit
 
     rng = np.random.default_rng(11)
     g = BevGrid()
@@ -153,8 +153,7 @@ def test_every_channel_equals_a_numpy_reference():
     z_min = np.full(g.shape[0] * g.shape[1], np.inf)
     np.minimum.at(z_min, k, pz)
     s = _surface_fit(z_min, g)
-    u, v = px / _SURF_U_M, py / _SURF_V_M
-    rel = pz - (s[0] + s[1] * u + s[2] * v + s[3] * u * u + s[4] * u * v + s[5] * v * v)
+    rel = pz - s.height(px, py)
     li = np.log1p(np.clip(p64[inside, 3], 0, 255)) / np.log(256.0)
     keep = rel <= BevConfig().max_height_m
     k, rel, li = k[keep], rel[keep], li[keep]
@@ -290,3 +289,40 @@ def test_moving_objects_are_dropped_and_static_ones_kept():
     far = (-25.0, 25.0, 0.5, 5.0)
     for name in BEV_CHANNELS:
         assert np.array_equal(region(dropped, name, *far), region(kept, name, *far)), name
+
+
+def test_a_street_climbing_away_from_a_flat_junction_reads_flat_and_its_cars_are_dropped():
+    """A flat junction behind the ego, then the street climbs 8 % from x = 0, with a sidewalk
+    beyond a curb at y = 9 and a car driving up the climb through the window. The road
+    surface follows the grade change: the road reads within 0.15 m of 0 (a quadratic over
+    the patch left 2.3 m at the far end, so the whole climb "stood" and no car was dropped),
+    the curb stays a 0.15 m step, and the car's trail is gone with drop_moving."""
+    rng = np.random.default_rng(3)
+    g = BevGrid()
+
+    def lift(x):
+        return np.where(x > 0, 0.08 * x, 0.0)
+
+    win = SweepWindow(window_s=1.0)
+    for k in range(21):
+        ground = _ground(rng)
+        ground[:, 2] += lift(ground[:, 0]) + np.where(ground[:, 1] > 9.0, 0.15, 0.0)
+        car = _box(2.0 + 1.2 * k, 6.6 + 1.2 * k, -4.0, -2.0, 1.6, 400, rng)
+        car[:, 2] += lift(car[:, 0])
+        win.push(k * 100_000_000, Pose.identity(), np.concatenate([ground, car]).astype(np.float32))
+    feats = win.features_at(1_000_000_000, Pose.identity(), g, BevConfig(window_s=1.0))
+
+    def region(name, x0, x1, y0, y1):
+        """Heights (m) of the cells of the box x0-x1, y0-y1 (m)."""
+        rows, cols, _ = g.cell_of(np.array([[x1, y1], [x0, y0]]))
+        return feats[CH[name], rows[0] : rows[1] + 1, cols[0] : cols[1] + 1] * HEIGHT_SCALE_M
+
+    road = region("height_min", -27.0, 27.0, -14.0, 8.0)  # the car's lane too
+    assert np.abs(road[road != 0]).max() < 0.15
+    walk, gutter = (
+        region("height_min", -25.0, 25.0, 10.0, 12.0),
+        region("height_min", -25.0, 25.0, 6.0, 8.0),
+    )
+    assert 0.12 < np.median(walk[walk != 0]) - np.median(gutter[gutter != 0]) < 0.18
+    # the car is 1.6 m tall; the climb's ground reads ~0.05 m
+    assert np.median(region("height_max", 8.0, 20.0, -3.8, -2.2)) < 0.2

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from autolabel.bev import NUM_BEV_CHANNELS
+from autolabel.bev import NUM_BEV_CHANNELS, ROAD_SURFACE
 from autolabel.camera_bev import CAMERA_BEV_CHANNELS
 from autolabel.datagen import (
     CHANNELS_FILE,
@@ -17,6 +17,7 @@ from autolabel.datagen import (
     build_cache,
     cache_bev_config,
     cache_channels,
+    cache_road_surface,
     scene_samples,
 )
 from autolabel.dataset import TrainSample, load_shard, save_shard
@@ -153,6 +154,17 @@ def test_cache_records_its_lidar_window_and_refuses_another(world: World, tmp_pa
         ValueError, match=r"moving objects kept, this run .* moving objects dropped"
     ):
         build_cache([("road", world)], tmp_path, scenes_per_world=2, cfg=dropping, progress=False)
+    assert manifest["road_surface"] == ROAD_SURFACE == cache_road_surface(tmp_path)
+    # a cache whose heights are above the road surface of before (no road_surface recorded)
+    # is not resumed by code that fits another
+    (tmp_path / CHANNELS_FILE).write_text(
+        json.dumps({k: v for k, v in manifest.items() if k != "road_surface"})
+    )
+    assert cache_road_surface(tmp_path) == "quadratic"
+    with pytest.raises(
+        ValueError, match="above the 'quadratic' road surface, this code .* 'spline'"
+    ):
+        build_cache([("road", world)], tmp_path, scenes_per_world=2, cfg=cfg, progress=False)
     assert len(list(tmp_path.glob("*.npz"))) == 1  # nothing written by the refused runs
     # a manifest from before the window was recorded: those caches were all +-1 s, moving
     # objects kept

@@ -12,6 +12,9 @@
 # the sheared style (crossings laid along the cross street, docs/MAPS.md) and 24 of the
 # unmarked style (sheared, some lane lines unpainted), which only the mixes
 # full_w2d_sheared.json (full_w2d + the sheared worlds) and full_w2d_unmarked.json (+ both) list.
+# Since session 21 the BEV's road surface is a spline along the heading (bev.ROAD_SURFACE),
+# and every directory name gains an "s": data/cache/w2ds/ for the +-2 s window with moving
+# objects dropped (mix bench/mixes/full_w2ds_wide.json: the whole mix with the wide worlds).
 #
 #   bash bench/mixes/build_full.sh [JOBS] [WINDOW] [PART] [MOVING]
 #     JOBS    scenes at once (default 2, one per core)
@@ -47,6 +50,9 @@ case "$MOVING" in
   drop) C=$([ "$WINDOW" = 1 ] && echo data/cache/d || echo data/cache/w2d); MIX=${MIX}d ;;
   *) echo "MOVING must be keep or drop, got $MOVING" >&2; exit 2 ;;
 esac
+# heights above the spline road surface since session 21 (bev.ROAD_SURFACE): new directories,
+# the caches above hold the quadratic's and datagen refuses to resume them
+C=${C}s; MIX=${MIX}s
 S="--seconds 20 --lidar av2 --quiet --jobs $JOBS --window $WINDOW --moving $MOVING"
 case "$PART" in 1|2|3|4|6|12) ;; *) echo "PART must divide 12 (1, 2, 3, 4, 6, 12), got $PART" >&2; exit 2 ;; esac
 # seed range A-B -> its first 1/PART; N scenes -> N/PART
