@@ -161,6 +161,12 @@ def test_cache_records_its_lidar_window_and_refuses_another(world: World, tmp_pa
         json.dumps({k: v for k, v in manifest.items() if k != "road_surface"})
     )
     assert cache_road_surface(tmp_path) == "quadratic"
+    (tmp_path / CHANNELS_FILE).write_text(json.dumps({**manifest, "road_surface": 3}))
+    with pytest.raises(ValueError, match="road_surface is 3"):
+        cache_road_surface(tmp_path)
+    (tmp_path / CHANNELS_FILE).write_text(
+        json.dumps({k: v for k, v in manifest.items() if k != "road_surface"})
+    )
     with pytest.raises(
         ValueError, match="above the 'quadratic' road surface, this code .* 'spline'"
     ):
