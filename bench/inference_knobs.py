@@ -21,12 +21,27 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 A, B = "0.5,1.0,1.5", "0.2,0.5,1.0"
-THRESHOLDS = [(0.5, 0.5, 0.5), (0.3, 0.3, 0.5), (0.2, 0.2, 0.5), (0.1, 0.1, 0.5), (0.05, 0.05, 0.5),
-              (0.1, 0.1, 0.3), (0.1, 0.3, 0.5), (0.3, 0.1, 0.5)]
+THRESHOLDS = [
+    (0.5, 0.5, 0.5),
+    (0.3, 0.3, 0.5),
+    (0.2, 0.2, 0.5),
+    (0.1, 0.1, 0.5),
+    (0.05, 0.05, 0.5),
+    (0.1, 0.1, 0.3),
+    (0.1, 0.3, 0.5),
+    (0.3, 0.1, 0.5),
+]
 NMS = [0.8, 0.5, 0.3]
-VECTORIZE = [{"boundary_nms_overlap": 0.0}, {"boundary_nms_overlap": 0.8}, {"boundary_nms_overlap": 0.5}, {"boundary_nms_overlap": 0.3},
-             {"split_at_junctions": False}, {"boundary_full_score_m": 5.0},
-             {"boundary_full_score_m": 10.0}, {"boundary_full_score_m": 40.0}]
+VECTORIZE = [
+    {"boundary_nms_overlap": 0.0},
+    {"boundary_nms_overlap": 0.8},
+    {"boundary_nms_overlap": 0.5},
+    {"boundary_nms_overlap": 0.3},
+    {"split_at_junctions": False},
+    {"boundary_full_score_m": 5.0},
+    {"boundary_full_score_m": 10.0},
+    {"boundary_full_score_m": 40.0},
+]
 
 
 def _nms(tile, tau: float):
@@ -50,11 +65,20 @@ def _above(tile, thr: tuple[float, float, float]):
 
 
 def val_arguments(description: str) -> argparse.ArgumentParser:
-    """--val CACHE (repeatable), --model, --threads: what the per-frame benches here take."""
+    """--val CACHE (repeatable), --model, --threads, --token: what the per-frame benches here take."""
     ap = argparse.ArgumentParser(description=description)
-    ap.add_argument("--val", type=Path, action="append", required=True, help="sample cache (repeatable: pooled)")
-    ap.add_argument("--model", type=Path, default=ROOT / "autolabel" / "assets" / "polymap_default.pt")
+    ap.add_argument(
+        "--val", type=Path, action="append", required=True, help="sample cache (repeatable: pooled)"
+    )
+    ap.add_argument(
+        "--model", type=Path, default=ROOT / "autolabel" / "assets" / "polymap_default.pt"
+    )
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument(
+        "--token",
+        metavar="TEXT",
+        help="only the keyframes whose token holds TEXT (one AV2 log: 3bffdcff)",
+    )
     return ap
 
 
@@ -69,9 +93,14 @@ def predict_val(args: argparse.Namespace, score_threshold: float = 0.5):
     from autolabel.tracing.vectorize import options_for_boundary_mode
 
     torch.set_num_threads(args.threads)
-    samples = [s for v in args.val for s in iter_samples(v)]
+    samples = [
+        s for v in args.val for s in iter_samples(v) if not args.token or args.token in s.token
+    ]
     if not samples:
-        sys.exit("no samples in the --val caches")
+        sys.exit(
+            "no samples in the --val caches"
+            + (f" with {args.token!r} in their token" if args.token else "")
+        )
     loaded = load_checkpoint(args.model)
     options = options_for_boundary_mode(loaded.meta.get("boundary_mode"))
     tiles = []
@@ -92,19 +121,31 @@ def main() -> int:
     gt = {s.token: list(s.elements) for s in samples}
 
     def score(variant, opts=options) -> str:
-        pred = {s.token: vectorize_instances(t.masks, t.class_ids, t.scores, grid, options=opts, score_threshold=0.0)
-                for s, t in zip(samples, variant, strict=True)}
+        pred = {
+            s.token: vectorize_instances(
+                t.masks, t.class_ids, t.scores, grid, options=opts, score_threshold=0.0
+            )
+            for s, t in zip(samples, variant, strict=True)
+        }
         r = chamfer_ap(pred, gt).to_dict()
         c = r["class_ap"][A]
-        return (f"{r['mAP'][A]:>8.3f}{r['mAP'][B]:>8.3f}   "
-                f"{c['divider']:.3f} / {c['ped_crossing']:.3f} / {c['boundary']:.3f}")
+        return (
+            f"{r['mAP'][A]:>8.3f}{r['mAP'][B]:>8.3f}   "
+            f"{c['divider']:.3f} / {c['ped_crossing']:.3f} / {c['boundary']:.3f}"
+        )
 
     print(f"model {loaded.version}, {len(samples)} keyframes of {' + '.join(map(str, args.val))}")
     print(f"{'variant':<36}{'mAP A':>8}{'mAP B':>8}   AP A divider / crossing / boundary")
     for thr in THRESHOLDS:
-        print(f"{'score > ' + '/'.join(map(str, thr)) + ' (div/ped/bnd)':<36}{score([_above(t, thr) for t in tiles])}", flush=True)
+        print(
+            f"{'score > ' + '/'.join(map(str, thr)) + ' (div/ped/bnd)':<36}{score([_above(t, thr) for t in tiles])}",
+            flush=True,
+        )
     for tau in NMS:
-        print(f"{'score > 0.5, mask NMS ' + str(tau):<36}{score([_nms(_above(t, (0.5,) * 3), tau) for t in tiles])}", flush=True)
+        print(
+            f"{'score > 0.5, mask NMS ' + str(tau):<36}{score([_nms(_above(t, (0.5,) * 3), tau) for t in tiles])}",
+            flush=True,
+        )
     default = [_above(t, (0.5,) * 3) for t in tiles]
     for change in VECTORIZE:
         name = ", ".join(f"{k}={v}" for k, v in change.items())

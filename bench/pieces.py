@@ -5,7 +5,7 @@ oracle's: GT masks vectorized), and for each predicted piece, whether a GT eleme
 Lengths are polyline lengths (a crossing's: its perimeter).
 
     .venv/bin/python bench/pieces.py --val data/cache/tune_l2 [--val ...] [--model CKPT]
-                                     [--class boundary|divider|ped_crossing]
+                                     [--class boundary|divider|ped_crossing] [--token 3bffdcff]
 """
 
 from __future__ import annotations
