@@ -6,7 +6,11 @@
 # the simulated logs under runs/p2/ (~10 min) and the AV2 validation caches over the current
 # road surface (data/cache/val_av2_r_w2s and its seed-901 twin, ~5 min).
 #
-#   bash bench/candidate.sh MODEL.pt [LOG_PREFIX]    # logs: runs/LOG_PREFIX_{tune,l2,acc,av2_logs}.log
+#   bash bench/candidate.sh MODEL.pt [LOG_PREFIX [BASELINE_PREFIX]]
+#     logs: runs/LOG_PREFIX_{tune,l2,acc_r,acc_pool,av2_logs}.log; with BASELINE_PREFIX (an
+#     earlier run's prefix, e.g. v31_s21) also the four tuning and Lanelet2 changes against
+#     it and their sum, the choice rule of docs/MODEL.md (a sum under ~0.04 is within what
+#     two seeds of one recipe differ by)
 #
 # About 6 min on the 2 cores once the inputs exist (v31 in session 21, datagen beside it).
 set -euo pipefail
@@ -14,6 +18,10 @@ cd "$(dirname "$0")/.."
 MODEL="${1:?usage: bash bench/candidate.sh MODEL.pt [LOG_PREFIX]}"
 [ -f "$MODEL" ] || { echo "no model file $MODEL" >&2; exit 2; }
 PREFIX="${2:-$(basename "$(dirname "$MODEL")")}"
+BASE="${3:-}"
+if [ -n "$BASE" ] && [ ! -f "runs/${BASE}_tune.log" ]; then
+  echo "no runs/${BASE}_tune.log: BASELINE_PREFIX names the logs of an earlier run" >&2; exit 2
+fi
 AL=".venv/bin/autolabel"
 PY=".venv/bin/python"
 AV2=../shared/data/av2
@@ -53,12 +61,21 @@ $PY bench/accuracy.py --model "$MODEL" --val data/cache/val_av2_r_w2s \
 $PY bench/scene_accuracy.py runs/p2/sim_{3b3570b4,3bffdcff,7fab2350}_{900,901} \
   --model "$MODEL" --threads 2 > "runs/${PREFIX}_av2_logs.log"
 
+pair() {  # pair PREFIX PART: "per-frame fused" mAP A of a scene_accuracy log
+  awk '$2 == "per" && $3 == "frame" {p = $5} $2 == "fused" {f = $4} END {print p, f}' "runs/${1}_$2.log"
+}
 echo "model $MODEL (per frame / fused mAP A; choose on the first two, AV2 after)"
 for part in tune l2 av2_logs; do
-  pf=$(awk '$2 == "per" && $3 == "frame" {print $5}' "runs/${PREFIX}_$part.log")
-  fu=$(awk '$2 == "fused" {print $4}' "runs/${PREFIX}_$part.log")
+  read -r pf fu <<< "$(pair "$PREFIX" $part)"
   echo "  $part: $pf / $fu"
 done
+if [ -n "$BASE" ]; then
+  read -r a b <<< "$(pair "$PREFIX" tune)"; read -r c d <<< "$(pair "$PREFIX" l2)"
+  read -r A B <<< "$(pair "$BASE" tune)"; read -r C D <<< "$(pair "$BASE" l2)"
+  awk -v a="$a" -v b="$b" -v c="$c" -v d="$d" -v A="$A" -v B="$B" -v C="$C" -v D="$D" -v base="$BASE" 'BEGIN {
+    printf "  against %s: tuning %+.3f / %+.3f, Lanelet2 %+.3f / %+.3f, sum %+.3f\n",
+      base, a - A, b - B, c - C, d - D, a - A + b - B + c - C + d - D }'
+fi
 for part in acc_r acc_pool; do
   echo "  $part: mAP A / B $(awk '$1 == "mAP" {print $2 " / " $3; exit}' "runs/${PREFIX}_$part.log")" \
     "($(grep -m1 'model / oracle' "runs/${PREFIX}_$part.log"))"
