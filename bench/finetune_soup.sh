@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# One fine-tune recipe of docs/MODEL.md run with two seeds, their soup, and all three judged:
+# `autolabel train` with the card's flags from INIT on MIX (runs/NAME_a, runs/NAME_b), then
+# bench/soup.py (runs/NAME_soup.pt, equal weights), then bench/candidate.sh on each, against
+# the logs of BASELINE_PREFIX. Each training takes ~31 min alone on the 2 cores and ~12 GB of
+# memory, so they run one after the other (two side by side fill the machine). A stopped run
+# resumes from its last checkpoint when the script is started again.
+#
+#   bash bench/finetune_soup.sh MIX.json NAME SEED_A SEED_B [INIT] [BASELINE_PREFIX]
+#     INIT defaults to the shipped LiDAR model, BASELINE_PREFIX to v31_s21;
+#     STEPS=N (default 2500) and EVAL=0 (train and soup only) from the environment
+#
+# Session 22's run, once data/cache/w2ds/ is complete ("Next" item 1):
+#   bash bench/finetune_soup.sh bench/mixes/full_w2ds_wide.json v33 33 35
+set -euo pipefail
+cd "$(dirname "$0")/.."
+MIX="${1:?usage: bash bench/finetune_soup.sh MIX.json NAME SEED_A SEED_B [INIT] [BASELINE_PREFIX]}"
+NAME="${2:?NAME}"
+SEED_A="${3:?SEED_A}"
+SEED_B="${4:?SEED_B}"
+INIT="${5:-autolabel/assets/polymap_default.pt}"
+BASE="${6:-v31_s21}"
+STEPS="${STEPS:-2500}"
+[ -f "$MIX" ] || { echo "no mix file $MIX" >&2; exit 2; }
+[ -f "$INIT" ] || { echo "no checkpoint $INIT" >&2; exit 2; }
+for arm in a b; do
+  seed=$([ $arm = a ] && echo "$SEED_A" || echo "$SEED_B")
+  out="runs/${NAME}_$arm"
+  if [ -f "$out/model.pt" ]; then echo "$out done"; continue; fi
+  resume=$([ -f "$out/last.pt" ] && echo --resume || true)
+  echo "train $out (seed $seed) $(date)"
+  .venv/bin/autolabel train --data "$MIX" --init "$INIT" --out "$out" $resume --dilation 1 --epochs 1000 \
+    --max-steps "$STEPS" --batch 4 --lr 3e-5 --warmup 50 --threads 2 --checkpoint-every 100 --no-progress \
+    --seed "$seed" > "$out.log" 2>&1
+done
+.venv/bin/python bench/soup.py "runs/${NAME}_soup.pt" "runs/${NAME}_a/model.pt" "runs/${NAME}_b/model.pt"
+echo "trained and souped $(date)"
+[ "${EVAL:-1}" = 0 ] && exit 0
+for m in a b soup; do
+  model=$([ $m = soup ] && echo "runs/${NAME}_soup.pt" || echo "runs/${NAME}_$m/model.pt")
+  bash bench/candidate.sh "$model" "${NAME}_$m" "$BASE"
+done
