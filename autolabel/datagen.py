@@ -318,9 +318,10 @@ def _bev_record(bev: BevConfig) -> dict[str, float | bool]:
 
 def cache_road_surface(cache: str | Path) -> str:
     """Which road surface (`bev.ROAD_SURFACE`) a cache directory's height channels are
-    measured from, from its channels.json: caches from before it was recorded (session 21)
-    are "quadratic"."""
-    path = Path(cache) / CHANNELS_FILE
+    measured from (or a shard file's, from its directory), from its channels.json: caches
+    from before it was recorded (session 21) are "quadratic"."""
+    cache = Path(cache)
+    path = (cache if cache.is_dir() else cache.parent) / CHANNELS_FILE
     if not path.exists():
         return "quadratic"
     try:

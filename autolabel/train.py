@@ -172,11 +172,13 @@ def train(
     t0 = time.perf_counter()
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    from autolabel.datagen import cache_bev_config, cache_channels
+    from autolabel.datagen import cache_bev_config, cache_channels, cache_road_surface
 
     # the channels stored in every checkpoint: labeling builds these
     cache = cache_channels(cfg.data)
     lidar_input = cache_bev_config(cfg.data)
+    # which road surfaces the samples' heights are above (bev.ROAD_SURFACE; a mix may hold two)
+    surfaces = sorted({cache_road_surface(part) for part, _ in mix_parts(cfg.data)})
     # a mix file can change after the run: record the caches it listed then
     data_mix = None
     if Path(cfg.data).suffix == MIX_SUFFIX:
@@ -267,6 +269,7 @@ def train(
             "boundary_mode": cfg.boundary_mode or "polygon",
             "window_s": lidar_input.window_s,  # the LiDAR window of the training samples
             "drop_moving": lidar_input.drop_moving,  # and whether moving objects were left out
+            "road_surfaces": surfaces,
             "init": None if cfg.init is None else str(cfg.init),
         }
         return save_checkpoint(

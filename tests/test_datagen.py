@@ -155,6 +155,7 @@ def test_cache_records_its_lidar_window_and_refuses_another(world: World, tmp_pa
     ):
         build_cache([("road", world)], tmp_path, scenes_per_world=2, cfg=dropping, progress=False)
     assert manifest["road_surface"] == ROAD_SURFACE == cache_road_surface(tmp_path)
+    assert cache_road_surface(paths[0]) == ROAD_SURFACE  # a shard file: its directory's
     # a cache whose heights are above the road surface of before (no road_surface recorded)
     # is not resumed by code that fits another
     (tmp_path / CHANNELS_FILE).write_text(

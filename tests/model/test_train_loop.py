@@ -291,8 +291,10 @@ def test_boundary_mode_is_recorded_and_checked(cache):
     res = train(_cfg(cache, cache / "run", max_steps=1))
     meta = load_checkpoint(res.model_path).meta
     assert meta["boundary_mode"] == "polygon"
-    # the LiDAR input of these samples (no manifest: +-1 s, moving objects kept)
+    # the LiDAR input of these samples (no manifest: +-1 s, moving objects kept, heights
+    # above the quadratic road surface of before session 21)
     assert meta["window_s"] == 1.0 and meta["drop_moving"] is False
+    assert meta["road_surfaces"] == ["quadratic"]
     with pytest.raises(ValueError, match="boundary_mode"):
         _cfg(cache, cache / "bad", boundary_mode="lines")
     # these samples carry no boundary vectors to draw lines from: named, nothing trained
