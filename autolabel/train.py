@@ -177,12 +177,13 @@ def train(
     # the channels stored in every checkpoint: labeling builds these
     cache = cache_channels(cfg.data)
     lidar_input = cache_bev_config(cfg.data)
+    parts = mix_parts(cfg.data)
     # which road surfaces the samples' heights are above (bev.ROAD_SURFACE; a mix may hold two)
-    surfaces = sorted({cache_road_surface(part) for part, _ in mix_parts(cfg.data)})
+    surfaces = sorted({cache_road_surface(part) for part, _ in parts})
     # a mix file can change after the run: record the caches it listed then
     data_mix = None
     if Path(cfg.data).suffix == MIX_SUFFIX:
-        data_mix = [[str(part), repeat] for part, repeat in mix_parts(cfg.data)]
+        data_mix = [[str(part), repeat] for part, repeat in parts]
     kind = cfg.input or input_kind_of_channels(cache)
     channels = INPUT_CHANNELS[kind]
     take = None if channels == cache else channel_indices(cache, kind)
