@@ -24,7 +24,7 @@ import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
@@ -316,18 +316,27 @@ def _bev_record(bev: BevConfig) -> dict[str, float | bool]:
     return {"window_s": bev.window_s, "drop_moving": bev.drop_moving}
 
 
+def _read_manifest(cache: Path) -> tuple[Path, dict[str, Any] | None]:
+    """The channels.json of a cache directory (or of a shard file's directory) and what it
+    holds, None where there is none; ValueError naming it where it is not a JSON object."""
+    path = (cache if cache.is_dir() else cache.parent) / CHANNELS_FILE
+    if not path.exists():
+        return path, None
+    try:
+        manifest = json.loads(path.read_text())
+    except ValueError as exc:
+        raise ValueError(f"{path} is not a channel manifest: {exc}") from None
+    if not isinstance(manifest, dict):
+        raise ValueError(f"{path} is not a channel manifest: it holds a {type(manifest).__name__}")
+    return path, manifest
+
+
 def cache_road_surface(cache: str | Path) -> str:
     """Which road surface (`bev.ROAD_SURFACE`) a cache directory's height channels are
     measured from (or a shard file's, from its directory), from its channels.json: caches
     from before it was recorded (session 21) are "quadratic"."""
-    cache = Path(cache)
-    path = (cache if cache.is_dir() else cache.parent) / CHANNELS_FILE
-    if not path.exists():
-        return "quadratic"
-    try:
-        surface = json.loads(path.read_text()).get("road_surface", "quadratic")
-    except (ValueError, AttributeError) as exc:
-        raise ValueError(f"{path} is not a channel manifest: {exc}") from None
+    path, manifest = _read_manifest(Path(cache))
+    surface = "quadratic" if manifest is None else manifest.get("road_surface", "quadratic")
     if not isinstance(surface, str):
         raise ValueError(f"{path} is not a channel manifest: road_surface is {surface!r}")
     return surface
@@ -362,15 +371,14 @@ def cache_bev_config(cache: str | Path) -> BevConfig:
     cache = Path(cache)
     if cache.suffix == MIX_SUFFIX:
         return _agreed_by_mix(cache, cache_bev_config, "LiDAR inputs", describe_bev)
-    path = (cache if cache.is_dir() else cache.parent) / CHANNELS_FILE
-    if not path.exists():
+    path, manifest = _read_manifest(cache)
+    if manifest is None:
         return LEGACY_BEV
     try:
-        manifest = json.loads(path.read_text())
         window = float(manifest.get("window_s", LEGACY_BEV.window_s))
-        drop = manifest.get("drop_moving", LEGACY_BEV.drop_moving)
-    except (ValueError, AttributeError, TypeError) as exc:
+    except (ValueError, TypeError) as exc:
         raise ValueError(f"{path} is not a channel manifest: {exc}") from None
+    drop = manifest.get("drop_moving", LEGACY_BEV.drop_moving)
     if not isinstance(drop, bool):
         raise ValueError(f"{path} is not a channel manifest: drop_moving is {drop!r}")
     return BevConfig(window_s=window, drop_moving=drop)
@@ -389,12 +397,11 @@ def cache_channels(cache: str | Path) -> tuple[str, ...]:
         return _agreed_by_mix(
             cache, cache_channels, "input channels", lambda c: f"{len(c)} channels {list(c)}"
         )
-    d = cache if cache.is_dir() else cache.parent
-    path = d / CHANNELS_FILE
-    if path.exists():
+    path, manifest = _read_manifest(cache)
+    if manifest is not None:
         try:
-            channels = tuple(json.loads(path.read_text())["channels"])
-        except (ValueError, KeyError, TypeError) as exc:
+            channels = tuple(manifest["channels"])
+        except (KeyError, TypeError) as exc:
             raise ValueError(f"{path} is not a channel manifest: {exc}") from None
         input_kind_of_channels(channels)  # names a known setting, else ValueError
         return channels
@@ -402,5 +409,5 @@ def cache_channels(cache: str | Path) -> tuple[str, ...]:
     c = load_shard(first)[0].bev.shape[0]
     lidar = INPUT_CHANNELS["lidar"]
     if c != len(lidar):
-        raise ValueError(f"{first} has {c}-channel samples and {d} no {CHANNELS_FILE}")
+        raise ValueError(f"{first} has {c}-channel samples and {path.parent} no {CHANNELS_FILE}")
     return lidar

@@ -260,6 +260,27 @@ def test_a_mix_has_its_caches_channels_and_they_must_agree(tmp_path: Path) -> No
         cache_channels(mix)
 
 
+@pytest.mark.parametrize(
+    "text, readers",
+    [
+        ("{not json", (cache_channels, cache_bev_config, cache_road_surface)),
+        ('["lidar"]', (cache_channels, cache_bev_config, cache_road_surface)),
+        ('{"window_s": 2}', (cache_channels,)),  # no channels
+        ('{"channels": ["bev_max_intensity"], "window_s": "wide"}', (cache_bev_config,)),
+        ('{"channels": ["bev_max_intensity"], "drop_moving": 1}', (cache_bev_config,)),
+        ('{"road_surface": 3}', (cache_road_surface,)),
+    ],
+)
+def test_a_broken_channel_manifest_is_named(tmp_path: Path, text: str, readers: tuple) -> None:
+    (tmp_path / CHANNELS_FILE).write_text(text)
+    save_shard(tmp_path / "s0", [TrainSample("t", np.zeros((8, 4, 4)), np.zeros((0, 4, 4)), [])])
+    for read in readers:
+        for where in (tmp_path, tmp_path / "s0.npz"):  # the cache, or one of its shards
+            with pytest.raises(ValueError, match=r"channels\.json is not a channel manifest"):
+                read(where)
+    assert (tmp_path / CHANNELS_FILE).read_text() == text  # read, never rewritten
+
+
 def test_datagen_cli_rejects_a_bad_camera_size() -> None:
     from autolabel.commands.datagen import _size
 
