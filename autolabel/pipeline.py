@@ -53,6 +53,8 @@ class LabelConfig:
     keyframe_hz: float = 2.0
     score_threshold: float = 0.5
     batch_size: int = 8
+    # also predict each keyframe's y-mirror and merge the two (predict_instances(flip_tta=))
+    flip_tta: bool = False
     backend: Literal["potrace", "opencv"] = "potrace"
     oracle: bool = False  # vectorize the rasterized GT instead of running the model
     # the model's input: "auto" = what the model was trained on (model_input.model_input_kind;
@@ -333,6 +335,7 @@ def label_scene(
                     bevs,
                     score_threshold=config.score_threshold,
                     batch_size=config.batch_size,
+                    flip_tta=config.flip_tta,
                 )
                 tiles = [(t.masks, t.class_ids, t.scores) for t in inst]
             timer.add(

@@ -60,13 +60,41 @@ def postprocess(
 ) -> list[TileInstances]:
     """The final prediction dict ("pred_logits" [B, Q, C+1], "pred_masks" [B, Q, h, w]) ->
     B TileInstances with masks at out_size (H, W) = the input raster's size."""
+    return [
+        _scored(q, score_threshold=score_threshold, min_mask_px=min_mask_px)
+        for q in _queries(pred, out_size, class_floor=score_threshold)
+    ]
+
+
+# With the flip, a query pairs with the other pass's: keep candidates below the threshold, whose
+# mean with a confident partner can pass it.
+_TTA_CLASS_FLOOR = 0.1
+# The merge of the two passes (`_merge_flipped`), chosen with bench/flip_tta.py (docs/MODEL.md)
+TTA_MIN_IOU = 0.5
+TTA_UNMATCHED = 0.75
+
+
+@dataclass(frozen=True)
+class _Queries:
+    """One tile's candidate queries before scoring: mask probabilities at the input size."""
+
+    prob: torch.Tensor  # float [K, H, W], sigmoid of the mask logits
+    class_ids: torch.Tensor  # int64 [K], each query's best real class
+    class_prob: torch.Tensor  # float [K]
+
+
+def _queries(
+    pred: dict[str, torch.Tensor], out_size: tuple[int, int], *, class_floor: float
+) -> list[_Queries]:
+    """Per tile, the queries whose best real class has probability > class_floor, their masks
+    upsampled bilinearly (as logits) to out_size."""
     prob = pred["pred_logits"].float().softmax(-1)[..., :-1]  # drop no-object
     cls_score, cls_id = prob.max(-1)  # [B, Q]
-    results = []
+    out = []
     for b in range(prob.shape[0]):
         # mask score <= 1, so queries whose class prob alone is under the threshold cannot pass:
         # skip upsampling them.
-        keep = torch.nonzero(cls_score[b] > score_threshold).flatten()
+        keep = torch.nonzero(cls_score[b] > class_floor).flatten()
         logits = pred["pred_masks"][b, keep].float()
         if len(keep):
             logits = F.interpolate(
@@ -74,20 +102,59 @@ def postprocess(
             )[0]
         else:
             logits = logits.new_zeros((0, *out_size))
-        binary = logits > 0
-        area = binary.flatten(1).sum(-1)
-        mask_score = (logits.sigmoid() * binary).flatten(1).sum(-1) / (area + 1e-6)
-        score = cls_score[b, keep] * mask_score
-        ok = (score > score_threshold) & (area >= min_mask_px)
-        order = torch.argsort(score[ok], descending=True)
-        results.append(
-            TileInstances(
-                masks=binary[ok][order].numpy(),
-                class_ids=cls_id[b, keep][ok][order].numpy().astype(np.int64),
-                scores=score[ok][order].numpy().astype(np.float32),
-            )
-        )
-    return results
+        out.append(_Queries(logits.sigmoid(), cls_id[b, keep], cls_score[b, keep]))
+    return out
+
+
+def _scored(q: _Queries, *, score_threshold: float, min_mask_px: int) -> TileInstances:
+    """Mask2Former's score (class prob x mean mask prob over the binarised mask), the
+    threshold, and the order."""
+    binary = q.prob > 0.5
+    area = binary.flatten(1).sum(-1)
+    mask_score = (q.prob * binary).flatten(1).sum(-1) / (area + 1e-6)
+    score = q.class_prob * mask_score
+    ok = (score > score_threshold) & (area >= min_mask_px)
+    order = torch.argsort(score[ok], descending=True)
+    return TileInstances(
+        masks=binary[ok][order].numpy(),
+        class_ids=q.class_ids[ok][order].numpy().astype(np.int64),
+        scores=score[ok][order].numpy().astype(np.float32),
+    )
+
+
+def _merge_flipped(a: _Queries, b: _Queries, *, min_iou: float, unmatched: float) -> _Queries:
+    """Test-time flip: `a` from the tile, `b` from its y-mirror (masks mirrored back). Queries
+    of one class whose binarised masks overlap by IoU >= min_iou are paired (Hungarian on
+    1 - IoU) and averaged, masks and class probabilities alike; a query the other pass did not
+    find keeps its mask, its class probability times `unmatched` (0.5 would be the mean with a
+    pass that gave it 0; 1 keeps it as found)."""
+    from scipy.optimize import linear_sum_assignment
+
+    ba, bb = (a.prob > 0.5).flatten(1).float(), (b.prob > 0.5).flatten(1).float()
+    inter = ba @ bb.T
+    union = ba.sum(1)[:, None] + bb.sum(1)[None, :] - inter
+    iou = torch.where(
+        a.class_ids[:, None] == b.class_ids[None, :], inter / union.clamp(min=1), 0.0
+    ).numpy()
+    rows, cols = linear_sum_assignment(-iou) if iou.size else ([], [])
+    pairs = [(int(r), int(c)) for r, c in zip(rows, cols, strict=True) if iou[r, c] >= min_iou]
+    pa, pb = {r for r, _ in pairs}, {c for _, c in pairs}
+    only_a = [i for i in range(len(a.class_ids)) if i not in pa]
+    only_b = [j for j in range(len(b.class_ids)) if j not in pb]
+    ia = torch.tensor([r for r, _ in pairs], dtype=torch.long)
+    ib = torch.tensor([c for _, c in pairs], dtype=torch.long)
+    oa, ob = torch.tensor(only_a, dtype=torch.long), torch.tensor(only_b, dtype=torch.long)
+    return _Queries(
+        prob=torch.cat([(a.prob[ia] + b.prob[ib]) / 2, a.prob[oa], b.prob[ob]]),
+        class_ids=torch.cat([a.class_ids[ia], a.class_ids[oa], b.class_ids[ob]]),
+        class_prob=torch.cat(
+            [
+                (a.class_prob[ia] + b.class_prob[ib]) / 2,
+                a.class_prob[oa] * unmatched,
+                b.class_prob[ob] * unmatched,
+            ]
+        ),
+    )
 
 
 @torch.no_grad()
@@ -97,9 +164,14 @@ def predict_instances(
     *,
     score_threshold: float = 0.5,
     batch_size: int = 8,
+    flip_tta: bool = False,
 ) -> list[TileInstances]:
     """bev float [B, C, H, W] (or one tile [C, H, W]) -> B TileInstances at (H, W).
-    Runs in eval mode, in batches of batch_size, on the model's device."""
+    Runs in eval mode, in batches of batch_size, on the model's device.
+
+    flip_tta: also run the tile mirrored in y (the training augmentation's flip: the patch is
+    y-symmetric about the ego) and merge the two passes' queries (`_merge_flipped`): twice the
+    forward passes."""
     x = torch.as_tensor(bev, dtype=torch.float32)
     if x.ndim == 3:
         x = x[None]
@@ -111,11 +183,24 @@ def predict_instances(
     model.eval()
     device = next(model.parameters()).device
     out: list[TileInstances] = []
+    size = (int(x.shape[-2]), int(x.shape[-1]))
     try:
         for start in range(0, len(x), batch_size):
-            pred = model(x[start : start + batch_size].to(device))[-1]
-            pred = {k: v.cpu() for k, v in pred.items()}
-            out += postprocess(pred, tuple(x.shape[-2:]), score_threshold=score_threshold)
+            xb = x[start : start + batch_size].to(device)
+            pred = {k: v.cpu() for k, v in model(xb)[-1].items()}
+            if not flip_tta:
+                out += postprocess(pred, size, score_threshold=score_threshold)
+                continue
+            mirrored = {k: v.cpu() for k, v in model(xb.flip(-1))[-1].items()}
+            mirrored["pred_masks"] = mirrored["pred_masks"].flip(-1)
+            floor = min(score_threshold, _TTA_CLASS_FLOOR)
+            for a, b in zip(
+                _queries(pred, size, class_floor=floor),
+                _queries(mirrored, size, class_floor=floor),
+                strict=True,
+            ):
+                merged = _merge_flipped(a, b, min_iou=TTA_MIN_IOU, unmatched=TTA_UNMATCHED)
+                out.append(_scored(merged, score_threshold=score_threshold, min_mask_px=1))
     finally:
         model.train(was_training)
     return out

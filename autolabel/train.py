@@ -366,6 +366,7 @@ def evaluate(
     batch_size: int = 8,
     vectorize: bool = True,
     options: VectorizeOptions | None = None,
+    flip_tta: bool = False,
 ) -> dict[str, Any]:
     """Per-frame validation: mask IoU per class (autolabel.metrics.class_mask_iou), and, when
     the samples carry GT vectors and `vectorize`, Chamfer AP of the vectorized predictions
@@ -379,7 +380,7 @@ def evaluate(
         chunk = samples[start : start + batch_size]
         bev = np.stack([s.bev for s in chunk])
         tiles += predict_instances(
-            model, bev, score_threshold=score_threshold, batch_size=batch_size
+            model, bev, score_threshold=score_threshold, batch_size=batch_size, flip_tta=flip_tta
         )
     num_classes = len(CLASSES)
     iou = class_mask_iou(

@@ -45,6 +45,7 @@ def main() -> int:
     ap.add_argument("--val", type=Path, action="append", help="validation cache (repeatable: pooled; default data/cache/val_av2)")
     ap.add_argument("--real-av2", type=Path, default=ROOT.parent / "shared" / "data" / "av2" / "7fab2350-7eaf-3b7e-a39d-6937a4c1bede")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--flip-tta", action="store_true", help="predict with the test-time flip (predict_instances(flip_tta=True))")
     ap.add_argument("--json", type=Path, help="also write the figures here")
     ap.add_argument(
         "--per-log",
@@ -100,7 +101,7 @@ def _one_model(path: Path, samples: list, oracle: dict, grid, args: argparse.Nam
     print(f"\nmodel {path} version {loaded.version} ({kind} input, {mode} boundary masks); {len(samples)} validation keyframes from {args.val_label}")
     t0 = time.perf_counter()
     options = options_for_boundary_mode(loaded.meta.get("boundary_mode"))
-    res = evaluate(loaded.model, samples, grid, options=options)
+    res = evaluate(loaded.model, samples, grid, options=options, flip_tta=args.flip_tta)
     dt = time.perf_counter() - t0
     _table("model, per frame (AV2 validation geometry, simulated sensors)", res["chamfer_ap"])
     print("mask IoU: " + ", ".join(f"{k} {v:.3f}" for k, v in res["iou"].items() if v is not None))
@@ -108,7 +109,7 @@ def _one_model(path: Path, samples: list, oracle: dict, grid, args: argparse.Nam
     ratio = {s: res["chamfer_ap"]["mAP"][s] / oracle["mAP"][s] for s in SETS}
     print("\nmodel / oracle mAP: " + ", ".join(f"{{{s}}} {r:.3f}" for s, r in ratio.items()))
     print(f"evaluation time {dt:.1f} s ({1000 * dt / len(samples):.0f} ms per keyframe incl. vectorization)")
-    per_log = _per_log(loaded.model, samples, grid, options) if args.per_log else None
+    per_log = _per_log(loaded.model, samples, grid, options, args.flip_tta) if args.per_log else None
 
     out = {"name": path.parent.name if path.name == "model.pt" else path.name, "input": kind,
            "model_version": loaded.version, "val": args.val_label, "num_frames": len(samples),
@@ -133,7 +134,7 @@ def _one_model(path: Path, samples: list, oracle: dict, grid, args: argparse.Nam
     return out
 
 
-def _per_log(model, samples: list, grid, options) -> dict:
+def _per_log(model, samples: list, grid, options, flip_tta: bool) -> dict:
     """The model's figures on each source's keyframes apart (an AV2 log, a simulated world)."""
     from autolabel.metrics import AP_ROW_LEGEND, ap_row_cells
     from autolabel.train import evaluate
@@ -145,7 +146,7 @@ def _per_log(model, samples: list, grid, options) -> dict:
     out = {}
     lacking = False
     for name, group in sorted(groups.items()):
-        res = evaluate(model, group, grid, options=options)["chamfer_ap"]
+        res = evaluate(model, group, grid, options=options, flip_tta=flip_tta)["chamfer_ap"]
         maps, cls = ap_row_cells(res, SETS)
         lacking |= "*" in maps[0]
         print(f"{name[:41]:<41}{len(group):>7}" + "".join(f"{m:>21}" for m in maps) + "  " + cls)

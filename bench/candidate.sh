@@ -11,6 +11,8 @@
 #     earlier run's prefix, e.g. v31_s21) also the four tuning and Lanelet2 changes against
 #     it and their sum, the choice rule of docs/MODEL.md (a sum under ~0.04 is within what
 #     two seeds of one recipe differ by)
+#   FLAGS="--flip-tta" bash bench/candidate.sh ...: inference flags for every figure (the
+#     scene and per-frame benches take the same ones)
 #
 # About 6 min on the 2 cores once the inputs exist (v31 in session 21, datagen beside it).
 set -euo pipefail
@@ -51,15 +53,15 @@ for seed in 900 901; do
 done
 
 $PY bench/scene_accuracy.py runs/p2/tune_proc runs/p2/tune_urban runs/p2/tune_skewed runs/p2/tune_bikelane \
-  --model "$MODEL" --threads 2 > "runs/${PREFIX}_tune.log"
+  --model "$MODEL" --threads 2 ${FLAGS:-} > "runs/${PREFIX}_tune.log"
 $PY bench/scene_accuracy.py runs/p2/tune_l2_5100 runs/p2/tune_l2_5101 runs/p2/l2_777 \
-  --model "$MODEL" --threads 2 > "runs/${PREFIX}_l2.log"
+  --model "$MODEL" --threads 2 ${FLAGS:-} > "runs/${PREFIX}_l2.log"
 $PY bench/accuracy.py --model "$MODEL" --val data/cache/val_av2_r_w2s --val data/cache/val_av2_s901_w2s \
-  --per-log --threads 2 --real-av2 /nonexistent > "runs/${PREFIX}_acc_pool.log"
+  --per-log --threads 2 --real-av2 /nonexistent ${FLAGS:-} > "runs/${PREFIX}_acc_pool.log"
 $PY bench/accuracy.py --model "$MODEL" --val data/cache/val_av2_r_w2s \
-  --per-log --threads 2 --real-av2 /nonexistent > "runs/${PREFIX}_acc_r.log"
+  --per-log --threads 2 --real-av2 /nonexistent ${FLAGS:-} > "runs/${PREFIX}_acc_r.log"
 $PY bench/scene_accuracy.py runs/p2/sim_{3b3570b4,3bffdcff,7fab2350}_{900,901} \
-  --model "$MODEL" --threads 2 > "runs/${PREFIX}_av2_logs.log"
+  --model "$MODEL" --threads 2 ${FLAGS:-} > "runs/${PREFIX}_av2_logs.log"
 
 pair() {  # pair PREFIX PART: "per-frame fused" mAP A of a scene_accuracy log
   awk '$2 == "per" && $3 == "frame" {p = $5} $2 == "fused" {f = $4} END {print p, f}' "runs/${1}_$2.log"

@@ -4,8 +4,17 @@ oracle's: GT masks vectorized), and for each predicted piece, whether a GT eleme
 1.0 m and its mean score. A low AP with a high recall is ranking or splitting, not finding.
 Lengths are polyline lengths (a crossing's: its perimeter).
 
+With --by contrast the GT rows are bucketed by how much the element's paint shows in the BEV
+instead: the mean `intensity_mean` over the observed cells of its 1-px line, less the mean over
+the observed cells 0.6-1.2 m to either side, in units of that band's standard deviation. A
+line the model misses at a contrast near 0 is one the input does not show (an unpainted or
+worn lane line: the model could only place it from the layout). With --by boundary they are
+split by the share of the element's length within 0.5 m of a GT boundary of the same frame (a
+lane line on a curb or on the AV2 maps' gap between two drivable areas).
+
     .venv/bin/python bench/pieces.py --val data/cache/tune_l2 [--val ...] [--model CKPT]
                                      [--class boundary|divider|ped_crossing] [--token 3bffdcff]
+                                     [--by length|contrast|boundary]
 """
 
 from __future__ import annotations
@@ -19,6 +28,40 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from inference_knobs import predict_val, val_arguments  # noqa: E402
 
 BUCKETS_M = ((0, 2), (2, 5), (5, 10), (10, 20), (20, 40), (40, 1e9))
+BUCKETS_Z = ((-1e9, 0), (0, 0.5), (0.5, 1), (1, 2), (2, 1e9))
+BUCKETS_SHARE = ((0, 0.5), (0.5, 1e9))
+
+
+def _share_near_boundary(element, elements) -> float:
+    """The share of an element's length within 0.5 m of a boundary among `elements`."""
+    import shapely
+
+    from autolabel.grid import BOUNDARY
+
+    curbs = [shapely.LineString(e.points[:, :2]) for e in elements if e.class_id == BOUNDARY]
+    line = shapely.LineString(element.points[:, :2])
+    if not curbs or line.length == 0:
+        return 0.0
+    return float(line.intersection(shapely.union_all(curbs).buffer(0.5)).length / line.length)
+
+
+def _contrast(element, bev: np.ndarray, channels: list[str], grid) -> float:
+    """The paint contrast of a GT element's line in the BEV (module docstring); nan where the
+    line or its band has no observed cell."""
+    import cv2
+
+    from autolabel.raster import _line_mask
+
+    line = _line_mask(element.points, grid, 1, four_connected=False)
+    observed = bev[channels.index("observed")] > 0.5
+    intensity = bev[channels.index("intensity_mean")]
+    dist = cv2.distanceTransform((~line).astype(np.uint8), cv2.DIST_L2, 3)
+    band = (dist >= 2) & (dist <= 4) & observed
+    on = line & observed
+    if on.sum() < 3 or band.sum() < 3:
+        return float("nan")
+    sd = float(intensity[band].std())
+    return float((intensity[on].mean() - intensity[band].mean()) / max(sd, 1e-6))
 
 
 def _nearest(a: list, b: list) -> np.ndarray:
@@ -32,8 +75,10 @@ def _nearest(a: list, b: list) -> np.ndarray:
     return chamfer_matrix(resample_elements(a), resample_elements(b)).min(axis=1)
 
 
-def _bucket(lo: float, hi: float) -> str:
-    return f"{lo:g}-{hi:g} m" if hi < 1e9 else f">= {lo:g} m"
+def _bucket(lo: float, hi: float, unit: str = "m") -> str:
+    if lo <= -1e9:
+        return f"< {hi:g} {unit}"
+    return f"{lo:g}-{hi:g} {unit}" if hi < 1e9 else f">= {lo:g} {unit}"
 
 
 def main() -> int:
@@ -41,6 +86,9 @@ def main() -> int:
 
     ap = val_arguments(__doc__.split("\n")[0])
     ap.add_argument("--class", dest="cls", choices=CLASSES, default="boundary")
+    ap.add_argument(
+        "--by", choices=("length", "contrast", "boundary"), default="length", help="GT buckets"
+    )
     args = ap.parse_args()
 
     from autolabel.maps.geometry import polyline_length_m
@@ -48,7 +96,11 @@ def main() -> int:
 
     cls = class_id(args.cls)
     loaded, options, grid, samples, tiles = predict_val(args)
-    gt_rows, pred_rows = [], []  # (length m, distance m, oracle distance m / score)
+    if args.by == "contrast":
+        import json
+
+        channels = json.loads((args.val[0] / "channels.json").read_text())["channels"]
+    gt_rows, pred_rows = [], []  # (length m or contrast, distance m, oracle distance m / score)
     for s, t in zip(samples, tiles, strict=True):
         gt = [e for e in s.elements if e.class_id == cls]
         pred = [
@@ -64,7 +116,13 @@ def main() -> int:
             if e.class_id == cls
         ]
         for e, d, o in zip(gt, _nearest(gt, pred), _nearest(gt, oracle), strict=True):
-            gt_rows.append((polyline_length_m(e.points), d, o))
+            if args.by == "length":
+                key = polyline_length_m(e.points)
+            elif args.by == "contrast":
+                key = _contrast(e, s.bev, channels, grid)
+            else:
+                key = _share_near_boundary(e, s.elements)
+            gt_rows.append((key, d, o))
         for e, d in zip(pred, _nearest(pred, gt), strict=True):
             pred_rows.append((polyline_length_m(e.points), d, e.score))
     g, p = np.array(gt_rows).reshape(-1, 3), np.array(pred_rows).reshape(-1, 3)
@@ -76,7 +134,7 @@ def main() -> int:
         f"GT {len(g)} ({len(g) / n:.1f} per keyframe), predicted pieces {len(p)} ({len(p) / n:.1f} per keyframe)"
     )
     print(
-        f"\n{'GT length':<12}{'GT':>6}{'share':>7}{'model <0.5 m':>14}{'<1.0 m':>8}{'<1.5 m':>8}{'oracle <1.0 m':>15}"
+        f"\n{'GT ' + args.by:<12}{'GT':>6}{'share':>7}{'model <0.5 m':>14}{'<1.0 m':>8}{'<1.5 m':>8}{'oracle <1.0 m':>15}"
     )
 
     def gt_row(name: str, m: np.ndarray) -> str:
@@ -85,10 +143,17 @@ def main() -> int:
             f"{np.mean(g[m, 1] < 1.5):>8.2f}{np.mean(g[m, 2] < 1.0):>15.2f}"
         )
 
-    for lo, hi in BUCKETS_M:
+    buckets, unit = {
+        "length": (BUCKETS_M, "m"),
+        "contrast": (BUCKETS_Z, "sd"),
+        "boundary": (BUCKETS_SHARE, "of len"),
+    }[args.by]
+    for lo, hi in buckets:
         m = (g[:, 0] >= lo) & (g[:, 0] < hi)
         if m.any():
-            print(gt_row(_bucket(lo, hi), m))
+            print(gt_row(_bucket(lo, hi, unit), m))
+    if args.by == "contrast" and np.isnan(g[:, 0]).any():
+        print(gt_row("unobserved", np.isnan(g[:, 0])))
     if len(g):
         print(gt_row("all", np.ones(len(g), bool)))
     print(f"\n{'piece length':<14}{'pieces':>7}{'a GT within 1.0 m':>19}{'mean score':>12}")

@@ -60,6 +60,7 @@ def main() -> int:
                     help="set any FusionConfig field (numbers only; repeatable), e.g. --fusion boundary_seam_share=0")
     add_bev_arguments(ap)  # --window S, --moving drop|keep: label's
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--flip-tta", action="store_true", help="label with the test-time flip (LabelConfig.flip_tta)")
     ap.add_argument("--per-log", action="store_true", help="also each log's figures apart")
     ap.add_argument("--json", type=Path, help="also write the figures here")
     args = ap.parse_args()
@@ -73,7 +74,8 @@ def main() -> int:
 
     torch.set_num_threads(args.threads)
     logs = _logs(args.logs)
-    cfg = LabelConfig(write_recording=False, keyframe_hz=args.keyframe_hz, oracle=args.oracle, bev=bev_config(args))
+    cfg = LabelConfig(write_recording=False, keyframe_hz=args.keyframe_hz, oracle=args.oracle, bev=bev_config(args),
+                      flip_tta=args.flip_tta)
     if args.fusion_threshold is not None:
         cfg = replace(cfg, fusion=replace(cfg.fusion, threshold=args.fusion_threshold))
     if args.tracked is not None:

@@ -129,6 +129,11 @@ def test_log_without_gt_and_with_empty_sweeps_still_labels(tmp_path):
     assert "per_frame" not in result.summary
     assert (tmp_path / "o" / "map.geojson").is_file()
     assert not (tmp_path / "o" / "gt_frames.json").exists()
+    # the test-time flip runs through the same path
+    flipped = label_scene(
+        log, model=model, config=LabelConfig(write_recording=False, flip_tta=True), out_dir=None
+    )
+    assert flipped.summary["keyframes"] == 4
 
 
 def test_bad_config_is_named():

@@ -37,6 +37,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--backend", choices=("potrace", "opencv"), default="potrace", help="tracer")
     p.add_argument("--batch", type=int, default=8, help="inference batch size")
+    p.add_argument(
+        "--flip-tta",
+        action="store_true",
+        help="also predict every keyframe mirrored in y and merge the two (twice the inference)",
+    )
     add_bev_arguments(p)
     p.add_argument("--no-recording", action="store_true", help="skip the Rerun recording")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -89,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
         crs=args.crs,
         backend=args.backend,
         batch_size=args.batch,
+        flip_tta=args.flip_tta,
         bev=bev_config(args),
         write_recording=not args.no_recording,
     )

@@ -150,3 +150,72 @@ def test_predict_elements_vectorizes_the_instances():
     assert all(e.score > 0.9 for e in els)
     with pytest.raises(ValueError, match="does not match grid"):
         predict_elements(model, torch.zeros(1, 8, 100, 50), grid)
+
+
+def test_flip_merge_pairs_same_class_overlaps_and_halves_the_rest():
+    """Two passes' queries: an overlapping same-class pair is averaged (mask probabilities and
+    class probability), a query of another class or without a partner keeps its mask at half
+    its class probability."""
+    from autolabel.predict import _merge_flipped, _Queries, _scored
+
+    h, w = 10, 8
+    pa, pb = torch.zeros(2, h, w), torch.zeros(2, h, w)
+    pa[0, 2:8, 1:3] = 0.9  # a divider
+    pb[0, 2:8, 1:3] = 0.7  # the same divider in the mirrored pass
+    pa[1, 0:3, 5:8] = 0.8  # a crossing only pass a found
+    pb[1, 0:3, 5:8] = 0.8  # the same place, but a boundary: no pair across classes
+    a = _Queries(pa, torch.tensor([0, 1]), torch.tensor([0.9, 0.8]))
+    b = _Queries(pb, torch.tensor([0, 2]), torch.tensor([0.7, 0.6]))
+    merged = _merge_flipped(a, b, min_iou=0.5, unmatched=0.5)
+    assert merged.class_ids.tolist() == [0, 1, 2]
+    np.testing.assert_allclose(merged.class_prob.numpy(), [0.8, 0.4, 0.3], rtol=1e-6)
+    np.testing.assert_allclose(merged.prob[0].numpy(), ((pa[0] + pb[0]) / 2).numpy())
+    out = _scored(merged, score_threshold=0.5, min_mask_px=1)
+    assert out.class_ids.tolist() == [0]  # the unpaired ones fall under the threshold
+    np.testing.assert_allclose(out.scores, [0.8 * 0.8], rtol=1e-5)
+    # the pairing IoU: a shifted copy overlapping by 1/3 pairs at 0.3, not at 0.5
+    pc = torch.zeros(1, h, w)
+    pc[0, 2:8, 2:4] = 0.7
+    c = _Queries(pc, torch.tensor([0]), torch.tensor([0.7]))
+    one = _Queries(pa[:1], torch.tensor([0]), torch.tensor([0.9]))
+    assert len(_merge_flipped(one, c, min_iou=0.5, unmatched=0.5).class_ids) == 2
+    assert len(_merge_flipped(one, c, min_iou=0.3, unmatched=0.5).class_ids) == 1
+    # empty passes merge to nothing, with consistent shapes
+    empty = _Queries(torch.zeros(0, h, w), torch.zeros(0, dtype=torch.long), torch.zeros(0))
+    none = _merge_flipped(empty, empty, min_iou=0.5, unmatched=0.5)
+    assert (
+        none.prob.shape == (0, h, w) and len(_scored(none, score_threshold=0.5, min_mask_px=1)) == 0
+    )
+
+
+def test_flip_tta_sees_the_mirrored_tile():
+    """predict_instances(flip_tta=True) runs the model on the tile and on its y-mirror and
+    mirrors the second pass's masks back: what both passes find scores as one, what only the
+    mirrored pass finds comes at TTA_UNMATCHED times its class probability, at its place in
+    the tile."""
+    from autolabel.predict import TTA_UNMATCHED
+
+    h, w = 20, 10
+
+    class Lines(torch.nn.Module):  # a line where channel 0 is bright (left half only)
+        def __init__(self, left_only: bool):
+            super().__init__()
+            self.p = torch.nn.Parameter(torch.zeros(1))
+            self.left_only = left_only
+
+        def forward(self, bev):
+            on = bev[:, :1] > 0.5
+            if self.left_only:
+                on[..., w // 2 :] = False
+            logits = torch.tensor([[[10.0, -10.0, -10.0, -10.0]]]).expand(len(bev), -1, -1)
+            return [{"pred_logits": logits, "pred_masks": torch.where(on, 10.0, -10.0)}]
+
+    x = torch.zeros(1, 1, h, w)
+    x[0, 0, :, w - 2] = 1.0
+    (both,) = predict_instances(Lines(left_only=False), x, flip_tta=True)
+    assert len(both) == 1 and both.scores[0] > 0.99
+    np.testing.assert_array_equal(both.masks[0], x[0, 0].numpy() > 0.5)
+    assert len(predict_instances(Lines(left_only=True), x)[0]) == 0  # on the right: unseen
+    (mirror,) = predict_instances(Lines(left_only=True), x, flip_tta=True, score_threshold=0.3)
+    assert len(mirror) == 1 and abs(float(mirror.scores[0]) - TTA_UNMATCHED) < 1e-3
+    np.testing.assert_array_equal(mirror.masks[0], x[0, 0].numpy() > 0.5)

@@ -1,0 +1,94 @@
+"""Per-frame Chamfer AP of one model with and without the test-time flip
+(`predict_instances(flip_tta=True)`): the tile and its y-mirror, their queries paired by mask
+IoU and averaged (`predict._merge_flipped`). One forward pass per frame and orientation; the
+merge rule's two knobs (the IoU that pairs two queries, the factor on the class probability of
+a query the other pass did not find) are varied on the same passes.
+
+    .venv/bin/python bench/flip_tta.py --val data/cache/tune4 [--val ...] [--model CKPT]
+
+Choose on tuning caches (never the AV2 validation caches), then look at AV2 once.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+from inference_knobs import A, B, val_arguments
+
+# (min_iou, unmatched)
+MERGES = [(iou, u) for iou in (0.3, 0.5) for u in (0.5, 0.75, 1.0)]
+
+
+def main() -> int:
+    args = val_arguments(__doc__.split("\n")[0]).parse_args()
+
+    import torch
+
+    from autolabel.dataset import iter_samples
+    from autolabel.grid import BevGrid
+    from autolabel.metrics import chamfer_ap
+    from autolabel.predict import (
+        _TTA_CLASS_FLOOR,
+        _merge_flipped,
+        _queries,
+        _scored,
+        load_checkpoint,
+    )
+    from autolabel.tracing.vectorize import options_for_boundary_mode, vectorize_instances
+
+    torch.set_num_threads(args.threads)
+    samples = [
+        s for v in args.val for s in iter_samples(v) if not args.token or args.token in s.token
+    ]
+    if not samples:
+        sys.exit("no samples in the --val caches")
+    loaded = load_checkpoint(args.model)
+    options = options_for_boundary_mode(loaded.meta.get("boundary_mode"))
+    grid = BevGrid()
+    model = loaded.model.eval()
+    plain, mirrored = [], []
+    t0 = time.perf_counter()
+    with torch.no_grad():
+        for i in range(0, len(samples), 8):
+            x = torch.as_tensor(np.stack([s.bev for s in samples[i : i + 8]]))
+            size = (int(x.shape[-2]), int(x.shape[-1]))
+            pred = model(x)[-1]
+            plain += _queries(pred, size, class_floor=_TTA_CLASS_FLOOR)
+            pred = dict(model(x.flip(-1))[-1])
+            pred["pred_masks"] = pred["pred_masks"].flip(-1)
+            mirrored += _queries(pred, size, class_floor=_TTA_CLASS_FLOOR)
+    print(f"model {loaded.version}, {len(samples)} keyframes of {' + '.join(map(str, args.val))}")
+    print(f"two forward passes per keyframe: {time.perf_counter() - t0:.1f} s")
+    gt = {s.token: list(s.elements) for s in samples}
+
+    def score(queries) -> str:
+        pred = {}
+        for s, q in zip(samples, queries, strict=True):
+            t = _scored(q, score_threshold=0.5, min_mask_px=1)
+            pred[s.token] = vectorize_instances(
+                t.masks, t.class_ids, t.scores, grid, options=options, score_threshold=0.5
+            )
+        r = chamfer_ap(pred, gt).to_dict()
+        c = r["class_ap"][A]
+        return (
+            f"{r['mAP'][A]:>8.3f}{r['mAP'][B]:>8.3f}   "
+            f"{c['divider']:.3f} / {c['ped_crossing']:.3f} / {c['boundary']:.3f}"
+        )
+
+    print(f"{'variant':<40}{'mAP A':>8}{'mAP B':>8}   AP A divider / crossing / boundary")
+    print(f"{'the tile (no flip, the default)':<40}{score(plain)}", flush=True)
+    print(f"{'its mirror alone':<40}{score(mirrored)}", flush=True)
+    for min_iou, unmatched in MERGES:
+        merged = [
+            _merge_flipped(a, b, min_iou=min_iou, unmatched=unmatched)
+            for a, b in zip(plain, mirrored, strict=True)
+        ]
+        name = f"flip, pair IoU >= {min_iou}, unmatched x {unmatched}"
+        print(f"{name:<40}{score(merged)}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
