@@ -15,7 +15,7 @@ import sys
 import time
 
 import numpy as np
-from inference_knobs import A, B, val_arguments
+from inference_knobs import ap_cells, load_val, val_arguments
 
 # (min_iou, unmatched)
 MERGES = [(iou, u) for iou in (0.3, 0.5) for u in (0.5, 0.75, 1.0)]
@@ -26,27 +26,10 @@ def main() -> int:
 
     import torch
 
-    from autolabel.dataset import iter_samples
-    from autolabel.grid import BevGrid
-    from autolabel.metrics import chamfer_ap
-    from autolabel.predict import (
-        _TTA_CLASS_FLOOR,
-        _merge_flipped,
-        _queries,
-        _scored,
-        load_checkpoint,
-    )
-    from autolabel.tracing.vectorize import options_for_boundary_mode, vectorize_instances
+    from autolabel.predict import _TTA_CLASS_FLOOR, _merge_flipped, _queries, _scored
+    from autolabel.tracing.vectorize import vectorize_instances
 
-    torch.set_num_threads(args.threads)
-    samples = [
-        s for v in args.val for s in iter_samples(v) if not args.token or args.token in s.token
-    ]
-    if not samples:
-        sys.exit("no samples in the --val caches")
-    loaded = load_checkpoint(args.model)
-    options = options_for_boundary_mode(loaded.meta.get("boundary_mode"))
-    grid = BevGrid()
+    loaded, options, grid, samples = load_val(args)
     model = loaded.model.eval()
     plain, mirrored = [], []
     t0 = time.perf_counter()
@@ -70,12 +53,7 @@ def main() -> int:
             pred[s.token] = vectorize_instances(
                 t.masks, t.class_ids, t.scores, grid, options=options, score_threshold=0.5
             )
-        r = chamfer_ap(pred, gt).to_dict()
-        c = r["class_ap"][A]
-        return (
-            f"{r['mAP'][A]:>8.3f}{r['mAP'][B]:>8.3f}   "
-            f"{c['divider']:.3f} / {c['ped_crossing']:.3f} / {c['boundary']:.3f}"
-        )
+        return ap_cells(pred, gt)
 
     print(f"{'variant':<40}{'mAP A':>8}{'mAP B':>8}   AP A divider / crossing / boundary")
     print(f"{'the tile (no flip, the default)':<40}{score(plain)}", flush=True)

@@ -82,14 +82,14 @@ def val_arguments(description: str) -> argparse.ArgumentParser:
     return ap
 
 
-def predict_val(args: argparse.Namespace, score_threshold: float = 0.5):
-    """One forward pass over the --val caches: (loaded model, its VectorizeOptions, grid,
-    samples, TileInstances per sample)."""
+def load_val(args: argparse.Namespace):
+    """The --val caches' samples (those whose token holds --token) and the --model: (loaded
+    model, its VectorizeOptions, grid, samples); torch at --threads."""
     import torch
 
     from autolabel.dataset import iter_samples
     from autolabel.grid import BevGrid
-    from autolabel.predict import load_checkpoint, predict_instances
+    from autolabel.predict import load_checkpoint
     from autolabel.tracing.vectorize import options_for_boundary_mode
 
     torch.set_num_threads(args.threads)
@@ -103,17 +103,38 @@ def predict_val(args: argparse.Namespace, score_threshold: float = 0.5):
         )
     loaded = load_checkpoint(args.model)
     options = options_for_boundary_mode(loaded.meta.get("boundary_mode"))
+    return loaded, options, BevGrid(), samples
+
+
+def predict_val(args: argparse.Namespace, score_threshold: float = 0.5):
+    """One forward pass over the --val caches: (loaded model, its VectorizeOptions, grid,
+    samples, TileInstances per sample)."""
+    from autolabel.predict import predict_instances
+
+    loaded, options, grid, samples = load_val(args)
     tiles = []
     for i in range(0, len(samples), 8):
         bev = np.stack([s.bev for s in samples[i : i + 8]])
         tiles += predict_instances(loaded.model, bev, score_threshold=score_threshold)
-    return loaded, options, BevGrid(), samples, tiles
+    return loaded, options, grid, samples, tiles
+
+
+def ap_cells(pred: dict, gt: dict) -> str:
+    """Chamfer AP of per-token predicted elements against the GT: mAP A, mAP B and the AP A
+    per class, as the benches here print them."""
+    from autolabel.metrics import chamfer_ap
+
+    r = chamfer_ap(pred, gt).to_dict()
+    c = r["class_ap"][A]
+    return (
+        f"{r['mAP'][A]:>8.3f}{r['mAP'][B]:>8.3f}   "
+        f"{c['divider']:.3f} / {c['ped_crossing']:.3f} / {c['boundary']:.3f}"
+    )
 
 
 def main() -> int:
     args = val_arguments(__doc__.split("\n")[0]).parse_args()
 
-    from autolabel.metrics import chamfer_ap
     from autolabel.tracing.vectorize import vectorize_instances
 
     # every instance above 0.05: the variants below only ever drop from these
@@ -127,12 +148,7 @@ def main() -> int:
             )
             for s, t in zip(samples, variant, strict=True)
         }
-        r = chamfer_ap(pred, gt).to_dict()
-        c = r["class_ap"][A]
-        return (
-            f"{r['mAP'][A]:>8.3f}{r['mAP'][B]:>8.3f}   "
-            f"{c['divider']:.3f} / {c['ped_crossing']:.3f} / {c['boundary']:.3f}"
-        )
+        return ap_cells(pred, gt)
 
     print(f"model {loaded.version}, {len(samples)} keyframes of {' + '.join(map(str, args.val))}")
     print(f"{'variant':<36}{'mAP A':>8}{'mAP B':>8}   AP A divider / crossing / boundary")
