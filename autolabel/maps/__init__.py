@@ -15,6 +15,9 @@
 - ``wide`` or ``wide:SEED``: the unmarked style with the bikelane style's markings and most
   narrower two-way streets one wide lane each way, 12-16 m curb to curb with only a centre
   line, as 7fab2350's streets;
+- ``median`` or ``median:SEED``: the wide style with most split yellow centres made narrow raised
+  strips whose curbs carry the yellow lines (a divider on a boundary), as the AV2 maps draw
+  3bffdcff's double yellow centres;
 - ``lanelet2:PATH`` or ``lanelet2:PATH@LAT,LON``: a Lanelet2 OSM map, projected around the given
   origin (default: the centre of the map's extent);
 - ``av2:LOGDIR``: an Argoverse 2 log directory (map archive, ego poses, ground height).
@@ -29,7 +32,16 @@ from autolabel.maps.geometry import MapFormatError
 from autolabel.world import World
 
 # SEED specs of the procedural generator (its styles)
-GENERATED_KINDS = ("procedural", "urban", "skewed", "bikelane", "sheared", "unmarked", "wide")
+GENERATED_KINDS = (
+    "procedural",
+    "urban",
+    "skewed",
+    "bikelane",
+    "sheared",
+    "unmarked",
+    "wide",
+    "median",
+)
 SPEC_KINDS = (*GENERATED_KINDS, "lanelet2", "av2")
 
 
@@ -69,7 +81,7 @@ def load_world(spec: str, *, seed: int | None = None) -> World:
         return load_av2(arg, seed=seed or 0)
     raise ValueError(
         f"bad map spec {spec!r}: expected procedural[:SEED], urban[:SEED], skewed[:SEED], "
-        "bikelane[:SEED], sheared[:SEED], unmarked[:SEED], wide[:SEED], lanelet2:PATH[@LAT,LON] "
+        "bikelane[:SEED], sheared[:SEED], unmarked[:SEED], wide[:SEED], median[:SEED], lanelet2:PATH[@LAT,LON] "
         "or av2:LOGDIR"
     )
 

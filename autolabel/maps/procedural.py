@@ -437,7 +437,7 @@ def _road_lines(r: _Road, style: WorldStyle) -> list[_Line]:
             add(p.fwd_line(0), full, "solid", double=True)
         elif sp.centre == "dashed_yellow":
             add(p.fwd_line(0), full, "dashed")
-        elif sp.centre == "painted":
+        elif sp.centre == "painted" or (sp.centre == "raised" and sp.median_lines):
             add(p.fwd_line(0), full, "solid")
             add(p.bwd_line(0), full, "solid")
     if sp.bike_right:  # the bike lane's line; the parking line (if any) lies beyond it
@@ -739,6 +739,30 @@ def with_wide_lanes(specs: list[RoadSpec], rng: np.random.Generator) -> list[Roa
     return out
 
 
+RAISED_SPLIT_P = 0.7  # median style: the share of split yellow centres made raised strips
+RAISED_SPLIT_M = (0.7, 1.8)  # their width: 3bffdcff's strips, p25 0.78 m and p75 1.83 m
+
+
+def with_raised_splits(specs: list[RoadSpec], rng: np.random.Generator) -> list[RoadSpec]:
+    """The median style's streets: most split yellow centres (`with_bike_lanes`: two solid
+    lines) made a narrow raised strip 0.7-1.8 m wide whose two curbs carry the yellow lines,
+    so each line is a divider and lies on a boundary. The Argoverse 2 maps draw 3bffdcff's
+    double yellow centres so: the two directions' drivable areas end at their own yellow
+    line, the union keeps the gap between them, and the AV2 GT has a boundary along each line
+    (the simulated AV2 world raises the gap: `maps/av2.py`'s sidewalk band). 27 % of its GT
+    dividers lie so, and the shipped model finds none of them (docs/MODEL.md, "Session 23").
+    Draws two numbers per street, so a street's change does not depend on the others'."""
+    lo, hi = RAISED_SPLIT_M
+    out = []
+    for sp in specs:
+        u = rng.random(2)
+        if sp.centre == "painted" and sp.median_width_m < 1.0 and u[0] < RAISED_SPLIT_P:
+            width = float(lo + u[1] * (hi - lo))
+            sp = replace(sp, centre="raised", median_width_m=width, median_lines=True)
+        out.append(sp)
+    return out
+
+
 # The generator's styles: each is a map spec kind (`load_world("KIND:SEED")`) and the flags of
 # `generate_world` that make it; no other combination of flags is a style.
 STYLES: dict[str, frozenset[str]] = {
@@ -750,6 +774,17 @@ STYLES: dict[str, frozenset[str]] = {
     "unmarked": frozenset({"urban", "skewed", "sheared_crossings", "unmarked_lanes"}),
     "wide": frozenset(
         {"urban", "skewed", "sheared_crossings", "unmarked_lanes", "bike_lanes", "wide_lanes"}
+    ),
+    "median": frozenset(
+        {
+            "urban",
+            "skewed",
+            "sheared_crossings",
+            "unmarked_lanes",
+            "bike_lanes",
+            "wide_lanes",
+            "raised_splits",
+        }
     ),
 }
 
@@ -774,6 +809,7 @@ def generate_world(
     sheared_crossings: bool = False,
     unmarked_lanes: bool = False,
     wide_lanes: bool = False,
+    raised_splits: bool = False,
 ) -> World:
     """The procedural World of `seed` (deterministic: same seed, same world).
 
@@ -812,8 +848,12 @@ def generate_world(
     `wide_lanes` (the `wide:SEED` spec, with every flag above): the unmarked world with the
     bikelane style's markings, and most two-way streets of up to two lanes each way made one
     wide lane each way, 12-16 m curb to curb, lined at the centre only (`with_wide_lanes`,
-    from a fifth random stream). Any other combination of the flags is
-    refused (`STYLES`)."""
+    from a fifth random stream).
+
+    `raised_splits` (the `median:SEED` spec, with every flag above): the wide world with most
+    split yellow centres made narrow raised strips whose curbs carry the yellow lines, as the
+    Argoverse 2 maps separate the two directions (`with_raised_splits`, from a sixth random
+    stream). Any other combination of the flags is refused (`STYLES`)."""
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     flags = {
@@ -823,6 +863,7 @@ def generate_world(
         "sheared_crossings": sheared_crossings,
         "unmarked_lanes": unmarked_lanes,
         "wide_lanes": wide_lanes,
+        "raised_splits": raised_splits,
     }
     kind = _style_of(frozenset(k for k, on in flags.items() if on))
     rng = np.random.default_rng(int(seed))
@@ -843,6 +884,8 @@ def generate_world(
         specs = with_unmarked_lanes(specs, np.random.default_rng([int(seed), 3]))
     if wide_lanes:
         specs = with_wide_lanes(specs, np.random.default_rng([int(seed), 4]))
+    if raised_splits:
+        specs = with_raised_splits(specs, np.random.default_rng([int(seed), 5]))
     roads = _build_roads(layout, specs, style, rng, sheared_crossings=sheared_crossings)
     world_box = box(*layout.box_m)
 

@@ -36,6 +36,8 @@ class RoadSpec:
     bike_left: bool = False
     bike_width_m: float = 1.7
     lane_lines: bool = True  # the lines between lanes of one direction painted (unmarked: not)
+    # a raised median's two curbs painted as yellow lines, each a divider (median style)
+    median_lines: bool = False
 
     def __post_init__(self) -> None:
         if self.lanes_fwd < 1 or self.lanes_bwd < 0:

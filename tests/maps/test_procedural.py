@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import collections
 import types
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -23,6 +24,7 @@ from autolabel.maps.procedural import (
     sample_spec,
     sample_style,
     with_bike_lanes,
+    with_raised_splits,
     with_unmarked_lanes,
     with_wide_lanes,
 )
@@ -476,3 +478,42 @@ def test_bad_specs() -> None:
         generate_world(seed=1, urban=True, bike_lanes=True)
     with pytest.raises(TypeError):
         load_world(3)  # type: ignore[arg-type]
+
+
+def test_median_worlds_raise_split_yellow_centres_under_their_lines() -> None:
+    """median:SEED = wide:SEED with most split yellow centres made 0.7-1.8 m raised strips
+    whose curbs carry the two yellow lines: as many dividers, a boundary along each of those
+    lines (as the AV2 maps' double yellow centres), the other streets as they were."""
+    rng = np.random.default_rng(0)
+    style = sample_style(rng)
+    specs = with_bike_lanes(
+        [sample_spec(rng, style, urban=True) for _ in range(400)], np.random.default_rng(1)
+    )
+    out = with_raised_splits(specs, np.random.default_rng(2))
+    assert out == with_raised_splits(specs, np.random.default_rng(2))
+    splits = [i for i, sp in enumerate(specs) if sp.centre == "painted" and sp.median_width_m < 1]
+    assert len(splits) >= 50
+    raised = [i for i in splits if out[i] != specs[i]]
+    assert 0.6 < len(raised) / len(splits) < 0.8
+    for i in raised:
+        assert out[i].centre == "raised" and out[i].median_lines
+        assert 0.7 <= out[i].median_width_m <= 1.8
+        assert replace(out[i], centre="painted", median_lines=False, median_width_m=0.5) == replace(
+            specs[i], median_width_m=0.5
+        )
+    assert all(out[i] == specs[i] for i in range(len(specs)) if i not in raised)
+
+    found = {"median": 0, "wide": 0}
+    for s in (341, 343):
+        median, wide = load_world(f"median:{s}"), load_world(f"wide:{s}")
+        assert median.name == f"median:{s}"
+        assert len(median.gt.of_class(DIVIDER)) == len(wide.gt.of_class(DIVIDER))
+        assert len(median.gt.of_class(BOUNDARY)) > len(wide.gt.of_class(BOUNDARY))
+        for kind, world in (("median", median), ("wide", wide)):
+            curbs = shapely.union_all(
+                [shapely.LineString(e.points[:, :2]) for e in world.gt.of_class(BOUNDARY)]
+            ).buffer(0.05)
+            for e in world.gt.of_class(DIVIDER):
+                line = shapely.LineString(e.points[:, :2])
+                found[kind] += line.intersection(curbs).length > 0.5 * line.length
+    assert found["median"] >= found["wide"] + 4, found  # the yellow lines on the strips
