@@ -14,7 +14,8 @@
 # full_w2d_sheared.json (full_w2d + the sheared worlds) and full_w2d_unmarked.json (+ both) list.
 # Since session 21 the BEV's road surface is a spline along the heading (bev.ROAD_SURFACE),
 # and every directory name gains an "s": data/cache/w2ds/ for the +-2 s window with moving
-# objects dropped (mix bench/mixes/full_w2ds_wide.json: the whole mix with the wide worlds).
+# objects dropped (mix bench/mixes/full_w2ds_wide.json: the whole mix with the wide worlds;
+# full_w2ds_median.json: also the 48 median worlds of session 23).
 #
 #   bash bench/mixes/build_full.sh [JOBS] [WINDOW] [PART] [MOVING]
 #     JOBS    scenes at once (default 2, one per core)
@@ -90,4 +91,8 @@ $DG --map unmarked:$(r 316-327) --scenes 1 $DRIVE $S -o $C/unmarked_316
 for w in 340 352 364 376; do
   $DG --map wide:$(r $w-$((w + 11))) --scenes 1 $DRIVE $S -o $C/wide_$w
 done
-echo "caches ready for bench/mixes/$MIX.json (and ${MIX}_sheared.json, ${MIX}_unmarked.json, ${MIX}_wide.json where they exist)"
+# the same with split yellow centres made raised strips under their lines (session 23)
+for m in 400 424; do
+  $DG --map median:$(r $m-$((m + 23))) --scenes 1 $DRIVE $S -o $C/median_$m
+done
+echo "caches ready for bench/mixes/$MIX.json (and ${MIX}_sheared.json, ${MIX}_unmarked.json, ${MIX}_wide.json, ${MIX}_median.json where they exist)"
