@@ -394,6 +394,15 @@ def test_unmarked_worlds_leave_lane_lines_unpainted_on_some_streets() -> None:
         generate_world(seed=1, urban=True, skewed=True, unmarked_lanes=True)
 
 
+def _bikelane_specs() -> list[RoadSpec]:
+    """400 downtown streets of one style with the bikelane style's markings."""
+    rng = np.random.default_rng(0)
+    style = sample_style(rng)
+    return with_bike_lanes(
+        [sample_spec(rng, style, urban=True) for _ in range(400)], np.random.default_rng(1)
+    )
+
+
 def test_wide_worlds_make_narrower_streets_one_wide_lane_each_way() -> None:
     """wide:SEED = unmarked:SEED with the bikelane style's markings and most two-way streets
     of up to two lanes each way one lane each way, 12-16 m curb to curb, lined at the centre
@@ -414,11 +423,7 @@ def test_wide_worlds_make_narrower_streets_one_wide_lane_each_way() -> None:
         wide, unmarked = load_world(f"wide:{s}"), load_world(f"unmarked:{s}")
         assert len(wide.gt.of_class(BOUNDARY)) == len(unmarked.gt.of_class(BOUNDARY)), s
         assert wide.surface.drivable.area != unmarked.surface.drivable.area, s
-    rng = np.random.default_rng(0)
-    style = sample_style(rng)
-    specs = with_bike_lanes(
-        [sample_spec(rng, style, urban=True) for _ in range(400)], np.random.default_rng(1)
-    )
+    specs = _bikelane_specs()
     out = with_wide_lanes(specs, np.random.default_rng(2))
     assert out == with_wide_lanes(specs, np.random.default_rng(2))
     fit = [i for i, sp in enumerate(specs) if sp.lanes_bwd and max(sp.lanes_fwd, sp.lanes_bwd) <= 2]
@@ -484,11 +489,7 @@ def test_median_worlds_raise_split_yellow_centres_under_their_lines() -> None:
     """median:SEED = wide:SEED with most split yellow centres made 0.7-1.8 m raised strips
     whose curbs carry the two yellow lines: as many dividers, a boundary along each of those
     lines (as the AV2 maps' double yellow centres), the other streets as they were."""
-    rng = np.random.default_rng(0)
-    style = sample_style(rng)
-    specs = with_bike_lanes(
-        [sample_spec(rng, style, urban=True) for _ in range(400)], np.random.default_rng(1)
-    )
+    specs = _bikelane_specs()
     out = with_raised_splits(specs, np.random.default_rng(2))
     assert out == with_raised_splits(specs, np.random.default_rng(2))
     splits = [i for i, sp in enumerate(specs) if sp.centre == "painted" and sp.median_width_m < 1]
