@@ -7,11 +7,11 @@
 # resumes from its last checkpoint when the script is started again.
 #
 #   bash bench/finetune_soup.sh MIX.json NAME SEED_A SEED_B [INIT] [BASELINE_PREFIX]
-#     INIT defaults to the shipped LiDAR model, BASELINE_PREFIX to v31_s21;
+#     INIT defaults to the shipped LiDAR model, BASELINE_PREFIX to v31_s23;
 #     STEPS=N (default 2500) and EVAL=0 (train and soup only) from the environment
 #
-# Session 22's run, once data/cache/w2ds/ is complete ("Next" item 1):
-#   bash bench/finetune_soup.sh bench/mixes/full_w2ds_wide.json v33 33 35
+# The next run, once data/cache/w2ds/ is complete (docs/MODEL.md, "Next" item 1):
+#   bash bench/finetune_soup.sh bench/mixes/full_w2ds_median.json v35 35 37
 set -euo pipefail
 cd "$(dirname "$0")/.."
 MIX="${1:?usage: bash bench/finetune_soup.sh MIX.json NAME SEED_A SEED_B [INIT] [BASELINE_PREFIX]}"
@@ -19,7 +19,7 @@ NAME="${2:?NAME}"
 SEED_A="${3:?SEED_A}"
 SEED_B="${4:?SEED_B}"
 INIT="${5:-autolabel/assets/polymap_default.pt}"
-BASE="${6:-v31_s21}"
+BASE="${6:-v31_s23}"
 STEPS="${STEPS:-2500}"
 [ -f "$MIX" ] || { echo "no mix file $MIX" >&2; exit 2; }
 [ -f "$INIT" ] || { echo "no checkpoint $INIT" >&2; exit 2; }
