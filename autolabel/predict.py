@@ -122,6 +122,25 @@ def _scored(q: _Queries, *, score_threshold: float, min_mask_px: int) -> TileIns
     )
 
 
+def _flip_passes(
+    model: PolyMapModel,
+    xb: torch.Tensor,
+    pred: dict[str, torch.Tensor],
+    out_size: tuple[int, int],
+    *,
+    class_floor: float,
+) -> tuple[list[_Queries], list[_Queries]]:
+    """The two passes of the test-time flip, per tile: the queries of `pred` (the model's final
+    prediction on the batch `xb`, on the CPU) and those of the model on `xb` mirrored in y,
+    their masks mirrored back."""
+    mirrored = {k: v.cpu() for k, v in model(xb.flip(-1))[-1].items()}
+    mirrored["pred_masks"] = mirrored["pred_masks"].flip(-1)
+    return (
+        _queries(pred, out_size, class_floor=class_floor),
+        _queries(mirrored, out_size, class_floor=class_floor),
+    )
+
+
 def _merge_flipped(a: _Queries, b: _Queries, *, min_iou: float, unmatched: float) -> _Queries:
     """Test-time flip: `a` from the tile, `b` from its y-mirror (masks mirrored back). Queries
     of one class whose binarised masks overlap by IoU >= min_iou are paired (Hungarian on
@@ -191,14 +210,9 @@ def predict_instances(
             if not flip_tta:
                 out += postprocess(pred, size, score_threshold=score_threshold)
                 continue
-            mirrored = {k: v.cpu() for k, v in model(xb.flip(-1))[-1].items()}
-            mirrored["pred_masks"] = mirrored["pred_masks"].flip(-1)
             floor = min(score_threshold, _TTA_CLASS_FLOOR)
-            for a, b in zip(
-                _queries(pred, size, class_floor=floor),
-                _queries(mirrored, size, class_floor=floor),
-                strict=True,
-            ):
+            plain, mirrored = _flip_passes(model, xb, pred, size, class_floor=floor)
+            for a, b in zip(plain, mirrored, strict=True):
                 merged = _merge_flipped(a, b, min_iou=TTA_MIN_IOU, unmatched=TTA_UNMATCHED)
                 out.append(_scored(merged, score_threshold=score_threshold, min_mask_px=1))
     finally:

@@ -26,7 +26,7 @@ def main() -> int:
 
     import torch
 
-    from autolabel.predict import _TTA_CLASS_FLOOR, _merge_flipped, _queries, _scored
+    from autolabel.predict import _TTA_CLASS_FLOOR, _flip_passes, _merge_flipped, _scored
     from autolabel.tracing.vectorize import vectorize_instances
 
     loaded, options, grid, samples = load_val(args)
@@ -37,11 +37,9 @@ def main() -> int:
         for i in range(0, len(samples), 8):
             x = torch.as_tensor(np.stack([s.bev for s in samples[i : i + 8]]))
             size = (int(x.shape[-2]), int(x.shape[-1]))
-            pred = model(x)[-1]
-            plain += _queries(pred, size, class_floor=_TTA_CLASS_FLOOR)
-            pred = dict(model(x.flip(-1))[-1])
-            pred["pred_masks"] = pred["pred_masks"].flip(-1)
-            mirrored += _queries(pred, size, class_floor=_TTA_CLASS_FLOOR)
+            a, b = _flip_passes(model, x, model(x)[-1], size, class_floor=_TTA_CLASS_FLOOR)
+            plain += a
+            mirrored += b
     print(f"model {loaded.version}, {len(samples)} keyframes of {' + '.join(map(str, args.val))}")
     print(f"two forward passes per keyframe: {time.perf_counter() - t0:.1f} s")
     gt = {s.token: list(s.elements) for s in samples}

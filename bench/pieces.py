@@ -32,17 +32,24 @@ BUCKETS_Z = ((-1e9, 0), (0, 0.5), (0.5, 1), (1, 2), (2, 1e9))
 BUCKETS_SHARE = ((0, 0.5), (0.5, 1e9))
 
 
-def _share_near_boundary(element, elements) -> float:
-    """The share of an element's length within 0.5 m of a boundary among `elements`."""
+def _near_boundary(elements):
+    """The area within 0.5 m of the boundaries among `elements` (None without one)."""
     import shapely
 
     from autolabel.grid import BOUNDARY
 
     curbs = [shapely.LineString(e.points[:, :2]) for e in elements if e.class_id == BOUNDARY]
+    return shapely.union_all(curbs).buffer(0.5) if curbs else None
+
+
+def _share_near(element, area) -> float:
+    """The share of an element's length inside `area` (0 without one)."""
+    import shapely
+
     line = shapely.LineString(element.points[:, :2])
-    if not curbs or line.length == 0:
+    if area is None or line.length == 0:
         return 0.0
-    return float(line.intersection(shapely.union_all(curbs).buffer(0.5)).length / line.length)
+    return float(line.intersection(area).length / line.length)
 
 
 def _contrast(element, bev: np.ndarray, channels: list[str], grid) -> float:
@@ -103,6 +110,7 @@ def main() -> int:
     gt_rows, pred_rows = [], []  # (length m or contrast, distance m, oracle distance m / score)
     for s, t in zip(samples, tiles, strict=True):
         gt = [e for e in s.elements if e.class_id == cls]
+        near = _near_boundary(s.elements) if args.by == "boundary" else None
         pred = [
             e
             for e in vectorize_instances(t.masks, t.class_ids, t.scores, grid, options=options)
@@ -121,7 +129,7 @@ def main() -> int:
             elif args.by == "contrast":
                 key = _contrast(e, s.bev, channels, grid)
             else:
-                key = _share_near_boundary(e, s.elements)
+                key = _share_near(e, near)
             gt_rows.append((key, d, o))
         for e, d in zip(pred, _nearest(pred, gt), strict=True):
             pred_rows.append((polyline_length_m(e.points), d, e.score))

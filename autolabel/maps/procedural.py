@@ -756,7 +756,8 @@ def with_raised_splits(specs: list[RoadSpec], rng: np.random.Generator) -> list[
     out = []
     for sp in specs:
         u = rng.random(2)
-        if sp.centre == "painted" and sp.median_width_m < 1.0 and u[0] < RAISED_SPLIT_P:
+        split = sp.centre == "painted" and sp.median_width_m <= SPLIT_YELLOW_GAP_M[1]
+        if split and u[0] < RAISED_SPLIT_P:
             width = float(lo + u[1] * (hi - lo))
             sp = replace(sp, centre="raised", median_width_m=width, median_lines=True)
         out.append(sp)

@@ -492,7 +492,11 @@ def test_median_worlds_raise_split_yellow_centres_under_their_lines() -> None:
     specs = _bikelane_specs()
     out = with_raised_splits(specs, np.random.default_rng(2))
     assert out == with_raised_splits(specs, np.random.default_rng(2))
-    splits = [i for i, sp in enumerate(specs) if sp.centre == "painted" and sp.median_width_m < 1]
+    splits = [
+        i
+        for i, sp in enumerate(specs)
+        if sp.centre == "painted" and sp.median_width_m <= SPLIT_YELLOW_GAP_M[1]
+    ]
     assert len(splits) >= 50
     raised = [i for i in splits if out[i] != specs[i]]
     assert 0.6 < len(raised) / len(splits) < 0.8
