@@ -24,6 +24,8 @@
 #             smaller mix of the same styles in the same shares; a later run with a smaller N
 #             completes the caches (the shards already made are kept)
 #     MOVING  keep (default: the caches built before session 16) or drop (the labeling default)
+#   DRY=1 bash bench/mixes/build_full.sh ...   builds nothing: one line per cache, with the
+#     shards it holds against the shards these arguments build (what is left to do)
 #
 # 288 scenes (336 with the sheared and unmarked worlds), ~11,800 keyframes (~13,700): ~2.6 h with 2 jobs on the 2-core machine at +-1 s (flat_proc, the
 # first cache, 492 kf, took 6 min 31 s there in session 14: 75 kf per minute). Then a fine-tune of polymap_v14 on it, with the
@@ -39,6 +41,26 @@ WINDOW="${2:-2}"
 PART="${3:-1}"
 MOVING="${4:-keep}"
 DG=".venv/bin/autolabel datagen"
+# DRY=1: each datagen call below only reports its cache (shards there / shards it makes)
+have_want() {
+  local map="" scenes=1 out="" want have
+  while [ $# -gt 0 ]; do
+    case "$1" in
+      --map) map=$2; shift 2 ;;
+      --scenes) scenes=$2; shift 2 ;;
+      -o) out=$2; shift 2 ;;
+      *) shift ;;
+    esac
+  done
+  if [[ $map =~ :([0-9]+)-([0-9]+)$ ]]; then
+    want=$(( (BASH_REMATCH[2] - BASH_REMATCH[1] + 1) * scenes ))
+  else
+    want=$scenes
+  fi
+  have=$( (find "$out" -maxdepth 1 -name '*.npz' 2>/dev/null || true) | wc -l)
+  printf '%-32s %3d / %3d%s\n' "$out" "$have" "$want" "$([ "$have" -ge "$want" ] && echo "" || echo "  (to do)")"
+}
+[ -n "${DRY:-}" ] && DG=have_want
 L2="lanelet2:../shared/data/lanelet2/mapping_example.osm"
 case "$WINDOW" in
   1) C=data/cache ;;
@@ -95,4 +117,5 @@ done
 for m in 400 424; do
   $DG --map median:$(r $m-$((m + 23))) --scenes 1 $DRIVE $S -o $C/median_$m
 done
+[ -n "${DRY:-}" ] && exit 0
 echo "caches ready for bench/mixes/$MIX.json (and ${MIX}_sheared.json, ${MIX}_unmarked.json, ${MIX}_wide.json, ${MIX}_median.json where they exist)"
