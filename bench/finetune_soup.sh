@@ -8,7 +8,10 @@
 #
 #   bash bench/finetune_soup.sh MIX.json NAME SEED_A SEED_B [INIT] [BASELINE_PREFIX]
 #     INIT defaults to the shipped LiDAR model, BASELINE_PREFIX to v31_s23;
-#     STEPS=N (default 2500) and EVAL=0 (train and soup only) from the environment
+#     STEPS=N (default 2500) and EVAL=0 (train and soup only) from the environment;
+#     WISE=W (e.g. 0.25) also makes and judges runs/NAME_wise.pt: INIT at 1 - W with the soup
+#     at W (bench/soup.py, WiSE-FT; session 24's v31 + 0.25 of a narrow fine-tune held every
+#     figure that the narrow fine-tune alone lost)
 #
 # The next run, once data/cache/w2ds/ is complete (docs/MODEL.md, "Next" item 1):
 #   bash bench/finetune_soup.sh bench/mixes/full_w2ds_median.json v35 35 37
@@ -34,9 +37,18 @@ for arm in a b; do
     --seed "$seed" > "$out.log" 2>&1
 done
 .venv/bin/python bench/soup.py "runs/${NAME}_soup.pt" "runs/${NAME}_a/model.pt" "runs/${NAME}_b/model.pt"
+ARMS="a b soup"
+if [ -n "${WISE:-}" ]; then
+  .venv/bin/python bench/soup.py "runs/${NAME}_wise.pt" "$INIT=$(awk "BEGIN { print 1 - $WISE }")" \
+    "runs/${NAME}_soup.pt=$WISE"
+  ARMS="$ARMS wise"
+fi
 echo "trained and souped $(date)"
 [ "${EVAL:-1}" = 0 ] && exit 0
-for m in a b soup; do
-  model=$([ $m = soup ] && echo "runs/${NAME}_soup.pt" || echo "runs/${NAME}_$m/model.pt")
+for m in $ARMS; do
+  case $m in
+    soup|wise) model="runs/${NAME}_$m.pt" ;;
+    *) model="runs/${NAME}_$m/model.pt" ;;
+  esac
   bash bench/candidate.sh "$model" "${NAME}_$m" "$BASE"
 done
