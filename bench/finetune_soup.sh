@@ -13,8 +13,10 @@
 #     at W (bench/soup.py, WiSE-FT; session 24's v31 + 0.25 of a narrow fine-tune held every
 #     figure that the narrow fine-tune alone lost)
 #
-# The next run, once data/cache/w2ds/ is complete (docs/MODEL.md, "Next" item 1):
-#   bash bench/finetune_soup.sh bench/mixes/full_w2ds_median.json v35 35 37
+# The next runs (docs/MODEL.md, "Next" item 1): once the first half of data/cache/w2ds/ is
+# built (DRY=1 bash bench/mixes/build_full.sh 2 2 2 drop), then once all of it is
+#   WISE=0.25 bash bench/finetune_soup.sh bench/mixes/half_w2ds_median.json v35h 35 37
+#   WISE=0.25 bash bench/finetune_soup.sh bench/mixes/full_w2ds_median.json v35 35 37
 set -euo pipefail
 cd "$(dirname "$0")/.."
 MIX="${1:?usage: bash bench/finetune_soup.sh MIX.json NAME SEED_A SEED_B [INIT] [BASELINE_PREFIX]}"
