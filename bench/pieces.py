@@ -10,7 +10,9 @@ the observed cells 0.6-1.2 m to either side, in units of that band's standard de
 line the model misses at a contrast near 0 is one the input does not show (an unpainted or
 worn lane line: the model could only place it from the layout). With --by boundary they are
 split by the share of the element's length within 0.5 m of a GT boundary of the same frame (a
-lane line on a curb or on the AV2 maps' gap between two drivable areas).
+lane line on a curb or on the AV2 maps' gap between two drivable areas). The predicted pieces
+are bucketed by the same key as the GT rows (their own contrast or share near a GT boundary),
+or by length.
 
     .venv/bin/python bench/pieces.py --val data/cache/tune_l2 [--val ...] [--model CKPT]
                                      [--class boundary|divider|ped_crossing] [--token 3bffdcff]
@@ -132,7 +134,13 @@ def main() -> int:
                 key = _share_near(e, near)
             gt_rows.append((key, d, o))
         for e, d in zip(pred, _nearest(pred, gt), strict=True):
-            pred_rows.append((polyline_length_m(e.points), d, e.score))
+            if args.by == "contrast":
+                key = _contrast(e, s.bev, channels, grid)
+            elif args.by == "boundary":
+                key = _share_near(e, near)
+            else:
+                key = polyline_length_m(e.points)
+            pred_rows.append((key, d, e.score))
     g, p = np.array(gt_rows).reshape(-1, 3), np.array(pred_rows).reshape(-1, 3)
     n = len(samples)
     print(
@@ -164,13 +172,22 @@ def main() -> int:
         print(gt_row("unobserved", np.isnan(g[:, 0])))
     if len(g):
         print(gt_row("all", np.ones(len(g), bool)))
-    print(f"\n{'piece length':<14}{'pieces':>7}{'a GT within 1.0 m':>19}{'mean score':>12}")
-    for lo, hi in BUCKETS_M:
+    piece_by, piece_buckets, piece_unit = {
+        "length": ("piece length", BUCKETS_M, "m"),
+        "contrast": ("piece contrast", BUCKETS_Z, "sd"),
+        "boundary": ("piece near bnd", BUCKETS_SHARE, "of len"),
+    }[args.by]
+
+    def pred_row(name: str, m: np.ndarray) -> str:
+        return f"{name:<14}{m.sum():>7}{np.mean(p[m, 1] < 1.0):>19.2f}{p[m, 2].mean():>12.2f}"
+
+    print(f"\n{piece_by:<14}{'pieces':>7}{'a GT within 1.0 m':>19}{'mean score':>12}")
+    for lo, hi in piece_buckets:
         m = (p[:, 0] >= lo) & (p[:, 0] < hi)
         if m.any():
-            print(
-                f"{_bucket(lo, hi):<14}{m.sum():>7}{np.mean(p[m, 1] < 1.0):>19.2f}{p[m, 2].mean():>12.2f}"
-            )
+            print(pred_row(_bucket(lo, hi, piece_unit), m))
+    if args.by == "contrast" and np.isnan(p[:, 0]).any():
+        print(pred_row("unobserved", np.isnan(p[:, 0])))
     return 0
 
 
