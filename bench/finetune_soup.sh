@@ -14,8 +14,8 @@
 #     at W (bench/soup.py, WiSE-FT; session 24's v31 + 0.25 of a narrow fine-tune held every
 #     figure that the narrow fine-tune alone lost)
 #
-# The next runs (docs/MODEL.md, "Next" item 1): once the first half of data/cache/w2ds/ is
-# built (DRY=1 bash bench/mixes/build_full.sh 2 2 2 drop), then once all of it is
+# The runs of docs/MODEL.md "Next" item 1: on the first half of data/cache/w2ds/ (judged in
+# session 25), then on all of it (check with DRY=1 bash bench/mixes/build_full.sh 2 2 1 drop)
 #   WISE=0.25 bash bench/finetune_soup.sh bench/mixes/half_w2ds_median.json v35h 35 37
 #   WISE=0.25 bash bench/finetune_soup.sh bench/mixes/full_w2ds_median.json v35 35 37
 set -euo pipefail
