@@ -25,7 +25,8 @@
 #             completes the caches (the shards already made are kept)
 #     MOVING  keep (default: the caches built before session 16) or drop (the labeling default)
 #   DRY=1 bash bench/mixes/build_full.sh ...   builds nothing: one line per cache, with the
-#     shards it holds against the shards these arguments build (what is left to do)
+#     shards it holds (a drive with no usable keyframe counts, as its .empty marker) against
+#     the shards these arguments build (what is left to do)
 #
 # 288 scenes (336 with the sheared and unmarked worlds), ~11,800 keyframes (~13,700): ~2.6 h with 2 jobs on the 2-core machine at +-1 s (flat_proc, the
 # first cache, 492 kf, took 6 min 31 s there in session 14: 75 kf per minute). Then a fine-tune of polymap_v14 on it, with the
@@ -57,7 +58,8 @@ have_want() {
   else
     want=$scenes
   fi
-  have=$( (find "$out" -maxdepth 1 -name '*.npz' 2>/dev/null || true) | wc -l)
+  # a drive with no usable keyframe leaves NAME.empty instead of NAME.npz: done, no shard
+  have=$( (find "$out" -maxdepth 1 \( -name '*.npz' -o -name '*.empty' \) 2>/dev/null || true) | wc -l)
   printf '%-32s %3d / %3d%s\n' "$out" "$have" "$want" "$([ "$have" -ge "$want" ] && echo "" || echo "  (to do)")"
 }
 [ -n "${DRY:-}" ] && DG=have_want
