@@ -3,8 +3,8 @@
 # `autolabel train` with the card's flags from INIT on MIX (runs/NAME_a, runs/NAME_b), then
 # bench/soup.py (runs/NAME_soup.pt, equal weights), then bench/candidate.sh on each, against
 # the logs of BASELINE_PREFIX. Each training takes 20-35 min alone on the 2 cores (20 min 15 s
-# for v35h_a in session 24, 34 min for v33h in session 22) and ~12 GB of
-# memory, so they run one after the other (two side by side fill the machine). A stopped run
+# for v35h_a in session 24 on the half mix, 34 min for v33h in session 22; ~35 min on the whole
+# rebuilt mix, read from disk, session 25) and 12-15 GB of memory, so they run one after the other (two side by side fill the machine). A stopped run
 # resumes from its last checkpoint when the script is started again.
 #
 #   bash bench/finetune_soup.sh MIX.json NAME SEED_A SEED_B [INIT] [BASELINE_PREFIX]
