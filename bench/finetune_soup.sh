@@ -4,8 +4,9 @@
 # bench/soup.py (runs/NAME_soup.pt, equal weights), then bench/candidate.sh on each, against
 # the logs of BASELINE_PREFIX. Each training takes 20-35 min alone on the 2 cores (20 min 15 s
 # for v35h_a in session 24 on the half mix, 34 min for v33h in session 22; ~35 min on the whole
-# rebuilt mix, read from disk, session 25) and 12-15 GB of memory, so they run one after the other (two side by side fill the machine). A stopped run
-# resumes from its last checkpoint when the script is started again.
+# rebuilt mix, read from disk, session 25) and 12-15 GB of memory, so they run one after the
+# other (two side by side fill the machine). A stopped run resumes from its last checkpoint
+# when the script is started again.
 #
 #   bash bench/finetune_soup.sh MIX.json NAME SEED_A SEED_B [INIT] [BASELINE_PREFIX]
 #     INIT defaults to the shipped LiDAR model, BASELINE_PREFIX to v31_s23;
