@@ -73,6 +73,19 @@ def _contrast(element, bev: np.ndarray, channels: list[str], grid) -> float:
     return float((intensity[on].mean() - intensity[band].mean()) / max(sd, 1e-6))
 
 
+def _key(element, by: str, bev: np.ndarray, near, channels: list[str] | None, grid) -> float:
+    """The --by key of a GT element or predicted piece: its length (m), paint contrast (sd) or
+    share of its length within 0.5 m of a GT boundary (`near`)."""
+    from autolabel.maps.geometry import polyline_length_m
+
+    if by == "contrast":
+        assert channels is not None
+        return _contrast(element, bev, channels, grid)
+    if by == "boundary":
+        return _share_near(element, near)
+    return polyline_length_m(element.points)
+
+
 def _nearest(a: list, b: list) -> np.ndarray:
     """For each element of a, the Chamfer distance (m) to the nearest element of b."""
     from autolabel.metrics import chamfer_matrix, resample_elements
@@ -100,16 +113,16 @@ def main() -> int:
     )
     args = ap.parse_args()
 
-    from autolabel.maps.geometry import polyline_length_m
     from autolabel.tracing.vectorize import vectorize_instances
 
     cls = class_id(args.cls)
     loaded, options, grid, samples, tiles = predict_val(args)
+    channels = None
     if args.by == "contrast":
         import json
 
         channels = json.loads((args.val[0] / "channels.json").read_text())["channels"]
-    gt_rows, pred_rows = [], []  # (length m or contrast, distance m, oracle distance m / score)
+    gt_rows, pred_rows = [], []  # (--by key, distance m, oracle distance m / score)
     for s, t in zip(samples, tiles, strict=True):
         gt = [e for e in s.elements if e.class_id == cls]
         near = _near_boundary(s.elements) if args.by == "boundary" else None
@@ -125,22 +138,11 @@ def main() -> int:
             )
             if e.class_id == cls
         ]
+        keys = (args.by, s.bev, near, channels, grid)
         for e, d, o in zip(gt, _nearest(gt, pred), _nearest(gt, oracle), strict=True):
-            if args.by == "length":
-                key = polyline_length_m(e.points)
-            elif args.by == "contrast":
-                key = _contrast(e, s.bev, channels, grid)
-            else:
-                key = _share_near(e, near)
-            gt_rows.append((key, d, o))
+            gt_rows.append((_key(e, *keys), d, o))
         for e, d in zip(pred, _nearest(pred, gt), strict=True):
-            if args.by == "contrast":
-                key = _contrast(e, s.bev, channels, grid)
-            elif args.by == "boundary":
-                key = _share_near(e, near)
-            else:
-                key = polyline_length_m(e.points)
-            pred_rows.append((key, d, e.score))
+            pred_rows.append((_key(e, *keys), d, e.score))
     g, p = np.array(gt_rows).reshape(-1, 3), np.array(pred_rows).reshape(-1, 3)
     n = len(samples)
     print(
@@ -172,20 +174,15 @@ def main() -> int:
         print(gt_row("unobserved", np.isnan(g[:, 0])))
     if len(g):
         print(gt_row("all", np.ones(len(g), bool)))
-    piece_by, piece_buckets, piece_unit = {
-        "length": ("piece length", BUCKETS_M, "m"),
-        "contrast": ("piece contrast", BUCKETS_Z, "sd"),
-        "boundary": ("piece near bnd", BUCKETS_SHARE, "of len"),
-    }[args.by]
 
     def pred_row(name: str, m: np.ndarray) -> str:
         return f"{name:<14}{m.sum():>7}{np.mean(p[m, 1] < 1.0):>19.2f}{p[m, 2].mean():>12.2f}"
 
-    print(f"\n{piece_by:<14}{'pieces':>7}{'a GT within 1.0 m':>19}{'mean score':>12}")
-    for lo, hi in piece_buckets:
+    print(f"\n{'piece ' + args.by:<14}{'pieces':>7}{'a GT within 1.0 m':>19}{'mean score':>12}")
+    for lo, hi in buckets:
         m = (p[:, 0] >= lo) & (p[:, 0] < hi)
         if m.any():
-            print(pred_row(_bucket(lo, hi, piece_unit), m))
+            print(pred_row(_bucket(lo, hi, unit), m))
     if args.by == "contrast" and np.isnan(p[:, 0]).any():
         print(pred_row("unobserved", np.isnan(p[:, 0])))
     return 0
