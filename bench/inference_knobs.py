@@ -6,6 +6,7 @@ VectorizeOptions of the boundary rule (the curb splitting at junctions, the leng
 a curb piece scores less), at the default score threshold.
 
     .venv/bin/python bench/inference_knobs.py --val data/cache/tune4 [--val ...] [--model CKPT]
+        [--vectorize-only]
 
 Choose on tuning caches (never the AV2 validation caches), then look at AV2 once.
 """
@@ -133,7 +134,13 @@ def ap_cells(pred: dict, gt: dict) -> str:
 
 
 def main() -> int:
-    args = val_arguments(__doc__.split("\n")[0]).parse_args()
+    ap = val_arguments(__doc__.split("\n")[0])
+    ap.add_argument(
+        "--vectorize-only",
+        action="store_true",
+        help="only the defaults and the VectorizeOptions variants (no thresholds, no mask NMS)",
+    )
+    args = ap.parse_args()
 
     from autolabel.tracing.vectorize import vectorize_instances
 
@@ -152,12 +159,12 @@ def main() -> int:
 
     print(f"model {loaded.version}, {len(samples)} keyframes of {' + '.join(map(str, args.val))}")
     print(f"{'variant':<36}{'mAP A':>8}{'mAP B':>8}   AP A divider / crossing / boundary")
-    for thr in THRESHOLDS:
+    for thr in THRESHOLDS[:1] if args.vectorize_only else THRESHOLDS:
         print(
             f"{'score > ' + '/'.join(map(str, thr)) + ' (div/ped/bnd)':<36}{score([_above(t, thr) for t in tiles])}",
             flush=True,
         )
-    for tau in NMS:
+    for tau in [] if args.vectorize_only else NMS:
         print(
             f"{'score > 0.5, mask NMS ' + str(tau):<36}{score([_nms(_above(t, (0.5,) * 3), tau) for t in tiles])}",
             flush=True,
