@@ -24,21 +24,14 @@ BASE="${3:-}"
 if [ -n "$BASE" ] && [ ! -f "runs/${BASE}_tune.log" ]; then
   echo "no runs/${BASE}_tune.log: BASELINE_PREFIX names the logs of an earlier run" >&2; exit 2
 fi
-AL=".venv/bin/autolabel"
 PY=".venv/bin/python"
 AV2=../shared/data/av2
 LOGS=(7fab2350-7eaf-3b7e-a39d-6937a4c1bede 3bffdcff-c3a7-38b6-a0f2-64196d130958 3b3570b4-7b0b-3268-a571-b0889dbf40b6)
 [ -d "$AV2" ] || { echo "needs the AV2 logs of ../shared/data/av2" >&2; exit 2; }
-F="--scenes 1 --seconds 30 --lidar av2"
-TUNE="--terrain --road-relief 0.3 --speed 2:8 --stop-prob 0.3"
-sim() {  # sim OUT_DIR ARGS...: a simulated log, unless one is there
-  local out=$1; shift
-  ls "$out"/*.mcap > /dev/null 2>&1 || $AL simulate "$@" -o "$out"
-}
-sim runs/p2/tune_urban --map urban:5000 $F --seed 700 $TUNE
-sim runs/p2/tune_skewed --map skewed:5000 $F --seed 701 $TUNE
-sim runs/p2/tune_bikelane --map bikelane:5000 $F --seed 702 $TUNE
-sim runs/p2/tune_proc --map procedural:5000 $F --seed 703 $TUNE
+# shellcheck source=bench/tuning_drives.sh
+source bench/tuning_drives.sh
+TUNE=$(tune_opts 0.3)
+tuning_drives 0.3
 L2="lanelet2:../shared/data/lanelet2/mapping_example.osm"
 sim runs/p2/tune_l2_5100 --map $L2 $F --seed 5100 $TUNE
 sim runs/p2/tune_l2_5101 --map $L2 $F --seed 5101 $TUNE
@@ -52,7 +45,8 @@ for seed in 900 901; do
     $F --seed $seed --quiet --jobs 2 -o "$cache"
 done
 
-$PY bench/scene_accuracy.py runs/p2/tune_proc runs/p2/tune_urban runs/p2/tune_skewed runs/p2/tune_bikelane \
+# shellcheck disable=SC2046  # four directories
+$PY bench/scene_accuracy.py $(tuning_dirs) \
   --model "$MODEL" --threads 2 ${FLAGS:-} > "runs/${PREFIX}_tune.log"
 $PY bench/scene_accuracy.py runs/p2/tune_l2_5100 runs/p2/tune_l2_5101 runs/p2/l2_777 \
   --model "$MODEL" --threads 2 ${FLAGS:-} > "runs/${PREFIX}_l2.log"
@@ -63,17 +57,14 @@ $PY bench/accuracy.py --model "$MODEL" --val data/cache/val_av2_r_w2s \
 $PY bench/scene_accuracy.py runs/p2/sim_{3b3570b4,3bffdcff,7fab2350}_{900,901} \
   --model "$MODEL" --threads 2 ${FLAGS:-} > "runs/${PREFIX}_av2_logs.log"
 
-pair() {  # pair PREFIX PART: "per-frame fused" mAP A of a scene_accuracy log
-  awk '$2 == "per" && $3 == "frame" {p = $5} $2 == "fused" {f = $4} END {print p, f}' "runs/${1}_$2.log"
-}
 echo "model $MODEL (per frame / fused mAP A; choose on the first two, AV2 after)"
 for part in tune l2 av2_logs; do
-  read -r pf fu <<< "$(pair "$PREFIX" $part)"
+  read -r pf fu <<< "$(pair "runs/${PREFIX}_$part.log")"
   echo "  $part: $pf / $fu"
 done
 if [ -n "$BASE" ]; then
-  read -r a b <<< "$(pair "$PREFIX" tune)"; read -r c d <<< "$(pair "$PREFIX" l2)"
-  read -r A B <<< "$(pair "$BASE" tune)"; read -r C D <<< "$(pair "$BASE" l2)"
+  read -r a b <<< "$(pair "runs/${PREFIX}_tune.log")"; read -r c d <<< "$(pair "runs/${PREFIX}_l2.log")"
+  read -r A B <<< "$(pair "runs/${BASE}_tune.log")"; read -r C D <<< "$(pair "runs/${BASE}_l2.log")"
   awk -v a="$a" -v b="$b" -v c="$c" -v d="$d" -v A="$A" -v B="$B" -v C="$C" -v D="$D" -v base="$BASE" 'BEGIN {
     printf "  against %s: tuning %+.3f / %+.3f, Lanelet2 %+.3f / %+.3f, sum %+.3f\n",
       base, a - A, b - B, c - C, d - D, a - A + b - B + c - C + d - D }'

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The four tuning drives of bench/candidate.sh simulated again at other road reliefs (the same
+# The four tuning drives of bench/candidate.sh (bench/tuning_drives.sh) simulated again at other road reliefs (the same
 # maps, seeds, speeds and stops; `--road-relief` 0.3 there) and a model judged on each set:
 # how much rough roads cost a model on drives like its training (docs/MODEL.md "Session 26").
 # ~80 s per drive to simulate, ~2 min per set to judge.
@@ -14,19 +14,13 @@ MODEL="${1:-autolabel/assets/polymap_default.pt}"
 shift || true
 if [ $# -gt 0 ]; then RELIEFS=("$@"); else RELIEFS=(0.1 0.0); fi
 NAME=$(basename "$MODEL" .pt)
-AL=".venv/bin/autolabel"
+# shellcheck source=bench/tuning_drives.sh
+source bench/tuning_drives.sh
 for relief in "${RELIEFS[@]}"; do
-  seed=700
-  logs=()
-  for map in urban skewed bikelane procedural; do
-    out="runs/p2/tune_$([ $map = procedural ] && echo proc || echo $map)_relief$relief"
-    ls "$out"/*.mcap > /dev/null 2>&1 || $AL simulate --map "$map:5000" --scenes 1 --seconds 30 \
-      --lidar av2 --seed $seed --terrain --road-relief "$relief" --speed 2:8 --stop-prob 0.3 -o "$out"
-    logs+=("$out")
-    seed=$((seed + 1))
-  done
-  .venv/bin/python bench/scene_accuracy.py "${logs[@]}" --model "$MODEL" --threads 2 \
+  tuning_drives "$relief" "_relief$relief"
+  # shellcheck disable=SC2046  # four directories
+  .venv/bin/python bench/scene_accuracy.py $(tuning_dirs "_relief$relief") --model "$MODEL" --threads 2 \
     > "runs/${NAME}_tune_relief$relief.log"
-  echo "relief $relief: $(awk '$2 == "per" {p = $5} $2 == "fused" {f = $4} END {print p " / " f}' \
-    "runs/${NAME}_tune_relief$relief.log") (per frame / fused mAP A)"
+  read -r pf fu <<< "$(pair "runs/${NAME}_tune_relief$relief.log")"
+  echo "relief $relief: $pf / $fu (per frame / fused mAP A)"
 done

@@ -1,0 +1,43 @@
+# Sourced by bench/candidate.sh and bench/tune_relief.sh (run from the repository root): the one
+# definition of the tuning drives a LiDAR model is chosen on (docs/MODEL.md, "Session 18"
+# onwards) and of how their figures are read back.
+#
+#   tuning_drives RELIEF [SUFFIX] simulates the four tuning drives (urban, skewed, bikelane and
+#                                 procedural worlds, map seed 5000, drive seeds 700-703) at road
+#                                 relief RELIEF into runs/p2/tune_{urban,skewed,bikelane,proc}SUFFIX/,
+#                                 each unless a log is there
+#   tuning_dirs [SUFFIX]          prints those four directories, in the order the logs are judged
+#   tune_opts RELIEF              the drive options of the tuning drives at that relief
+#                                 (candidate.sh's are at 0.3, the Lanelet2 tuning drives' too)
+#   sim OUT_DIR ARGS...           `autolabel simulate ARGS -o OUT_DIR`, unless a log is there
+#   pair LOG                      "per-frame fused" mAP A of a bench/scene_accuracy.py log
+AL=".venv/bin/autolabel"
+F="--scenes 1 --seconds 30 --lidar av2"
+
+tune_opts() {
+  echo "--terrain --road-relief ${1:?tune_opts RELIEF} --speed 2:8 --stop-prob 0.3"
+}
+
+sim() {
+  local out=$1; shift
+  ls "$out"/*.mcap > /dev/null 2>&1 || $AL simulate "$@" -o "$out"
+}
+
+tuning_drives() {
+  local relief=${1:?tuning_drives RELIEF SUFFIX} suffix=${2-} seed=700 map out
+  for map in urban skewed bikelane procedural; do
+    out="runs/p2/tune_$([ $map = procedural ] && echo proc || echo $map)$suffix"
+    # shellcheck disable=SC2046  # the options are words
+    sim "$out" --map "$map:5000" $F --seed $seed $(tune_opts "$relief")
+    seed=$((seed + 1))
+  done
+}
+
+tuning_dirs() {
+  local name
+  for name in proc urban skewed bikelane; do echo "runs/p2/tune_$name${1-}"; done
+}
+
+pair() {
+  awk '$2 == "per" && $3 == "frame" {p = $5} $2 == "fused" {f = $4} END {print p, f}' "$1"
+}
