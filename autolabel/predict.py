@@ -106,10 +106,12 @@ def _queries(
     return out
 
 
-def _scored(q: _Queries, *, score_threshold: float, min_mask_px: int) -> TileInstances:
-    """Mask2Former's score (class prob x mean mask prob over the binarised mask), the
-    threshold, and the order."""
-    binary = q.prob > 0.5
+def _scored(
+    q: _Queries, *, score_threshold: float, min_mask_px: int, mask_threshold: float = 0.5
+) -> TileInstances:
+    """Mask2Former's score (class prob x mean mask prob over the mask binarised at
+    mask_threshold), the score threshold, and the order."""
+    binary = q.prob > mask_threshold
     area = binary.flatten(1).sum(-1)
     mask_score = (q.prob * binary).flatten(1).sum(-1) / (area + 1e-6)
     score = q.class_prob * mask_score

@@ -1,8 +1,8 @@
 """Per-frame Chamfer AP of one model at other mask binarization thresholds: `predict` binarizes
 each query's upsampled mask probability at 0.5 (Mask2Former) before scoring and tracing it;
-here one threshold T for every class moves, from one forward pass per frame. Class AP depends
-on that class's instances alone, so one row per T gives every class's curve. Two ways: the mask
-traced at T with the score still taken over the 0.5 mask ("mask"), and both at T ("mask+score").
+here one threshold T for every class moves (`predict._scored(mask_threshold=T)`: the mask and
+the score over it), from one forward pass per frame. Class AP depends on that class's instances
+alone, so one row per T gives every class's curve.
 
     .venv/bin/python bench/mask_threshold.py --val data/cache/tune4 [--val ...] [--model CKPT]
 
@@ -31,7 +31,7 @@ def main() -> int:
 
     import torch
 
-    from autolabel.predict import _queries  # the candidates before scoring
+    from autolabel.predict import _queries, _scored  # the candidates, then their scoring
     from autolabel.tracing.vectorize import vectorize_instances
 
     loaded, options, grid, samples = load_val(args)
@@ -44,33 +44,19 @@ def main() -> int:
             queries += _queries(pred, tuple(bev.shape[-2:]), class_floor=SCORE_THRESHOLD)
     gt = {s.token: list(s.elements) for s in samples}
 
-    def score(t: float, score_at_t: bool) -> str:
+    def score(t: float) -> str:
         pred = {}
         for s, q in zip(samples, queries, strict=True):
-            binary = q.prob > t
-            at = binary if score_at_t else q.prob > 0.5
-            mask_score = (q.prob * at).flatten(1).sum(-1) / (at.flatten(1).sum(-1) + 1e-6)
-            sc = q.class_prob * mask_score
-            ok = (sc > SCORE_THRESHOLD) & (binary.flatten(1).sum(-1) >= 1)
-            order = torch.argsort(sc[ok], descending=True)
+            tile = _scored(q, score_threshold=SCORE_THRESHOLD, min_mask_px=1, mask_threshold=t)
             pred[s.token] = vectorize_instances(
-                binary[ok][order].numpy(),
-                q.class_ids[ok][order].numpy().astype(np.int64),
-                sc[ok][order].numpy().astype(np.float32),
-                grid,
-                options=options,
-                score_threshold=0.0,
+                tile.masks, tile.class_ids, tile.scores, grid, options=options, score_threshold=0.0
             )
         return ap_cells(pred, gt)
 
     print(f"model {loaded.version}, {len(samples)} keyframes of {' + '.join(map(str, args.val))}")
     print(f"{'variant':<36}{'mAP A':>8}{'mAP B':>8}   AP A divider / crossing / boundary")
     for t in THRESHOLDS:
-        for score_at_t in (False, True):
-            if t == 0.5 and score_at_t:
-                continue  # the same as the row before
-            name = f"{'mask+score' if score_at_t else 'mask'} > {t}"
-            print(f"{name:<36}{score(t, score_at_t)}", flush=True)
+        print(f"{'mask > ' + str(t):<36}{score(t)}", flush=True)
     return 0
 
 

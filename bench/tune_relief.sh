@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# The four tuning drives of bench/candidate.sh (bench/tuning_drives.sh) simulated again at other road reliefs (the same
-# maps, seeds, speeds and stops; `--road-relief` 0.3 there) and a model judged on each set:
-# how much rough roads cost a model on drives like its training (docs/MODEL.md "Session 26").
+# The four tuning drives of bench/candidate.sh (bench/tuning_drives.sh) simulated again at
+# other road reliefs (the same maps, seeds, speeds and stops; `--road-relief` 0.3 there) and a
+# model judged on each set: how much rough roads cost a model on drives like its training
+# (docs/MODEL.md "Session 26").
 # ~80 s per drive to simulate, ~2 min per set to judge.
 #
 #   bash bench/tune_relief.sh [MODEL.pt [RELIEF ...]]

@@ -93,6 +93,18 @@ def test_postprocess_scores_and_order():
     assert len(none) == 0 and none.masks.shape == (0, h, w)
 
 
+def test_mask_threshold_moves_the_cut():
+    """A mask probability of 0.4 everywhere is no instance at the default cut (0.5) and a whole
+    tile at 0.3, scored over that mask."""
+    from autolabel.predict import _Queries, _scored
+
+    q = _Queries(torch.full((1, 4, 5), 0.4), torch.tensor([2]), torch.tensor([0.9]))
+    assert len(_scored(q, score_threshold=0.1, min_mask_px=1)) == 0
+    out = _scored(q, score_threshold=0.1, min_mask_px=1, mask_threshold=0.3)
+    assert out.masks.shape == (1, 4, 5) and out.masks.all()
+    np.testing.assert_allclose(out.scores, [0.9 * 0.4], rtol=1e-5)
+
+
 def test_predict_instances_batches_like_single_tiles():
     torch.manual_seed(0)
     model = build_model(tiny_config(in_channels=2))
