@@ -4,7 +4,7 @@
 #
 #   tuning_drives RELIEF [SUFFIX] simulates the four tuning drives (urban, skewed, bikelane and
 #                                 procedural worlds, map seed 5000, drive seeds 700-703) at road
-#                                 relief RELIEF into runs/p2/tune_{urban,skewed,bikelane,proc}SUFFIX/,
+#                                 relief RELIEF into runs/p2/tune_{proc,urban,skewed,bikelane}SUFFIX/,
 #                                 each unless a log is there
 #   tuning_dirs [SUFFIX]          prints those four directories, in the order the logs are judged
 #   tune_opts RELIEF              the drive options of the tuning drives at that relief
@@ -23,19 +23,21 @@ sim() {
   ls "$out"/*.mcap > /dev/null 2>&1 || $AL simulate "$@" -o "$out"
 }
 
+# the four tuning drives in the order they are judged: directory name, world, drive seed
+TUNING=(proc:procedural:703 urban:urban:700 skewed:skewed:701 bikelane:bikelane:702)
+
 tuning_drives() {
-  local relief=${1:?tuning_drives RELIEF SUFFIX} suffix=${2-} seed=700 map out
-  for map in urban skewed bikelane procedural; do
-    out="runs/p2/tune_$([ $map = procedural ] && echo proc || echo $map)$suffix"
+  local relief=${1:?tuning_drives RELIEF SUFFIX} suffix=${2-} drive name map seed
+  for drive in "${TUNING[@]}"; do
+    IFS=: read -r name map seed <<< "$drive"
     # shellcheck disable=SC2046  # the options are words
-    sim "$out" --map "$map:5000" $F --seed $seed $(tune_opts "$relief")
-    seed=$((seed + 1))
+    sim "runs/p2/tune_$name$suffix" --map "$map:5000" $F --seed "$seed" $(tune_opts "$relief")
   done
 }
 
 tuning_dirs() {
-  local name
-  for name in proc urban skewed bikelane; do echo "runs/p2/tune_$name${1-}"; done
+  local drive
+  for drive in "${TUNING[@]}"; do echo "runs/p2/tune_${drive%%:*}${1-}"; done
 }
 
 pair() {
