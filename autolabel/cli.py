@@ -24,6 +24,7 @@ COMMANDS: dict[str, str] = {
     "simulate": "simulate drives through a map into MCAP scene logs (LiDAR, poses, GT map)",
     "demo": "the main job: simulate a scene, label it through the embedded service, export it",
     "import": "convert a real dataset log (Argoverse 2) into an MCAP scene log",
+    "calibrate": "refit a checkpoint's confidence calibrator on simulated drives with GT",
 }
 
 

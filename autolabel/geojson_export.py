@@ -82,18 +82,26 @@ def element_feature(
     properties: Mapping[str, Any] | None = None,
     coords: np.ndarray | None = None,
 ) -> dict[str, Any]:
-    """One RFC 7946 Feature: geometry plus class, score, element_id, frames_seen, `properties`.
+    """One RFC 7946 Feature: geometry plus class, score, confidence, element_id, frames_seen,
+    review_state, `properties`.
 
+    `confidence` is the element's score (0-1: the calibrated probability that it is right, when
+    the pipeline had a calibrator, autolabel/confidence); `score` is the model's raw score
+    (`attrs["raw_score"]`, else the score itself).
     `coords` (optional): the element's points already projected with `crs` (batch callers).
     """
+    raw = element.attrs.get("raw_score")
     props: dict[str, Any] = {
         "class": element.class_name,
         "class_id": element.class_id,
-        "score": float(element.score),
+        "score": float(raw) if raw is not None else float(element.score),
+        "confidence": float(element.score),
         "element_id": element.element_id,
     }
     if "frames_seen" in element.attrs:
         props["frames_seen"] = int(element.attrs["frames_seen"])
+    if "review_state" in element.attrs:
+        props["review_state"] = element.attrs["review_state"]
     props.update(properties or {})
     if coords is None:
         coords = _project(element.points, origin=origin, crs=crs)

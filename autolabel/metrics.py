@@ -495,6 +495,50 @@ def chamfer_ap(
     )
 
 
+def match_flags(
+    pred: Mapping[str, Sequence[MapElement]],
+    gt: Mapping[str, Sequence[MapElement]],
+    *,
+    threshold_m: float = 1.0,
+    num_points: int = DEFAULT_NUM_POINTS,
+    buffer_prefilter: bool = True,
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Which predictions are right and which GT elements they find, under the matching AP
+    uses at one threshold (step 3: by descending score, each prediction takes its nearest GT
+    of its class in its sample if within `threshold_m` and still free).
+
+    Returns (per pred sample: bool [len(pred[token])], TP flags in the sample's element order;
+    per gt sample: bool [len(gt[token])], the GT elements a TP took)."""
+    tokens = {tok: i for i, tok in enumerate(sorted(set(gt) | set(pred)))}
+    right = {t: np.zeros(len(els), bool) for t, els in pred.items()}
+    found = {t: np.zeros(len(els), bool) for t, els in gt.items()}
+    for cls in range(len(CLASSES)):
+        p_idx = [(t, i) for t in sorted(pred) for i, e in enumerate(pred[t]) if e.class_id == cls]
+        g_idx = [(t, i) for t in sorted(gt) for i, e in enumerate(gt[t]) if e.class_id == cls]
+        if not p_idx or not g_idx:
+            continue
+        p_els = [pred[t][i] for t, i in p_idx]
+        g_els = [gt[t][i] for t, i in g_idx]
+        best, cd = nearest_gt(
+            resample_elements(p_els, num_points=num_points),
+            np.array([tokens[t] for t, _ in p_idx]),
+            resample_elements(g_els, num_points=num_points),
+            np.array([tokens[t] for t, _ in g_idx]),
+            max_threshold_m=threshold_m,
+            buffer_prefilter=buffer_prefilter,
+        )
+        scores = np.array([e.score for e in p_els], dtype=np.float64)
+        order = np.argsort(-scores, kind="stable")
+        tp = np.zeros(len(p_els), bool)
+        tp[order] = greedy_tp(scores, best, cd, threshold_m)
+        for k in np.flatnonzero(tp):
+            t, i = p_idx[k]
+            right[t][i] = True
+            gt_t, gt_i = g_idx[int(best[k])]
+            found[gt_t][gt_i] = True
+    return right, found
+
+
 def _of_class(
     samples: Mapping[str, Sequence[MapElement]], tokens: Mapping[str, int], cls: int
 ) -> tuple[list[MapElement], np.ndarray]:

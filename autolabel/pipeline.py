@@ -62,6 +62,12 @@ class LabelConfig:
     input: Literal["auto", "lidar", "camera", "fused"] = "auto"
     write_recording: bool = True
     crs: Literal["wgs84", "local"] = "wgs84"  # map.geojson: RFC 7946 WGS84 or map-frame metres
+    # scores become calibrated probabilities (autolabel/confidence) when the checkpoint has a
+    # calibrator; False keeps the raw scores (what `autolabel calibrate` fits on)
+    calibrated: bool = True
+    # fused elements at or above their class's threshold for this precision (on the
+    # calibration drives) are auto-accepted; None: none is
+    auto_accept_precision: float | None = 0.98
 
     def __post_init__(self) -> None:
         if self.backend not in ("potrace", "opencv"):
@@ -74,6 +80,9 @@ class LabelConfig:
             raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
         if self.input != "auto" and self.input not in INPUT_KINDS:
             raise ValueError(f"input must be auto or one of {INPUT_KINDS}, got {self.input!r}")
+        p = self.auto_accept_precision
+        if p is not None and not 0 < p <= 1:
+            raise ValueError(f"auto_accept_precision must be in (0, 1] or None, got {p}")
 
     def to_dict(self) -> dict[str, Any]:
         from dataclasses import asdict
@@ -422,12 +431,6 @@ def label_scene(
         fused = _vectorize_fused(canvas, config, scene_id, vec_options)
         scene_map = VectorMap(tuple(fused), frame="map", origin=info.origin)
         timer.add("fusion", time.perf_counter() - t5)
-        if rec is not None:
-            from autolabel import rerun_log
-
-            rerun_log.log_scene_map(rec, scene_map)
-            rerun_log.close_recording(rec)
-            del rec
 
         model_version = ORACLE_VERSION if config.oracle else (model.version if model else "none")
         summary: dict[str, Any] = {
@@ -455,6 +458,17 @@ def label_scene(
             summary["scene"] = evaluate_scene(scene_map, gt_map, poses_by_token, grid)
             timer.add("evaluate", time.perf_counter() - t6)
 
+    t8 = time.perf_counter()
+    conf = _with_confidence(frames, scene_map, poses_by_token, model, config)
+    frames, scene_map = conf.frames, conf.scene_map
+    summary["confidence"], summary["auto_accept"] = conf.confidence, conf.auto_accept
+    timer.add("confidence", time.perf_counter() - t8)
+    if rec is not None:
+        from autolabel import rerun_log
+
+        rerun_log.log_scene_map(rec, scene_map)
+        rerun_log.close_recording(rec)
+        del rec
     if out_dir is not None:
         t7 = time.perf_counter()
         files.update(
@@ -480,6 +494,31 @@ def label_scene(
         summary=summary,
         files=files,
         model_version=model_version,
+    )
+
+
+def _with_confidence(
+    frames: dict[str, list[MapElement]],
+    scene_map: VectorMap,
+    poses: dict[str, Pose],
+    model: LoadedModel | None,
+    config: LabelConfig,
+) -> Any:
+    """The labels with calibrated confidence and review states (autolabel/confidence)."""
+    from autolabel.confidence import assign_confidence, calibrator_for
+
+    if config.calibrated:
+        calibrator, source = calibrator_for(None if config.oracle else model)
+    else:
+        calibrator, source = None, "calibration off (LabelConfig.calibrated)"
+    return assign_confidence(
+        frames,
+        scene_map,
+        poses,
+        config.grid,
+        calibrator=calibrator,
+        source=source,
+        precision_target=config.auto_accept_precision,
     )
 
 

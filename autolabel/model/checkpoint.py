@@ -43,6 +43,8 @@ class LoadedModel:
     config: ModelConfig
     version: str
     meta: dict[str, Any] = field(default_factory=dict)
+    # the checkpoint file it was read from (its calibrator lives beside it: autolabel/confidence)
+    path: Path | None = None
 
     @property
     def channels(self) -> tuple[str, ...] | None:
@@ -117,5 +119,9 @@ def load_checkpoint(path: str | Path, *, device: str | torch.device = "cpu") -> 
     model.to(device)
     model.eval()
     return LoadedModel(
-        model=model, config=cfg, version=payload["model_version"], meta=payload.get("meta", {})
+        model=model,
+        config=cfg,
+        version=payload["model_version"],
+        meta=payload.get("meta", {}),
+        path=Path(path),
     )

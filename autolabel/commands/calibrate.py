@@ -1,0 +1,89 @@
+"""`autolabel calibrate DRIVE... --model CKPT`: refit the checkpoint's confidence calibrator.
+
+Labels each drive (scene logs with a GT map: simulated drives that are neither training nor
+evaluation drives, bench/calibration_drives.sh) with the model, scores every per-frame and
+fused element against the GT, fits the calibrator (autolabel/confidence/calibrator.py) and
+writes it beside the checkpoint (`<stem>.calibrator.json`) unless -o says where.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from autolabel.cli import UserError
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("drives", type=Path, nargs="+", help="scene logs (MCAP with GT) or directories of them")
+    p.add_argument("--model", type=Path, required=True, help="checkpoint to calibrate")
+    p.add_argument("-o", "--out", type=Path, help="calibrator file (default: beside the checkpoint)")
+    p.add_argument(
+        "--cache",
+        type=Path,
+        default=Path("runs/calibration_cache"),
+        help="where each drive's rows are cached (per log and model version)",
+    )
+    p.add_argument(
+        "--precision", type=float, default=0.98, help="auto-accept precision target to report"
+    )
+
+
+def drive_logs(paths: list[Path]) -> list[Path]:
+    """Scene logs named directly or found (*.mcap) in the directories given, in order."""
+    logs: list[Path] = []
+    for p in paths:
+        if p.is_dir():
+            found = sorted(p.glob("*.mcap"))
+            if not found:
+                raise UserError(f"{p}: no scene log (*.mcap) in it")
+            logs += found
+        elif p.is_file():
+            logs.append(p)
+        else:
+            raise UserError(f"no such drive: {p}")
+    return logs
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from autolabel.confidence.calibrator import calibrator_path, fit_calibrator
+    from autolabel.confidence.drives import drive_rows
+    from autolabel.confidence.features import FRAME_FEATURES, FUSED_FEATURES
+    from autolabel.confidence.report import level_report
+    from autolabel.predict import load_checkpoint
+
+    if not args.model.is_file():
+        raise UserError(f"no checkpoint at {args.model}")
+    logs = drive_logs(args.drives)
+    model = load_checkpoint(args.model)
+    drives = []
+    for k, log in enumerate(logs):
+        print(f"[{k + 1}/{len(logs)}] {log}", flush=True)
+        drives.append(drive_rows(log, model, cache_dir=args.cache))
+    data = {}
+    for level in ("frame", "fused"):
+        rows = [getattr(d, level) for d in drives]
+        data[level] = (
+            np.concatenate([r.x for r in rows]),
+            np.concatenate([r.class_ids for r in rows]),
+            np.concatenate([r.right for r in rows]),
+            np.concatenate([np.full(len(r.right), i) for i, r in enumerate(rows)]),
+        )
+    cal, oof = fit_calibrator(
+        model.version,
+        {"frame": FRAME_FEATURES, "fused": FUSED_FEATURES},
+        data,
+        fitted_on=[d.name for d in drives],
+    )
+    out = args.out or calibrator_path(args.model)
+    cal.save(out)
+    report = {}
+    for level in ("frame", "fused"):
+        x, cls, right, _ = data[level]
+        report[level] = level_report(cal, level, oof[level], cls, right, args.precision)
+    print(json.dumps({"calibrator": str(out), "model_version": model.version, "drives": len(drives),
+                      "leave_one_drive_out": report}, indent=1))
+    return 0

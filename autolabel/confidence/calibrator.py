@@ -1,0 +1,358 @@
+"""The confidence calibrator: features -> P(right), per level (per-frame / fused) and class.
+
+Each (level, class) model is a logistic regression on standardised features (numpy, L2,
+Newton steps) followed by an isotonic map of its output (pool adjacent violators), the
+isotonic map fitted on leave-one-drive-out outputs so that it corrects what the regression
+gets wrong on a drive it has not seen. The auto-accept threshold of a class is the lowest
+confidence above which the leave-one-drive-out confidences of the calibration drives are right
+at the precision target (`threshold_for`); the curve it is read from is stored, so a deployment
+may set another target without a refit.
+
+Saved as JSON beside the checkpoint (`<checkpoint stem>.calibrator.json`) with the model
+version it was fitted for; `load_calibrator` refuses one fitted for another model.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from autolabel.grid import CLASSES
+
+LEVELS = ("frame", "fused")
+FORMAT = "autolabel-calibrator/1"
+# The L2 penalty of the regression (per sample): small, only to keep separable data finite.
+L2 = 1e-2
+# A threshold must leave at least this many calibration elements above it: a precision read
+# off fewer is noise (one wrong element in ten is 90 %).
+MIN_ACCEPTED = 20
+
+
+@dataclass(frozen=True)
+class ClassModel:
+    """One (level, class) calibrator: logistic regression, then an isotonic map."""
+
+    mean: np.ndarray  # [F] feature standardisation
+    std: np.ndarray  # [F]
+    weights: np.ndarray  # [F]
+    bias: float
+    iso_x: np.ndarray  # [B] increasing regression outputs
+    iso_y: np.ndarray  # [B] non-decreasing probabilities
+    # (confidence, precision of the elements at or above it, how many) on the calibration
+    # drives' leave-one-drive-out confidences, by increasing confidence
+    curve: np.ndarray  # [T, 3]
+
+    def regress(self, x: np.ndarray) -> np.ndarray:
+        z = ((x - self.mean) / self.std) @ self.weights + self.bias
+        return 1.0 / (1.0 + np.exp(-np.clip(z, -30, 30)))
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        """float [N, F] -> P(right) [N]."""
+        x = np.asarray(x, np.float64).reshape(-1, len(self.mean))
+        if not len(x):
+            return np.zeros(0)
+        return np.clip(np.interp(self.regress(x), self.iso_x, self.iso_y), 0.0, 1.0)
+
+    def threshold_for(self, precision: float) -> float | None:
+        return threshold_from_curve(self.curve, precision)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "mean": self.mean.tolist(),
+            "std": self.std.tolist(),
+            "weights": self.weights.tolist(),
+            "bias": self.bias,
+            "iso_x": self.iso_x.tolist(),
+            "iso_y": self.iso_y.tolist(),
+            "curve": np.round(self.curve, 6).tolist(),
+        }
+
+    @staticmethod
+    def from_json(obj: Mapping[str, Any]) -> ClassModel:
+        arr = {k: np.asarray(obj[k], np.float64) for k in ("mean", "std", "weights", "iso_x", "iso_y")}
+        return ClassModel(
+            bias=float(obj["bias"]), curve=np.asarray(obj["curve"], np.float64).reshape(-1, 3), **arr
+        )
+
+
+@dataclass(frozen=True)
+class Calibrator:
+    model_version: str
+    features: dict[str, tuple[str, ...]]  # level -> feature names
+    models: dict[str, dict[str, ClassModel | None]]  # level -> class name -> model (None: no data)
+    fitted_on: tuple[str, ...] = ()
+    notes: dict[str, Any] = field(default_factory=dict)
+
+    def predict(self, level: str, class_id: int, x: np.ndarray) -> np.ndarray | None:
+        """P(right) of elements of one class, or None when the class had no calibration data."""
+        m = self.models[level].get(CLASSES[class_id])
+        return None if m is None else m.predict(x)
+
+    def thresholds(self, level: str, precision: float) -> dict[str, float | None]:
+        """Per class, the lowest confidence auto-accepted at `precision` (None: none is)."""
+        return {
+            name: (m.threshold_for(precision) if m is not None else None)
+            for name, m in self.models[level].items()
+        }
+
+    def save(self, path: Path) -> None:
+        obj = {
+            "format": FORMAT,
+            "model_version": self.model_version,
+            "features": {k: list(v) for k, v in self.features.items()},
+            "fitted_on": list(self.fitted_on),
+            "notes": self.notes,
+            "models": {
+                level: {c: (m.to_json() if m is not None else None) for c, m in by.items()}
+                for level, by in self.models.items()
+            },
+        }
+        tmp = path.with_name(f".{path.name}.tmp")
+        tmp.write_text(json.dumps(obj, indent=1))
+        tmp.replace(path)
+
+
+def calibrator_path(checkpoint: Path) -> Path:
+    """Where a checkpoint's calibrator lives: beside it, `<stem>.calibrator.json`."""
+    return checkpoint.with_name(f"{checkpoint.stem}.calibrator.json")
+
+
+def load_calibrator(path: Path, *, model_version: str | None = None) -> Calibrator:
+    """Read a calibrator; ValueError when it is malformed or was fitted for another model."""
+    try:
+        obj = json.loads(Path(path).read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(obj, dict) or obj.get("format") != FORMAT:
+        raise ValueError(f"{path}: not a calibrator file (format {FORMAT!r} expected)")
+    if model_version is not None and obj["model_version"] != model_version:
+        raise ValueError(
+            f"{path} was fitted for model {obj['model_version']}, not {model_version}: refit it "
+            "with `autolabel calibrate` (or remove it to label with the raw scores)"
+        )
+    try:
+        models = {
+            level: {
+                c: (ClassModel.from_json(m) if m is not None else None)
+                for c, m in obj["models"][level].items()
+            }
+            for level in LEVELS
+        }
+        features = {level: tuple(obj["features"][level]) for level in LEVELS}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{path}: malformed calibrator ({exc!r})") from None
+    for level in LEVELS:
+        for c, m in models[level].items():
+            if m is not None and len(m.mean) != len(features[level]):
+                raise ValueError(
+                    f"{path}: {level}/{c} has {len(m.mean)} weights for "
+                    f"{len(features[level])} features"
+                )
+    return Calibrator(
+        model_version=str(obj["model_version"]),
+        features=features,
+        models=models,
+        fitted_on=tuple(obj.get("fitted_on", ())),
+        notes=dict(obj.get("notes", {})),
+    )
+
+
+# ----------------------------------------------------------------------------- fitting
+
+
+def fit_logistic(x: np.ndarray, y: np.ndarray, *, l2: float = L2, iters: int = 50) -> tuple[np.ndarray, float]:
+    """Weights and bias of an L2-penalised logistic regression (Newton's method) on x [N, F]
+    (standardised), y [N] in {0, 1}; the bias is not penalised."""
+    n, f = x.shape
+    xb = np.column_stack([x, np.ones(n)])
+    w = np.zeros(f + 1)
+    pen = np.full(f + 1, l2 * n)
+    pen[-1] = 0.0
+    for _ in range(iters):
+        p = 1.0 / (1.0 + np.exp(-np.clip(xb @ w, -30, 30)))
+        grad = xb.T @ (p - y) + pen * w
+        hess = (xb * (p * (1 - p))[:, None]).T @ xb + np.diag(pen) + 1e-9 * np.eye(f + 1)
+        step = np.linalg.solve(hess, grad)
+        w -= step
+        if np.abs(step).max() < 1e-8:
+            break
+    return w[:-1], float(w[-1])
+
+
+def fit_isotonic(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Non-decreasing fit of y on x (pool adjacent violators): (block x-means, block y-means),
+    to be read with np.interp."""
+    order = np.argsort(x, kind="stable")
+    xs, ys = np.asarray(x, np.float64)[order], np.asarray(y, np.float64)[order]
+    sums, counts, xsum = [], [], []
+    for xv, yv in zip(xs, ys, strict=True):
+        sums.append(yv)
+        counts.append(1.0)
+        xsum.append(xv)
+        while len(sums) > 1 and sums[-2] / counts[-2] >= sums[-1] / counts[-1]:
+            s, c, xx = sums.pop(), counts.pop(), xsum.pop()
+            sums[-1] += s
+            counts[-1] += c
+            xsum[-1] += xx
+    bx = np.array(xsum) / np.array(counts)
+    by = np.array(sums) / np.array(counts)
+    return bx, by
+
+
+def precision_curve(conf: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """[T, 3]: each distinct confidence (rounded to 1e-4), the precision of the elements at or
+    above it and their number, by increasing confidence."""
+    c = np.round(np.asarray(conf, np.float64), 4)
+    r = np.asarray(right, bool)
+    order = np.argsort(-c, kind="stable")
+    c, r = c[order], r[order]
+    cum_right, cum_n = np.cumsum(r), np.arange(1, len(r) + 1)
+    last = np.flatnonzero(np.r_[c[1:] != c[:-1], True])  # last index of each distinct value
+    out = np.column_stack([c[last], cum_right[last] / cum_n[last], cum_n[last]])
+    return out[::-1]
+
+
+def threshold_from_curve(curve: np.ndarray, precision: float, *, min_accepted: int = MIN_ACCEPTED) -> float | None:
+    """The lowest confidence t such that the elements at or above every confidence >= t
+    (among those leaving at least `min_accepted` above them) are right at >= `precision`;
+    None when no confidence qualifies."""
+    if not 0 < precision <= 1:
+        raise ValueError(f"precision target must be in (0, 1], got {precision}")
+    ok = curve[:, 2] >= min_accepted
+    rows = curve[ok]
+    if not len(rows):
+        return None
+    good = rows[:, 1] >= precision - 1e-12
+    # from the top down, the run of confidences that all meet the target
+    bad = np.flatnonzero(~good)
+    start = bad[-1] + 1 if len(bad) else 0
+    if start >= len(rows):
+        return None
+    return float(rows[start, 0])
+
+
+def fit_class_model(x: np.ndarray, y: np.ndarray, groups: np.ndarray) -> tuple[ClassModel, np.ndarray]:
+    """A (level, class) model on features x [N, F], labels y [N] and each row's drive
+    `groups` [N]. Returns the model and the leave-one-drive-out confidences [N] (each row's
+    from a regression and isotonic map fitted without its drive)."""
+    x = np.asarray(x, np.float64)
+    y = np.asarray(y, np.float64)
+    mean, std = x.mean(axis=0), x.std(axis=0)
+    std = np.where(std > 1e-9, std, 1.0)
+    z = (x - mean) / std
+
+    def regress(train: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        w, b = fit_logistic(z[train], y[train])
+        return 1.0 / (1.0 + np.exp(-np.clip(z[rows] @ w + b, -30, 30)))
+
+    drives = np.unique(groups)
+    oof = np.empty(len(y))
+    if len(drives) >= 2:
+        for g in drives:
+            hold = groups == g
+            oof[hold] = regress(~hold, hold)
+    else:
+        oof[:] = regress(np.ones(len(y), bool), np.ones(len(y), bool))
+    iso_x, iso_y = fit_isotonic(oof, y)
+    # leave-one-drive-out confidences: the held-out drive's regression output through an
+    # isotonic map fitted on the other drives' outputs
+    conf = np.empty(len(y))
+    for g in drives:
+        hold = groups == g
+        if len(drives) >= 2:
+            bx, by = fit_isotonic(oof[~hold], y[~hold])
+        else:
+            bx, by = iso_x, iso_y
+        conf[hold] = np.interp(oof[hold], bx, by)
+    w, b = fit_logistic(z, y)
+    model = ClassModel(mean, std, w, b, iso_x, iso_y, precision_curve(conf, y > 0.5))
+    return model, conf
+
+
+# ----------------------------------------------------------------------------- measures
+
+
+def expected_calibration_error(conf: np.ndarray, right: np.ndarray, *, bins: int = 10) -> float:
+    """ECE over `bins` equal-width confidence bins: sum over bins of |accuracy - mean
+    confidence| weighted by the bin's share of the elements."""
+    conf = np.asarray(conf, np.float64)
+    right = np.asarray(right, np.float64)
+    if not len(conf):
+        return float("nan")
+    b = np.minimum((conf * bins).astype(int), bins - 1)
+    ece = 0.0
+    for k in range(bins):
+        m = b == k
+        if m.any():
+            ece += m.mean() * abs(right[m].mean() - conf[m].mean())
+    return float(ece)
+
+
+def auroc(score: np.ndarray, right: np.ndarray) -> float:
+    """Area under the ROC curve (the chance a right element outscores a wrong one; ties
+    count half); nan without both kinds."""
+    score = np.asarray(score, np.float64)
+    right = np.asarray(right, bool)
+    n_pos, n_neg = int(right.sum()), int((~right).sum())
+    if not n_pos or not n_neg:
+        return float("nan")
+    order = np.argsort(score, kind="stable")
+    ranks = np.empty(len(score))
+    s = score[order]
+    # average ranks of ties
+    i = 0
+    while i < len(s):
+        j = i
+        while j + 1 < len(s) and s[j + 1] == s[i]:
+            j += 1
+        ranks[order[i : j + 1]] = (i + j) / 2 + 1
+        i = j + 1
+    return float((ranks[right].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
+
+
+def reliability(conf: np.ndarray, right: np.ndarray, *, bins: int = 10) -> list[tuple[float, float, int]]:
+    """Per non-empty bin: (mean confidence, accuracy, count)."""
+    conf = np.asarray(conf, np.float64)
+    right = np.asarray(right, np.float64)
+    b = np.minimum((conf * bins).astype(int), bins - 1)
+    return [
+        (float(conf[b == k].mean()), float(right[b == k].mean()), int((b == k).sum()))
+        for k in range(bins)
+        if (b == k).any()
+    ]
+
+
+def fit_calibrator(
+    model_version: str,
+    features: Mapping[str, Sequence[str]],
+    data: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+    *,
+    fitted_on: Sequence[str] = (),
+    notes: Mapping[str, Any] | None = None,
+) -> tuple[Calibrator, dict[str, dict[str, np.ndarray]]]:
+    """`data[level]` = (x [N, F], class_ids [N], right [N], drive index [N]) -> the calibrator
+    and, per level and class, the leave-one-drive-out confidences of the rows of that class."""
+    models: dict[str, dict[str, ClassModel | None]] = {}
+    oof: dict[str, dict[str, np.ndarray]] = {}
+    for level in LEVELS:
+        x, cls, right, groups = data[level]
+        models[level], oof[level] = {}, {}
+        for c, name in enumerate(CLASSES):
+            m = cls == c
+            if m.sum() < 2 or len(np.unique(right[m])) < 2:
+                models[level][name] = None
+                continue
+            models[level][name], oof[level][name] = fit_class_model(x[m], right[m], groups[m])
+    cal = Calibrator(
+        model_version=model_version,
+        features={k: tuple(v) for k, v in features.items()},
+        models=models,
+        fitted_on=tuple(fitted_on),
+        notes=dict(notes or {}),
+    )
+    return cal, oof

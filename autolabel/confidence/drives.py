@@ -1,0 +1,147 @@
+"""Labeled drives -> calibration rows: features (features.py) and whether each element is right.
+
+`labeled_drive` labels one scene log with GT as `autolabel label` does (raw scores, no
+recording), cached per (log, model version) so that refits and benches do not label again;
+`drive_rows` scores every element: a per-frame element against its keyframe's GT, a fused
+element on each keyframe's patch that it reaches (protocol 2: one row per piece, with its
+element's features).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import pickle
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from autolabel.confidence.features import (
+    FRAME_FEATURES,
+    FUSED_FEATURES,
+    frame_features,
+    fused_features,
+)
+from autolabel.elements import MapElement, Pose, VectorMap
+from autolabel.grid import NUM_CLASSES, BevGrid
+
+_CACHE_VERSION = "1"
+
+
+@dataclass(frozen=True)
+class Rows:
+    """One level's rows: features [N, F], class ids [N], right [N], raw scores [N], and the
+    GT elements of each class the drive's samples hold (what coverage divides by)."""
+
+    x: np.ndarray
+    class_ids: np.ndarray
+    right: np.ndarray
+    raw: np.ndarray
+    num_gt: np.ndarray  # [NUM_CLASSES]
+    # fused rows: the index of the fused element each piece belongs to (-1 for frame rows)
+    element: np.ndarray
+
+
+@dataclass(frozen=True)
+class DriveRows:
+    name: str
+    frame: Rows
+    fused: Rows
+
+
+@dataclass(frozen=True, eq=False)
+class LabeledDrive:
+    """One log labeled with raw scores, with its GT: what the rows are computed from."""
+
+    name: str
+    frames: dict[str, list[MapElement]]
+    gt_frames: dict[str, list[MapElement]]
+    scene_map: VectorMap
+    gt_map: VectorMap
+    poses: dict[str, Pose]
+
+
+def _key(log_path: Path, model_version: str) -> str:
+    st = log_path.stat()
+    ident = f"{_CACHE_VERSION}|{log_path.resolve()}|{st.st_size}|{model_version}"
+    return hashlib.sha1(ident.encode()).hexdigest()[:16]
+
+
+def labeled_drive(log_path: Path, model, *, cache_dir: Path | None = None) -> LabeledDrive:  # type: ignore[no-untyped-def]
+    """Label one log with GT as `autolabel label` does (raw scores, no recording; `model` a
+    LoadedModel), cached per (log, model version) under `cache_dir` (a pickle of our own
+    labels: the cache is this machine's, never shipped)."""
+    log_path = Path(log_path)
+    cached = cache_dir / f"{log_path.stem}-{_key(log_path, model.version)}.pkl" if cache_dir else None
+    if cached is not None and cached.exists():
+        with cached.open("rb") as f:
+            return pickle.load(f)  # noqa: S301 (our own cache file)
+    from autolabel.io.mcap_reader import SceneLogReader
+    from autolabel.pipeline import LabelConfig, label_scene
+
+    config = LabelConfig(write_recording=False, calibrated=False, auto_accept_precision=None)
+    result = label_scene(log_path, model=model, config=config, out_dir=None)
+    with SceneLogReader(log_path, require_lidar=False) as reader:
+        gt_map = reader.gt_map()
+    if gt_map is None or result.gt_frames is None:
+        raise ValueError(f"{log_path}: calibration needs a log with a ground-truth map")
+    drive = LabeledDrive(
+        log_path.stem, result.frames, result.gt_frames, result.scene_map, gt_map, result.keyframe_poses
+    )
+    if cached is not None:
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        tmp = cached.with_name(f".{cached.name}.tmp")
+        with tmp.open("wb") as f:
+            pickle.dump(drive, f)
+        tmp.replace(cached)
+    return drive
+
+
+def drive_rows(drive: LabeledDrive, grid: BevGrid | None = None) -> DriveRows:
+    """The calibration rows of a labeled drive: features and rightness of every element."""
+    from autolabel.metrics import match_flags
+    from autolabel.pipeline import scene_patches
+
+    grid = grid or BevGrid()
+    poses, frames, scene_map = drive.poses, drive.frames, drive.scene_map
+    # per frame
+    right, _ = match_flags(frames, drive.gt_frames, threshold_m=1.0)
+    tokens = sorted(frames)
+    fx = [frame_features(frames[t], poses[t], grid, scene_map) for t in tokens]
+    f_cls = [np.array([e.class_id for e in frames[t]], np.int64) for t in tokens]
+    f_raw = [np.array([e.score for e in frames[t]]) for t in tokens]
+    f_right = [right[t] for t in tokens]
+    n_gt_frame = np.bincount(
+        [e.class_id for els in drive.gt_frames.values() for e in els], minlength=NUM_CLASSES
+    )
+    frame = Rows(
+        x=np.concatenate(fx) if fx else np.zeros((0, len(FRAME_FEATURES))),
+        class_ids=np.concatenate(f_cls) if f_cls else np.zeros(0, np.int64),
+        right=np.concatenate(f_right) if f_right else np.zeros(0, bool),
+        raw=np.concatenate(f_raw) if f_raw else np.zeros(0),
+        num_gt=n_gt_frame,
+        element=np.full(sum(len(c) for c in f_cls), -1, np.int64),
+    )
+    # fused, on each keyframe's patch
+    ex = fused_features(scene_map, frames, poses, grid)
+    index = {e.element_id: k for k, e in enumerate(scene_map)}
+    pred, gt = scene_patches(scene_map, drive.gt_map, poses, grid)
+    p_right, _ = match_flags(pred, gt, threshold_m=1.0)
+    elem = np.array([_element_of(e.element_id, index) for t in sorted(pred) for e in pred[t]], np.int64)
+    n_gt_fused = np.bincount([e.class_id for els in gt.values() for e in els], minlength=NUM_CLASSES)
+    fused = Rows(
+        x=ex[elem] if len(elem) else np.zeros((0, len(FUSED_FEATURES))),
+        class_ids=np.array([e.class_id for t in sorted(pred) for e in pred[t]], np.int64),
+        right=np.concatenate([p_right[t] for t in sorted(pred)]) if pred else np.zeros(0, bool),
+        raw=np.array([e.score for t in sorted(pred) for e in pred[t]]),
+        num_gt=n_gt_fused,
+        element=elem,
+    )
+    return DriveRows(drive.name, frame, fused)
+
+
+def _element_of(piece_id: str | None, index: dict[str | None, int]) -> int:
+    """The fused element a patch piece was cut from (clip_to_patch names pieces `<id>:<k>`)."""
+    if piece_id in index:
+        return index[piece_id]
+    return index[(piece_id or "").rsplit(":", 1)[0]]

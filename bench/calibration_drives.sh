@@ -1,0 +1,46 @@
+# Sourced (from the repository root): the simulated drives the confidence calibrator is fitted on
+# (docs/CONFIDENCE.md), and the unseen drives it is judged on.
+#
+# Calibration drives: eight worlds of the generator's styles at map seed 6000 (no training mix,
+# tuning set or validation set uses it: training worlds are seeds 0-447, validation 1000-1003,
+# tuning 5000 / 5100), drive seeds 800-807, 20 s each, with the tuning drives' options at road
+# relief 0.3. Never the AV2 maps.
+#
+#   calibration_drives     simulates them into runs/cal/<style>/ (each unless a log is there)
+#   calibration_dirs       prints those directories
+#   unseen_drives          the tuning drives (bench/tuning_drives.sh, relief 0.3) and the three
+#                          AV2 maps simulated at seed 900 into runs/p2/sim_<log8>/
+#   unseen_dirs            prints those directories
+# shellcheck source=bench/tuning_drives.sh
+. bench/tuning_drives.sh
+
+CALIBRATION=(urban:800 skewed:801 bikelane:802 procedural:803 wide:804 median:805 sheared:806 unmarked:807)
+AV2_LOGS=(7fab2350-7eaf-3b7e-a39d-6937a4c1bede 3bffdcff-c3a7-38b6-a0f2-64196d130958 3b3570b4-7b0b-3268-a571-b0889dbf40b6)
+
+calibration_drives() {
+  local drive map seed
+  for drive in "${CALIBRATION[@]}"; do
+    IFS=: read -r map seed <<< "$drive"
+    # shellcheck disable=SC2046  # the options are words
+    sim "runs/cal/$map" --map "$map:6000" --scenes 1 --seconds 20 --lidar av2 --seed "$seed" $(tune_opts 0.3)
+  done
+}
+
+calibration_dirs() {
+  local drive
+  for drive in "${CALIBRATION[@]}"; do echo "runs/cal/${drive%%:*}"; done
+}
+
+unseen_drives() {
+  local log
+  tuning_drives 0.3
+  for log in "${AV2_LOGS[@]}"; do
+    sim "runs/p2/sim_${log:0:8}" --map "av2:../shared/data/av2/$log" $F --seed 900
+  done
+}
+
+unseen_dirs() {
+  local log
+  tuning_dirs
+  for log in "${AV2_LOGS[@]}"; do echo "runs/p2/sim_${log:0:8}"; done
+}
