@@ -49,6 +49,13 @@ class Settings(BaseSettings):
     # Worker model placement (ignored for oracle labels): auto (GPU when present, else CPU),
     # cpu, cuda, cuda:N. Checked here without torch; autolabel.model.device resolves it.
     device: str = "auto"
+    # Auto-accept (docs/CONFIDENCE.md): a fused element whose calibrated confidence reaches
+    # its class's threshold for auto_accept_precision on the calibration drives is accepted by
+    # the actor `auto` (a review entry like any other, reversible by a person). Needs a
+    # checkpoint with a calibrator; oracle labels are never auto-accepted.
+    auto_accept: bool = True
+    # 0.98: the precision target issue 39 sets (measured on unseen drives: bench/auto_accept.py)
+    auto_accept_precision: float = Field(default=0.98, gt=0, le=1)
     # Keyframes per model call in a worker.
     batch_size: int = Field(default=8, ge=1)
     # `autolabel worker` processes per machine (each loads its own model, one job at a time).

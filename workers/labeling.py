@@ -57,15 +57,20 @@ def label_log(
     scene_key: str | None = None,
     version: int = 1,
     grpc_url: str | None = None,
+    auto_accept_precision: float | None = None,
 ) -> LabelOutcome:
     """Label one scene log into `out_dir`, `batch_size` keyframes per model call. Bad input
     raises ValueError (SceneLogError).
 
     `scene_key` names the scene in element ids and the Rerun recording id (`<scene_key>:v<version>`;
-    default: the log's name); with `grpc_url` the recording is also streamed live to that hub."""
+    default: the log's name); with `grpc_url` the recording is also streamed live to that hub.
+    `auto_accept_precision`: fused elements confident enough for it come out auto-accepted
+    (None: none does)."""
     from autolabel.pipeline import LabelConfig, label_scene
 
-    config = LabelConfig(oracle=model is None, batch_size=batch_size)
+    config = LabelConfig(
+        oracle=model is None, batch_size=batch_size, auto_accept_precision=auto_accept_precision
+    )
     result = label_scene(
         log_path,
         model=model,

@@ -45,6 +45,7 @@ def build_worker(
         slow_down_s=settings.slow_down_s,
         batch_size=settings.batch_size,
         rerun_grpc_url=settings.rerun_grpc_url,
+        auto_accept_precision=settings.auto_accept_precision if settings.auto_accept else None,
     )
     kwargs: dict[str, Any] = {
         "queues": [LABEL_QUEUE, MAINTENANCE_QUEUE],

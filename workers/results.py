@@ -11,7 +11,7 @@ from sqlalchemy.orm import Session
 
 from autolabel.elements import MapElement
 from autolabel.geojson_export import element_geometry
-from server.db.models import Element, Job, JobStatus, LabelVersion, Scene
+from server.db.models import Element, Job, JobStatus, LabelVersion, Review, Scene
 from workers.labeling import LabelOutcome
 
 
@@ -83,6 +83,7 @@ def write_version(session: Session, *, job_id: int, outcome: LabelOutcome) -> La
         row["version_id"] = version.id
     if rows:
         session.execute(insert(Element), rows)
+        record_auto_accepts(session, version, outcome.summary)
     if outcome.origin is not None and scene.origin_source != "request":
         scene.origin_lat_deg = outcome.origin.lat_deg
         scene.origin_lon_deg = outcome.origin.lon_deg
@@ -95,6 +96,29 @@ def write_version(session: Session, *, job_id: int, outcome: LabelOutcome) -> La
     job.error_kind = None
     job.finished_at = func.now()
     return version
+
+
+AUTO_ACTOR = "auto"
+
+
+def record_auto_accepts(session: Session, version: LabelVersion, summary: dict[str, Any]) -> int:
+    """The version's elements the pipeline auto-accepted (attrs review_state) get an `accept`
+    review by the actor `auto`, in the same append-only history as a person's (who can reverse
+    it with a later decision). Returns how many."""
+    policy = summary.get("auto_accept") or {}
+    comment = f"auto-accepted: calibrated confidence at or above its class's threshold for precision {policy.get('precision_target')}"
+    rows = session.execute(
+        select(Element.id).where(
+            Element.version_id == version.id,
+            Element.attrs["review_state"].astext == "auto_accepted",
+        )
+    ).scalars().all()
+    if rows:
+        session.execute(
+            insert(Review),
+            [{"element_id": i, "decision": "accept", "reviewer": AUTO_ACTOR, "comment": comment} for i in rows],
+        )
+    return len(rows)
 
 
 def _extent(

@@ -72,6 +72,7 @@ class JobRunner:
         slow_down_s: float = 0.0,
         batch_size: int = 8,
         rerun_grpc_url: str | None = None,
+        auto_accept_precision: float | None = None,
     ) -> None:
         self.sessions = sessions
         self.artifact_dir = Path(artifact_dir)
@@ -81,6 +82,7 @@ class JobRunner:
         self.slow_down_s = slow_down_s
         self.batch_size = batch_size
         self.rerun_grpc_url = rerun_grpc_url  # the live review hub (docs/REVIEW.md), or None
+        self.auto_accept_precision = auto_accept_precision  # None: auto-accept off
 
     def run(self, job_id: int, *, attempt: int, should_abort: Callable[[], bool]) -> str:
         """Execute job `job_id` (attempt 1, 2...). Returns the final status it recorded.
@@ -131,6 +133,7 @@ class JobRunner:
                 scene_key=f"scene-{job.scene_id}",
                 version=next_version,
                 grpc_url=self.rerun_grpc_url,
+                auto_accept_precision=self.auto_accept_precision,
             )
             if should_abort():
                 raise JobCancelled(f"job {job_id} cancelled")

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from autolabel.confidence.calibrator import Calibrator, calibrator_path, load_calibrator
-from autolabel.confidence.features import frame_features, fused_features
+from autolabel.confidence.features import FUSED_FEATURES, frame_features, fused_features
 from autolabel.elements import MapElement, Pose, VectorMap
 from autolabel.grid import CLASSES, BevGrid
 
@@ -58,15 +58,31 @@ def calibrator_for(model: LoadedModel | None) -> tuple[Calibrator | None, str]:
 
 
 def _scored(
-    els: Sequence[MapElement], conf: np.ndarray, states: Sequence[str] | None
+    els: Sequence[MapElement],
+    conf: np.ndarray,
+    states: Sequence[str] | None,
+    extra: Sequence[dict[str, str]] | None = None,
 ) -> list[MapElement]:
     out = []
     for k, e in enumerate(els):
         attrs = {**e.attrs, "raw_score": f"{e.score:.6f}"}
         if states is not None:
             attrs["review_state"] = states[k]
+        if extra is not None:
+            attrs.update(extra[k])
         out.append(replace(e, score=float(conf[k]), attrs=attrs))
     return out
+
+
+def _keyframe_attrs(x: np.ndarray) -> list[dict[str, str]]:
+    """What a reviewer reads of a fused element's features (the review queue's reasons): the
+    keyframes whose patch it crosses and the share of them that hold it."""
+    agree = x[:, FUSED_FEATURES.index("agreement")]
+    covering = np.rint(np.expm1(x[:, FUSED_FEATURES.index("log_covering")])).astype(int)
+    return [
+        {"keyframes_covering": str(int(n)), "keyframe_agreement": f"{a:.3f}"}
+        for a, n in zip(agree, covering, strict=True)
+    ]
 
 
 def _predict(cal: Calibrator, level: str, els: Sequence[MapElement], x: np.ndarray) -> np.ndarray:
@@ -98,6 +114,7 @@ def assign_confidence(
     features.py reads. Without a calibrator the raw scores stay (and summary says so) and
     nothing is auto-accepted; `precision_target` None turns auto-accept off."""
     fused = list(scene_map)
+    x = fused_features(scene_map, frames, poses, grid)
     if calibrator is None:
         f_conf = np.array([e.score for e in fused], np.float64)
         frames_out = {t: _scored(els, np.array([e.score for e in els]), None) for t, els in frames.items()}
@@ -105,9 +122,8 @@ def assign_confidence(
     else:
         frames_out = {}
         for t, els in frames.items():
-            x = frame_features(els, poses[t], grid, scene_map)
-            frames_out[t] = _scored(els, _predict(calibrator, "frame", els, x), None)
-        x = fused_features(scene_map, frames, poses, grid)
+            xf = frame_features(els, poses[t], grid, scene_map)
+            frames_out[t] = _scored(els, _predict(calibrator, "frame", els, xf), None)
         f_conf = _predict(calibrator, "fused", fused, x)
         thresholds = (
             calibrator.thresholds("fused", precision_target)
@@ -120,7 +136,11 @@ def assign_confidence(
         else PENDING
         for k, e in enumerate(fused)
     ]
-    new_map = VectorMap(tuple(_scored(fused, f_conf, states)), frame=scene_map.frame, origin=scene_map.origin)
+    new_map = VectorMap(
+        tuple(_scored(fused, f_conf, states, _keyframe_attrs(x))),
+        frame=scene_map.frame,
+        origin=scene_map.origin,
+    )
     accepted = sum(s == AUTO_ACCEPTED for s in states)
     confidence = {
         "calibrated": calibrator is not None,
