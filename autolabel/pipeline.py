@@ -311,7 +311,13 @@ def label_scene(
             from autolabel import rerun_log
 
             path = out_dir / "recording.rrd" if out_dir is not None else None
-            rec = rerun_log.open_recording(scene_id, version, path=path, grpc_url=grpc_url)
+            rec = rerun_log.open_recording(
+                scene_id,
+                version,
+                path=path,
+                grpc_url=grpc_url,
+                bounds_m=rerun_log.scene_bounds([p for _, p in keyframes], grid),
+            )
             rerun_log.log_trajectory(rec, [p for _, p in keyframes])
             if gt_map is not None:
                 rerun_log.log_gt_map(rec, gt_map)

@@ -9,10 +9,19 @@ Entities (a reviewer toggles them in the viewer):
                             world/trajectory the whole drive
   world/map/<class>         LineStrips3D: the fused scene map, coloured by review state
   world/gt/<class>          LineStrips3D: the GT map, only when the log carries one
+  top/...                   the same in 2D, top-down in the map frame (x east, y north: logged
+                            as (x, -y), since a 2D view's y runs down): top/lidar (each
+                            keyframe's LiDAR, thinned, dark), top/trajectory, top/gt/<class>,
+                            top/map/<class>, drawn in that order (draw_order) so the map lies on
+                            top; the blueprint opens on it, framed on the scene
 Timelines: `frame` (keyframe index) and `sensor_time` (the keyframe's timestamp).
 
-Review states (world/map): pending keeps the class colour, accepted is green, edited magenta,
-rejected grey, thin and translucent; each strip's label reads "<element id> <state> <score>".
+Review states (world/map, top/map): pending keeps the class colour, auto_accepted (the
+calibrated confidence reached its class's threshold, autolabel/confidence) is light green,
+accepted green, edited pink, rejected violet, thin and translucent. Every state's colour is
+saturated (chroma >= 80), so none reads as the grey LiDAR, and none is the GT's yellow. Each
+strip's label reads "<element id> <state> <confidence>" and is hidden until hovered or selected
+(show_labels off): at scene scale the labels hid the map.
 `relog_review` copies a written recording and re-logs the scene map with the current review
 states (same recording id), which is what the server serves after reviews.
 """
@@ -37,12 +46,19 @@ from autolabel.grid import CLASSES, BevGrid
 log = logging.getLogger(__name__)
 
 APPLICATION_ID = "autolabel"
-CLASS_COLORS: tuple[tuple[int, int, int], ...] = ((255, 170, 0), (0, 160, 255), (230, 40, 60))
+CLASS_COLORS: tuple[tuple[int, int, int], ...] = ((255, 120, 0), (30, 110, 255), (230, 30, 60))
 REVIEW_COLORS: dict[str, tuple[int, int, int, int]] = {
+    "auto_accepted": (150, 255, 150, 255),
     "accepted": (40, 220, 90, 255),
-    "edited": (220, 60, 255, 255),
-    "rejected": (130, 130, 130, 110),
+    "edited": (255, 60, 220, 255),
+    "rejected": (120, 40, 200, 150),
 }
+GT_COLOR = (255, 235, 0, 190)
+# the top-down view's layers, bottom to top
+_DRAW_LIDAR, _DRAW_TRAJECTORY, _DRAW_GT, _DRAW_MAP = 0.0, 1.0, 2.0, 3.0
+# LiDAR points in the top-down view per keyframe: enough to see the road, few enough that the
+# recording grows by ~40 kB a keyframe
+TOP_MAX_POINTS = 5_000
 
 
 def recording_id(scene_id: str, version: int | str) -> str:
@@ -55,16 +71,24 @@ def open_recording(
     *,
     path: Path | None = None,
     grpc_url: str | None = None,
+    bounds_m: tuple[float, float, float, float] | None = None,
 ) -> rr.RecordingStream:
-    """A recording for one label version, written to `path` and/or streamed to a gRPC hub.
+    """A recording for one label version, written to `path` and/or streamed to a gRPC hub;
+    `bounds_m` (map-frame min_x, min_y, max_x, max_y: `scene_bounds`) frames the top-down view.
 
     The live stream is best effort: a hub that does not accept a connection is skipped with a
     warning (the file is what the service keeps), and `close_recording` never fails on it.
     """
-    return _open(recording_id(scene_id, version), path=path, grpc_url=grpc_url)
+    return _open(recording_id(scene_id, version), path=path, grpc_url=grpc_url, bounds_m=bounds_m)
 
 
-def _open(rec_id: str, *, path: Path | None, grpc_url: str | None) -> rr.RecordingStream:
+def _open(
+    rec_id: str,
+    *,
+    path: Path | None,
+    grpc_url: str | None,
+    bounds_m: tuple[float, float, float, float] | None = None,
+) -> rr.RecordingStream:
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=rec_id)
     sinks: list = []
     if path is not None:
@@ -85,7 +109,7 @@ def _open(rec_id: str, *, path: Path | None, grpc_url: str | None) -> rr.Recordi
         # only an unreachable hub was asked for: log into nothing rather than fail the job
         sinks.append(rr.FileSink(os.devnull))
     rec.set_sinks(*sinks)
-    rec.send_blueprint(build_blueprint())
+    rec.send_blueprint(build_blueprint(bounds_m))
     rec.log(
         "/",
         rr.AnnotationContext(
@@ -129,12 +153,48 @@ def close_recording(rec: rr.RecordingStream, *, timeout_s: float = 10.0) -> None
         log.warning("Rerun live stream not flushed (the .rrd file is complete): %s", exc)
 
 
-def build_blueprint() -> rrb.Blueprint:
+def scene_bounds(
+    poses: Sequence[Pose], grid: BevGrid, *, margin_m: float = 5.0
+) -> tuple[float, float, float, float] | None:
+    """Map-frame (min_x, min_y, max_x, max_y) of what the drive saw: the trajectory grown by
+    the patch's half-width (the reach across the road) and a margin."""
+    if not poses:
+        return None
+    xy = np.array([p.translation[:2] for p in poses])
+    reach = max(abs(grid.y_min_m), abs(grid.y_max_m)) + margin_m
+    lo, hi = xy.min(axis=0) - reach, xy.max(axis=0) + reach
+    return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+
+def _map_bounds(vmap: VectorMap, *, margin_m: float = 10.0) -> tuple[float, float, float, float] | None:
+    if not len(vmap):
+        return None
+    pts = np.concatenate([e.points for e in vmap])
+    lo, hi = pts.min(axis=0) - margin_m, pts.max(axis=0) + margin_m
+    return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+
+def _top(xy: np.ndarray) -> np.ndarray:
+    """Map-frame (x, y) -> the top-down view's coordinates (x, -y): north up on screen."""
+    xy = np.asarray(xy, np.float64)[:, :2]
+    return np.column_stack([xy[:, 0], -xy[:, 1]])
+
+
+def build_blueprint(bounds_m: tuple[float, float, float, float] | None = None) -> rrb.Blueprint:
+    """The top-down map (framed on `bounds_m`, map metres) as the main view, the keyframe's BEV
+    and the 3D scene beside it."""
+    top = {}
+    if bounds_m is not None:
+        x0, y0, x1, y1 = bounds_m
+        top["visual_bounds"] = rrb.VisualBounds2D(x_range=[x0, x1], y_range=[-y1, -y0])
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial2DView(origin="bev", name="BEV (per keyframe)"),
-            rrb.Spatial3DView(origin="world", name="Scene (map frame)"),
-            column_shares=[1, 2],
+            rrb.Spatial2DView(origin="top", name="Map (top-down, map frame)", **top),
+            rrb.Vertical(
+                rrb.Spatial2DView(origin="bev", name="BEV (per keyframe)"),
+                rrb.Spatial3DView(origin="world", name="Scene (3D)"),
+            ),
+            column_shares=[2, 1],
         ),
         rrb.TimePanel(state="expanded", timeline="frame"),
         collapse_panels=False,
@@ -220,6 +280,13 @@ def log_keyframe(
         inten = np.clip(points_ego[::step, 3] / 64.0, 0, 1)
         colors = (np.stack([inten, inten, inten], 1) * 200 + 55).astype(np.uint8)
         rec.log("world/lidar", rr.Points3D(pts, colors=colors, radii=_ui(1.0)))
+        # the top-down view: dark grey, so that every review colour stands out on it
+        k = -(-len(pts) // TOP_MAX_POINTS)
+        dark = (np.stack([inten[::k]] * 3, 1) * 90 + 40).astype(np.uint8)
+        rec.log(
+            "top/lidar",
+            rr.Points2D(_top(pts[::k]), colors=dark, radii=_ui(1.0), draw_order=_DRAW_LIDAR),
+        )
 
 
 def confidence_color(class_id: int, score: float) -> tuple[int, int, int, int]:
@@ -230,10 +297,16 @@ def confidence_color(class_id: int, score: float) -> tuple[int, int, int, int]:
 
 def log_trajectory(rec: rr.RecordingStream, poses: Sequence[Pose]) -> None:
     if len(poses) >= 2:
+        xyz = np.array([p.translation for p in poses])
         rec.log(
             "world/trajectory",
-            rr.LineStrips3D(
-                [np.array([p.translation for p in poses])], colors=[(255, 255, 255)], radii=_ui(1.5)
+            rr.LineStrips3D([xyz], colors=[(255, 255, 255)], radii=_ui(1.5)),
+            static=True,
+        )
+        rec.log(
+            "top/trajectory",
+            rr.LineStrips2D(
+                [_top(xyz)], colors=[(255, 255, 255, 120)], radii=_ui(1.0), draw_order=_DRAW_TRAJECTORY
             ),
             static=True,
         )
@@ -251,42 +324,77 @@ def _strips_3d(elements: Sequence[MapElement], z_m: float) -> list[np.ndarray]:
     ]
 
 
+def review_color(class_id: int, state: str) -> tuple[int, int, int, int]:
+    """The colour of an element in a review state (pending: its class colour)."""
+    return REVIEW_COLORS.get(state, (*CLASS_COLORS[class_id], 255))
+
+
 def log_scene_map(
     rec: rr.RecordingStream,
     scene_map: VectorMap,
     review_states: Mapping[str, str] | None = None,
     *,
-    z_m: float = 0.0,
+    z_m: float = 0.2,
 ) -> None:
-    """The fused map, one entity per class; colour says the review state (pending = class colour)."""
+    """The fused map, one entity per class, in 3D (lifted `z_m` over the ground, so the LiDAR
+    does not hide it) and top-down; colour says the review state: `review_states` (element id
+    -> state), else the element's own `attrs["review_state"]` (the pipeline's auto-accepts),
+    else pending. Labels carry the confidence (the element's score) and are hidden by default."""
     states = review_states or {}
     for c, name in enumerate(CLASSES):
         els = scene_map.of_class(c)
         if not els:
             rec.log(f"world/map/{name}", rr.Clear(recursive=False), static=True)
+            rec.log(f"top/map/{name}", rr.Clear(recursive=False), static=True)
             continue
-        st = [states.get(e.element_id or "", "pending") for e in els]
+        st = [states.get(e.element_id or "", e.attrs.get("review_state", "pending")) for e in els]
+        colors = [review_color(c, s) for s in st]
+        labels = [f"{e.element_id} {s} {e.score:.2f}" for e, s in zip(els, st, strict=True)]
+        thin = [s == "rejected" for s in st]
         rec.log(
             f"world/map/{name}",
             rr.LineStrips3D(
                 _strips_3d(els, z_m),
-                colors=[REVIEW_COLORS.get(s, (*CLASS_COLORS[c], 255)) for s in st],
-                labels=[f"{e.element_id} {s} {e.score:.2f}" for e, s in zip(els, st, strict=True)],
-                radii=[_ui(3.0) if s != "rejected" else _ui(1.5) for s in st],
+                colors=colors,
+                labels=labels,
+                show_labels=False,
+                radii=[_ui(1.5) if t else _ui(3.0) for t in thin],
                 class_ids=[c + 1] * len(els),
+            ),
+            static=True,
+        )
+        rec.log(
+            f"top/map/{name}",
+            rr.LineStrips2D(
+                [_top(e.closed_points()) for e in els],
+                colors=colors,
+                labels=labels,
+                show_labels=False,
+                radii=[_ui(1.5) if t else _ui(3.0) for t in thin],
+                class_ids=[c + 1] * len(els),
+                draw_order=_DRAW_MAP,
             ),
             static=True,
         )
 
 
-def log_gt_map(rec: rr.RecordingStream, gt: VectorMap, *, z_m: float = 0.05) -> None:
+def log_gt_map(rec: rr.RecordingStream, gt: VectorMap, *, z_m: float = 0.1) -> None:
+    """The GT map in 3D and top-down, thin and yellow (a colour no review state has)."""
     for c, name in enumerate(CLASSES):
         els = gt.of_class(c)
         if els:
             rec.log(
                 f"world/gt/{name}",
-                rr.LineStrips3D(
-                    _strips_3d(els, z_m), colors=[(255, 255, 255, 160)] * len(els), radii=_ui(1.5)
+                rr.LineStrips3D(_strips_3d(els, z_m), colors=[GT_COLOR] * len(els), radii=_ui(1.5)),
+                static=True,
+            )
+            rec.log(
+                f"top/gt/{name}",
+                rr.LineStrips2D(
+                    [_top(e.closed_points()) for e in els],
+                    colors=[GT_COLOR] * len(els),
+                    radii=_ui(1.0),
+                    draw_order=_DRAW_GT,
                 ),
                 static=True,
             )
@@ -300,7 +408,7 @@ def relog_review(
 ) -> Path:
     """Copy the recording at `src` to `dst` (same application and recording id, so a viewer
     treats it as the same recording) and re-log the scene map with `review_states`
-    (element id -> pending/accepted/rejected/edited). `scene_map` carries the reviewed
+    (element id -> pending/auto_accepted/accepted/rejected/edited). `scene_map` carries the reviewed
     geometry (an edit's points). The re-logged static map is newer, so it is what is shown.
     Written to a temporary name and renamed, so a reader never sees half a file."""
     from rerun.chunk import RrdReader
@@ -315,7 +423,8 @@ def relog_review(
     rec = rr.RecordingStream(entry.application_id, recording_id=entry.recording_id)
     rec.save(str(tmp))
     rec.send_chunks(reader.stream().to_chunks())
-    rec.send_blueprint(build_blueprint())  # after the data: its `frame` timeline then exists
+    # after the data: its `frame` timeline then exists
+    rec.send_blueprint(build_blueprint(_map_bounds(scene_map)))
     log_scene_map(rec, scene_map, review_states)
     close_recording(rec)
     del rec

@@ -24,6 +24,8 @@ class ElementPublic(BaseModel):
     geometry: dict[str, Any]
     bbox_m: tuple[float, float, float, float]
     review_status: ReviewStatus
+    # who made the latest decision: a token's principal, or `auto` for an auto-accept
+    reviewed_by: str | None = None
 
 
 class MapPublic(BaseModel):

@@ -13,7 +13,7 @@ from autolabel.elements import GeoOrigin, MapElement, VectorMap
 from autolabel.geojson_export import Crs, vector_map_to_geojson
 from autolabel.grid import CLASSES
 from schemas.elements import ElementPublic
-from server.db.models import Element, LabelVersion, Review, Scene
+from server.db.models import AUTO_REVIEWER, Element, LabelVersion, Review, Scene
 from server.errors import InvalidInput, NotFound
 
 STATUS_OF_DECISION = {"accept": "accepted", "reject": "rejected", "edit": "edited"}
@@ -28,6 +28,14 @@ class ElementState:
     @property
     def status(self) -> str:
         return STATUS_OF_DECISION[self.review.decision] if self.review else "pending"
+
+    @property
+    def display_state(self) -> str:
+        """The state a reviewer sees: `auto_accepted` for an accept by the system, else status."""
+        r = self.review
+        if r is not None and r.decision == "accept" and r.reviewer == AUTO_REVIEWER:
+            return "auto_accepted"
+        return self.status
 
     @property
     def geometry(self) -> dict[str, Any]:
@@ -56,6 +64,7 @@ class ElementState:
             geometry=self.geometry,
             bbox_m=(el.min_x_m, el.min_y_m, el.max_x_m, el.max_y_m),
             review_status=self.status,  # type: ignore[arg-type]
+            reviewed_by=self.review.reviewer if self.review is not None else None,
         )
 
 

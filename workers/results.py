@@ -11,7 +11,7 @@ from sqlalchemy.orm import Session
 
 from autolabel.elements import MapElement
 from autolabel.geojson_export import element_geometry
-from server.db.models import Element, Job, JobStatus, LabelVersion, Review, Scene
+from server.db.models import AUTO_REVIEWER, Element, Job, JobStatus, LabelVersion, Review, Scene
 from workers.labeling import LabelOutcome
 
 
@@ -98,9 +98,6 @@ def write_version(session: Session, *, job_id: int, outcome: LabelOutcome) -> La
     return version
 
 
-AUTO_ACTOR = "auto"
-
-
 def record_auto_accepts(session: Session, version: LabelVersion, summary: dict[str, Any]) -> int:
     """The version's elements the pipeline auto-accepted (attrs review_state) get an `accept`
     review by the actor `auto`, in the same append-only history as a person's (who can reverse
@@ -116,7 +113,7 @@ def record_auto_accepts(session: Session, version: LabelVersion, summary: dict[s
     if rows:
         session.execute(
             insert(Review),
-            [{"element_id": i, "decision": "accept", "reviewer": AUTO_ACTOR, "comment": comment} for i in rows],
+            [{"element_id": i, "decision": "accept", "reviewer": AUTO_REVIEWER, "comment": comment} for i in rows],
         )
     return len(rows)
 

@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from autolabel.confidence.calibrator import calibrator_path, fit_calibrator
-    from autolabel.confidence.drives import drive_rows
+    from autolabel.confidence.drives import drive_rows, labeled_drive
     from autolabel.confidence.features import FRAME_FEATURES, FUSED_FEATURES
     from autolabel.confidence.report import level_report
     from autolabel.predict import load_checkpoint
@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     drives = []
     for k, log in enumerate(logs):
         print(f"[{k + 1}/{len(logs)}] {log}", flush=True)
-        drives.append(drive_rows(log, model, cache_dir=args.cache))
+        drives.append(drive_rows(labeled_drive(log, model, cache_dir=args.cache)))
     data = {}
     for level in ("frame", "fused"):
         rows = [getattr(d, level) for d in drives]

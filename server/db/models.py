@@ -47,6 +47,11 @@ ACTIVE_JOB_STATUSES = (JobStatus.queued, JobStatus.running, JobStatus.cancelling
 FINAL_JOB_STATUSES = (JobStatus.succeeded, JobStatus.failed, JobStatus.cancelled)
 
 
+# The reviewer name of the system's auto-accepts (a token's principal is `token-<digest>`, so no
+# person can be called this): workers/results.py writes them, a person's later decision wins.
+AUTO_REVIEWER = "auto"
+
+
 class ReviewDecision(enum.StrEnum):
     accept = "accept"
     reject = "reject"

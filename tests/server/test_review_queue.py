@@ -12,7 +12,8 @@ import pytest
 
 from autolabel.elements import MapElement, VectorMap
 from workers.labeling import LabelOutcome
-from workers.results import AUTO_ACTOR, write_version
+from server.db.models import AUTO_REVIEWER
+from workers.results import write_version
 
 fx = sys.modules["autolabel_service_fixtures"]
 
@@ -110,11 +111,11 @@ def test_auto_accept_is_an_auto_review_a_person_can_reverse(svc, scenes) -> None
     assert f["review_status"] == "accepted"
     assert sum(e["review_status"] == "pending" for e in els) == 5
     hist = svc.client.get(f"/elements/{f['id']}/history").json()
-    assert [(r["decision"], r["reviewer"]) for r in hist["reviews"]] == [("accept", AUTO_ACTOR)]
+    assert [(r["decision"], r["reviewer"]) for r in hist["reviews"]] == [("accept", AUTO_REVIEWER)]
     r = svc.client.post(f"/elements/{f['id']}/review", json={"decision": "reject"}, headers=fx.REVIEW)
     assert r.status_code == 201, r.text
     hist = svc.client.get(f"/elements/{f['id']}/history").json()
-    assert [r["reviewer"] == AUTO_ACTOR for r in hist["reviews"]] == [True, False]
+    assert [r["reviewer"] == AUTO_REVIEWER for r in hist["reviews"]] == [True, False]
     assert hist["element"]["review_status"] == "rejected"
     rows = svc.sql("SELECT count(*) FROM reviews r JOIN elements e ON e.id = r.element_id WHERE e.scene_id = %s AND r.reviewer = 'auto'", b)
     assert rows[0][0] == 1

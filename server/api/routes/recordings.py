@@ -63,7 +63,7 @@ def _reviewed_copy(
         src,
         dst,
         VectorMap(tuple(s.map_element() for s in states), frame="map"),  # edits' geometry
-        {str(s.element.element_key): s.status for s in states},
+        {str(s.element.element_key): s.display_state for s in states},
     )
     now = time.time()
     for old in cache.glob(f"version-{ver.id}-review-*.rrd"):
