@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from autolabel.elements import MapElement, VectorMap
-from workers.labeling import LabelOutcome
 from server.db.models import AUTO_REVIEWER
+from workers.labeling import LabelOutcome
 from workers.results import write_version
 
 fx = sys.modules["autolabel_service_fixtures"]
