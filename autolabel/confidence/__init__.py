@@ -65,7 +65,7 @@ def _scored(
 ) -> list[MapElement]:
     out = []
     for k, e in enumerate(els):
-        attrs = {**e.attrs, "raw_score": f"{e.score:.6f}"}
+        attrs = {**e.attrs, "raw_score": repr(float(e.score))}
         if states is not None:
             attrs["review_state"] = states[k]
         if extra is not None:
