@@ -356,6 +356,7 @@ def label_scene(
             timer.add(
                 "inference" if not config.oracle else "rasterize_gt", time.perf_counter() - t1
             )
+            from autolabel.confidence.features import with_paint_contrast
             from autolabel.tracing.vectorize import vectorize_instances
 
             for i, bev, (masks, class_ids, scores) in zip(idx, bevs, tiles, strict=True):
@@ -372,6 +373,9 @@ def label_scene(
                     options=vec_options,
                 )
                 timer.add("vectorize", time.perf_counter() - t2)
+                t9 = time.perf_counter()
+                els = with_paint_contrast(els, bev, grid)  # a confidence feature
+                timer.add("confidence", time.perf_counter() - t9)
                 frames[token] = els
                 poses_by_token[token] = pose
                 if gt_frames is not None:

@@ -55,22 +55,13 @@ def _share_near(element, area) -> float:
 
 
 def _contrast(element, bev: np.ndarray, channels: list[str], grid) -> float:
-    """The paint contrast of a GT element's line in the BEV (module docstring); nan where the
-    line or its band has no observed cell."""
-    import cv2
+    """The paint contrast of a GT element's line in the BEV (module docstring; the calibrator's
+    feature, autolabel/confidence/features.py); nan where the line or its band has no
+    observed cell."""
+    from autolabel.bev import BEV_CHANNELS
+    from autolabel.confidence.features import paint_contrast
 
-    from autolabel.raster import _line_mask
-
-    line = _line_mask(element.points, grid, 1, four_connected=False)
-    observed = bev[channels.index("observed")] > 0.5
-    intensity = bev[channels.index("intensity_mean")]
-    dist = cv2.distanceTransform((~line).astype(np.uint8), cv2.DIST_L2, 3)
-    band = (dist >= 2) & (dist <= 4) & observed
-    on = line & observed
-    if on.sum() < 3 or band.sum() < 3:
-        return float("nan")
-    sd = float(intensity[band].std())
-    return float((intensity[on].mean() - intensity[band].mean()) / max(sd, 1e-6))
+    return paint_contrast(element, bev[[channels.index(c) for c in BEV_CHANNELS]], grid)
 
 
 def _key(element, by: str, bev: np.ndarray, near, channels: list[str] | None, grid) -> float:

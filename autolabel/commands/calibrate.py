@@ -51,7 +51,12 @@ def run(args: argparse.Namespace) -> int:
 
     from autolabel.confidence.calibrator import calibrator_path, fit_calibrator
     from autolabel.confidence.drives import drive_rows, labeled_drive
-    from autolabel.confidence.features import FRAME_FEATURES, FUSED_FEATURES
+    from autolabel.confidence.features import (
+        FRAME_FEATURES,
+        FRAME_SUBSETS,
+        FUSED_FEATURES,
+        FUSED_SUBSETS,
+    )
     from autolabel.confidence.report import level_report
     from autolabel.predict import load_checkpoint
 
@@ -76,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
         model.version,
         {"frame": FRAME_FEATURES, "fused": FUSED_FEATURES},
         data,
+        subsets={"frame": FRAME_SUBSETS, "fused": FUSED_SUBSETS},
         fitted_on=[d.name for d in drives],
     )
     out = args.out or calibrator_path(args.model)
@@ -84,6 +90,12 @@ def run(args: argparse.Namespace) -> int:
     for level in ("frame", "fused"):
         x, cls, right, _ = data[level]
         report[level] = level_report(cal, level, oof[level], cls, right, args.precision)
-    print(json.dumps({"calibrator": str(out), "model_version": model.version, "drives": len(drives),
-                      "leave_one_drive_out": report}, indent=1))
+    summary = {
+        "calibrator": str(out),
+        "model_version": model.version,
+        "drives": len(drives),
+        "chosen": cal.notes["chosen"],
+        "leave_one_drive_out": report,
+    }
+    print(json.dumps(summary, indent=1))
     return 0

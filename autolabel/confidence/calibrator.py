@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -173,13 +173,26 @@ def fit_logistic(x: np.ndarray, y: np.ndarray, *, l2: float = L2, iters: int = 5
     w = np.zeros(f + 1)
     pen = np.full(f + 1, l2 * n)
     pen[-1] = 0.0
+    def loss(v: np.ndarray) -> float:
+        z = xb @ v
+        return float(np.sum(np.logaddexp(0.0, z) - y * z) + 0.5 * np.sum(pen * v * v))
+
+    current = loss(w)
     for _ in range(iters):
         p = 1.0 / (1.0 + np.exp(-np.clip(xb @ w, -30, 30)))
         grad = xb.T @ (p - y) + pen * w
         hess = (xb * (p * (1 - p))[:, None]).T @ xb + np.diag(pen) + 1e-9 * np.eye(f + 1)
         step = np.linalg.solve(hess, grad)
-        w -= step
-        if np.abs(step).max() < 1e-8:
+        # damped Newton: halve the step until the penalised loss does not grow
+        for _ in range(30):
+            trial = loss(w - step)
+            if trial <= current + 1e-12:
+                break
+            step = step / 2
+        w = w - step
+        done = current - trial < 1e-10 * max(1.0, abs(current))
+        current = trial
+        if done or np.abs(step).max() < 1e-8:
             break
     return w[:-1], float(w[-1])
 
@@ -327,32 +340,60 @@ def reliability(conf: np.ndarray, right: np.ndarray, *, bins: int = 10) -> list[
     ]
 
 
+def log_loss(conf: np.ndarray, right: np.ndarray) -> float:
+    p = np.clip(np.asarray(conf, np.float64), 1e-4, 1 - 1e-4)
+    r = np.asarray(right, bool)
+    return float(-np.mean(np.where(r, np.log(p), np.log(1 - p))))
+
+
+def _widen(model: ClassModel, cols: list[int], num: int) -> ClassModel:
+    """A model fitted on columns `cols` as one over all `num` features (the others weigh 0)."""
+    mean, std, w = np.zeros(num), np.ones(num), np.zeros(num)
+    mean[cols], std[cols], w[cols] = model.mean, model.std, model.weights
+    return replace(model, mean=mean, std=std, weights=w)
+
+
 def fit_calibrator(
     model_version: str,
     features: Mapping[str, Sequence[str]],
     data: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
     *,
+    subsets: Mapping[str, Mapping[str, Sequence[str]]] | None = None,
     fitted_on: Sequence[str] = (),
     notes: Mapping[str, Any] | None = None,
 ) -> tuple[Calibrator, dict[str, dict[str, np.ndarray]]]:
     """`data[level]` = (x [N, F], class_ids [N], right [N], drive index [N]) -> the calibrator
-    and, per level and class, the leave-one-drive-out confidences of the rows of that class."""
+    and, per level and class, the leave-one-drive-out confidences of the rows of that class.
+    `subsets[level]` (name -> feature names): each class's model uses the one whose
+    leave-one-drive-out log loss is lowest (default: all features)."""
     models: dict[str, dict[str, ClassModel | None]] = {}
     oof: dict[str, dict[str, np.ndarray]] = {}
+    chosen: dict[str, dict[str, Any]] = {}
     for level in LEVELS:
         x, cls, right, groups = data[level]
-        models[level], oof[level] = {}, {}
+        names = list(features[level])
+        options = (subsets or {}).get(level) or {"all": names}
+        models[level], oof[level], chosen[level] = {}, {}, {}
         for c, name in enumerate(CLASSES):
             m = cls == c
             if m.sum() < 2 or len(np.unique(right[m])) < 2:
                 models[level][name] = None
                 continue
-            models[level][name], oof[level][name] = fit_class_model(x[m], right[m], groups[m])
+            best = None
+            for sname, cols in options.items():
+                idx = [names.index(f) for f in cols]
+                model, conf = fit_class_model(x[m][:, idx], right[m], groups[m])
+                loss = log_loss(conf, right[m])
+                if best is None or loss < best[0]:
+                    best = (loss, sname, _widen(model, idx, len(names)), conf)
+            assert best is not None
+            models[level][name], oof[level][name] = best[2], best[3]
+            chosen[level][name] = {"features": best[1], "log_loss": round(best[0], 4)}
     cal = Calibrator(
         model_version=model_version,
         features={k: tuple(v) for k, v in features.items()},
         models=models,
         fitted_on=tuple(fitted_on),
-        notes=dict(notes or {}),
+        notes={**dict(notes or {}), "chosen": chosen},
     )
     return cal, oof

@@ -25,7 +25,7 @@ from autolabel.confidence.features import (
 from autolabel.elements import MapElement, Pose, VectorMap
 from autolabel.grid import NUM_CLASSES, BevGrid
 
-_CACHE_VERSION = "1"
+_CACHE_VERSION = "2"  # 2: per-frame elements carry their paint contrast
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ the trajectory.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 
 import numpy as np
 import shapely
@@ -40,6 +41,8 @@ FRAME_FEATURES: tuple[str, ...] = (
     "fused_share",
     "fused_score",
     "fused_log_frames",
+    "paint_contrast",
+    "paint_seen",
 )
 FUSED_FEATURES: tuple[str, ...] = (
     "score",
@@ -51,7 +54,88 @@ FUSED_FEATURES: tuple[str, ...] = (
     "duplicate_distance",
     "crosses_same_class",
     "trajectory_distance",
+    "paint_contrast",
+    "paint_seen",
 )
+# attrs key of a per-frame element's paint contrast (with_paint_contrast)
+PAINT = "paint_contrast"
+# the contrast is capped here (standard deviations of the band beside the line)
+MAX_CONTRAST = 5.0
+
+
+# The feature sets a class's calibrator chooses from (by leave-one-drive-out log loss on the
+# calibration drives): the score alone, with what fusion says, with the geometry, everything.
+# The choice is per level and class because what carries over between worlds differs: on the
+# calibration drives the model's divider scores rank its dividers barely within a drive, its
+# curb scores almost perfectly.
+FRAME_SUBSETS: dict[str, tuple[str, ...]] = {
+    "score": ("score", "score_sq"),
+    "score+fused": ("score", "score_sq", "fused_share", "fused_score", "fused_log_frames"),
+    "score+fused+paint": (
+        "score",
+        "score_sq",
+        "fused_share",
+        "fused_score",
+        "fused_log_frames",
+        "paint_contrast",
+        "paint_seen",
+    ),
+    "score+fused+geometry": (
+        "score",
+        "score_sq",
+        "fused_share",
+        "fused_score",
+        "fused_log_frames",
+        "log_length",
+        "ego_distance",
+        "edge_share",
+    ),
+    "all": FRAME_FEATURES,
+}
+FUSED_SUBSETS: dict[str, tuple[str, ...]] = {
+    "score": ("score", "score_sq"),
+    "score+keyframes": ("score", "score_sq", "agreement", "log_frames"),
+    "score+keyframes+paint": ("score", "score_sq", "agreement", "log_frames", "paint_contrast", "paint_seen"),
+    "score+keyframes+geometry": ("score", "score_sq", "agreement", "log_frames", "log_length", "log_covering"),
+    "all": FUSED_FEATURES,
+}
+
+
+def paint_contrast(element: MapElement, bev: np.ndarray, grid: BevGrid) -> float:
+    """How much an ego-frame element's paint shows in the keyframe's BEV: the mean intensity
+    over the observed cells of its 1-px line less the mean over the observed cells 0.6-1.2 m
+    to either side, in units of that band's standard deviation (capped at MAX_CONTRAST); nan
+    without LiDAR channels or with too few observed cells. A line the model finds where the
+    LiDAR shows no paint was placed from the layout alone (an unpainted road's lane lines)."""
+    import cv2
+
+    from autolabel.bev import BEV_CHANNELS
+    from autolabel.raster import _line_mask
+
+    if bev.shape[0] < len(BEV_CHANNELS):  # camera-only input: no intensity
+        return float("nan")
+    line = _line_mask(element.closed_points(), grid, 1, four_connected=False)
+    observed = bev[BEV_CHANNELS.index("observed")] > 0.5
+    intensity = bev[BEV_CHANNELS.index("intensity_mean")]
+    dist = cv2.distanceTransform((~line).astype(np.uint8), cv2.DIST_L2, 3)
+    band = (dist >= 2) & (dist <= 4) & observed
+    on = line & observed
+    if on.sum() < 3 or band.sum() < 3:
+        return float("nan")
+    sd = float(intensity[band].std())
+    value = (float(intensity[on].mean()) - float(intensity[band].mean())) / max(sd, 1e-6)
+    return float(np.clip(value, -MAX_CONTRAST, MAX_CONTRAST))
+
+
+def with_paint_contrast(elements: Sequence[MapElement], bev: np.ndarray, grid: BevGrid) -> list[MapElement]:
+    """The keyframe's elements with `attrs[PAINT]` (paint_contrast on the keyframe's BEV)."""
+    return [replace(e, attrs={**e.attrs, PAINT: f"{paint_contrast(e, bev, grid):.3f}"}) for e in elements]
+
+
+def _paint(e: MapElement) -> tuple[float, float]:
+    """(contrast or 0, 1 if the element has one): a nan contrast weighs nothing."""
+    v = float(e.attrs.get(PAINT, "nan"))
+    return (v, 1.0) if np.isfinite(v) else (0.0, 0.0)
 
 
 def _lines(els: Sequence[MapElement]) -> list[shapely.Geometry]:
@@ -136,6 +220,7 @@ def frame_features(
                 f_share,
                 f_score,
                 np.log1p(f_frames),
+                *_paint(e),
             )
     return out
 
@@ -154,16 +239,12 @@ def fused_features(
         return out
     samples = resample_elements(els, num_points=_POINTS)
     tokens = sorted(poses)
-    # each keyframe's per-frame elements by class, as one geometry in the ego frame
-    frame_geoms = {
-        t: [
-            shapely.union_all(_lines([e for e in frames.get(t, ()) if e.class_id == c]))
-            if any(e.class_id == c for e in frames.get(t, ()))
-            else None
-            for c in range(NUM_CLASSES)
-        ]
+    # each keyframe's per-frame elements by class, with their lines in the ego frame
+    frame_els = {
+        t: [[e for e in frames.get(t, ()) if e.class_id == c] for c in range(NUM_CLASSES)]
         for t in tokens
     }
+    frame_lines = {t: [_lines(by_c) for by_c in frame_els[t]] for t in tokens}
     ego_xy = np.array([poses[t].translation[:2] for t in tokens])
     reach = float(np.hypot(max(abs(grid.x_min_m), grid.x_max_m), max(abs(grid.y_min_m), grid.y_max_m)))
     lines = _lines(els)
@@ -178,6 +259,7 @@ def fused_features(
         d_ego = np.hypot(*(samples[i][None, :, :] - ego_xy[:, None, :]).transpose(2, 0, 1))
         near = np.flatnonzero(d_ego.min(axis=1) <= reach)
         covering = agreeing = 0
+        paint, seen = [], 0
         for k in near:
             t = tokens[k]
             pieces = list(clip_to_patch(VectorMap((e,), frame="map"), poses[t], grid))
@@ -185,8 +267,17 @@ def fused_features(
                 continue
             covering += 1
             piece_pts = np.concatenate(resample_elements(pieces, num_points=_POINTS))
-            if _mean_distance(piece_pts, frame_geoms[t][e.class_id])[0] <= AGREE_M:
+            lines_c = frame_lines[t][e.class_id]
+            if not lines_c:
+                continue
+            d = [_mean_distance(piece_pts, line)[0] for line in lines_c]
+            j = int(np.argmin(d))
+            if d[j] <= AGREE_M:
                 agreeing += 1
+                v, ok = _paint(frame_els[t][e.class_id][j])
+                if ok:
+                    paint.append(v)
+                    seen += 1
         frames_seen = float(e.attrs.get("frames_seen", 0))
         out[i] = (
             e.score,
@@ -198,5 +289,7 @@ def fused_features(
             dup[i],
             cross[i],
             float(d_ego.min()) / 10.0 if len(d_ego) else FAR_M,
+            float(np.mean(paint)) if paint else 0.0,
+            1.0 if seen else 0.0,
         )
     return out
