@@ -305,6 +305,9 @@ def test_top_down_view_holds_the_map_over_the_lidar(oracle_recording):
     flat = {k: (v[0] if isinstance(v, list) else v) for k, v in order.items()}
     assert flat["/top/lidar"] < flat["/top/gt/divider"] < flat["/top/map/divider"]
     assert sum(c.num_rows for c in chunks if str(c.entity_path) == "/top/lidar") == result.summary["keyframes"]
+    # rerun's own reader loads it, blueprint included
+    done = subprocess.run([rerun_binary(), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr
 
 
 def test_pipeline_review_states_colour_the_map(tmp_path):
