@@ -263,6 +263,7 @@ def log_keyframe(
                 [grid.to_px(e.closed_points()) for e in elements],
                 class_ids=[e.class_id + 1 for e in elements],
                 labels=[f"{e.class_name} {e.score:.2f}" for e in elements],
+                show_labels=False,  # on hover / selection: at 30 per frame they hid the BEV
                 # confidence shown twice: a confident vector is wider and more opaque
                 colors=[confidence_color(e.class_id, e.score) for e in elements],
                 radii=[0.3 + 0.7 * float(e.score) for e in elements],

@@ -44,6 +44,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     add_bev_arguments(p)
     p.add_argument("--no-recording", action="store_true", help="skip the Rerun recording")
+    p.add_argument(
+        "--auto-accept-precision",
+        type=float,
+        default=0.98,
+        help="auto-accept fused elements whose calibrated confidence reaches their class's "
+        "threshold for this precision on the calibration drives (0: off)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -97,6 +104,7 @@ def run(args: argparse.Namespace) -> int:
         flip_tta=args.flip_tta,
         bev=bev_config(args),
         write_recording=not args.no_recording,
+        auto_accept_precision=args.auto_accept_precision or None,
     )
     bar = tqdm(total=100, unit="%", disable=args.quiet, desc=args.scene.name)
 
@@ -115,6 +123,12 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"{result.scene_id}: {s['keyframes']} keyframes ({s['input']} input), "
         f"{len(result.scene_map)} elements {s['counts']}"
+    )
+    conf, aa = s["confidence"], s["auto_accept"]
+    print(
+        f"confidence: {'calibrated' if conf['calibrated'] else 'raw scores'} ({conf['source']}); "
+        f"auto-accepted {aa['accepted']} of {aa['accepted'] + aa['pending']}"
+        + (f" at precision {aa['precision_target']}" if aa["enabled"] else "")
     )
     if "scene" in s:
         frame_map = s["per_frame"]["mAP"]["0.5,1.0,1.5"]
