@@ -49,7 +49,9 @@ class ElementState:
         geom = self.geometry
         pts = np.asarray(geom["coordinates"][0] if geom["type"] == "Polygon" else geom["coordinates"])
         el = self.element
-        return MapElement(el.class_id, pts[:, :2], el.score, el.element_key)
+        # the model's raw score beside the confidence (geojson_export writes both)
+        raw = {"raw_score": el.attrs["raw_score"]} if "raw_score" in (el.attrs or {}) else {}
+        return MapElement(el.class_id, pts[:, :2], el.score, el.element_key, attrs=raw)
 
     def public(self) -> ElementPublic:
         el = self.element

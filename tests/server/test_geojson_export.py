@@ -38,7 +38,7 @@ def test_wgs84_feature_collection_is_rfc7946() -> None:
     assert poly["geometry"]["type"] == "Polygon" and shape(poly["geometry"]).exterior.is_ccw
     ring = poly["geometry"]["coordinates"][0]
     assert ring[0] == ring[-1] and len(ring) == 5
-    assert poly["properties"] == {"class": "ped_crossing", "class_id": 1, "score": 0.8, "element_id": "x1", "frames_seen": 3, "review_status": "pending"}
+    assert poly["properties"] == {"class": "ped_crossing", "class_id": 1, "score": 0.8, "confidence": 0.8, "element_id": "x1", "frames_seen": 3, "review_status": "pending"}
     lon, lat = np.asarray(line["geometry"]["coordinates"]).T
     back = geodesy.to_local(lon, lat, origin=ORIGIN)
     assert np.abs(back - _map().elements[1].points).max() < 2e-3  # 8 decimals of a degree
