@@ -188,7 +188,9 @@ def test_shipped_calibrator_belongs_to_the_shipped_model():
     assert cal is not None, source
     assert cal.model_version == model.version
     assert len(cal.fitted_on) >= 6
-    assert all(cal.thresholds("frame", 0.98)[c] is not None for c in ("divider", "boundary"))
+    # curbs are the class the calibration drives auto-accept at 98 % (docs/CONFIDENCE.md)
+    assert cal.thresholds("frame", 0.98)["boundary"] is not None
+    assert cal.thresholds("fused", 0.98)["boundary"] is not None
 
 
 def test_shipped_model_labels_with_calibrated_confidence(tmp_path):

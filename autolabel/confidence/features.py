@@ -64,11 +64,14 @@ MAX_CONTRAST = 5.0
 
 
 # The feature sets a class's calibrator chooses from (by leave-one-drive-out log loss on the
-# calibration drives): the score alone, with what fusion says, with the geometry, everything.
+# calibration drives): none (the base rate), the score alone, with what fusion says, with the
+# paint, with the geometry, everything.
 # The choice is per level and class because what carries over between worlds differs: on the
 # calibration drives the model's divider scores rank its dividers barely within a drive, its
 # curb scores almost perfectly.
 FRAME_SUBSETS: dict[str, tuple[str, ...]] = {
+    # no feature: the class's share of right elements (where no feature carries over)
+    "base rate": (),
     "score": ("score", "score_sq"),
     "score+fused": ("score", "score_sq", "fused_share", "fused_score", "fused_log_frames"),
     "score+fused+paint": (
@@ -93,6 +96,7 @@ FRAME_SUBSETS: dict[str, tuple[str, ...]] = {
     "all": FRAME_FEATURES,
 }
 FUSED_SUBSETS: dict[str, tuple[str, ...]] = {
+    "base rate": (),
     "score": ("score", "score_sq"),
     "score+keyframes": ("score", "score_sq", "agreement", "log_frames"),
     "score+keyframes+paint": ("score", "score_sq", "agreement", "log_frames", "paint_contrast", "paint_seen"),
