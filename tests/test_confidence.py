@@ -220,3 +220,28 @@ def test_shipped_model_labels_with_calibrated_confidence(tmp_path):
     calibrator_path(other).write_text(calibrator_path(DEFAULT_MODEL).read_text().replace(model.version, "0123456789ab"))
     with pytest.raises(ValueError, match="fitted for model 0123456789ab"):
         calibrator_for(load_checkpoint(other))
+
+
+def test_calibrate_cli_refits_beside_the_checkpoint_and_names_bad_drives(tmp_path, capsys):
+    from autolabel.cli import main
+
+    ckpt = tmp_path / "m.pt"
+    ckpt.write_bytes(DEFAULT_MODEL.read_bytes())
+    logs = tmp_path / "drives"
+    logs.mkdir()
+    for k in range(2):
+        write_straight_road_log(logs / f"road{k}.mcap", seconds=2.0, points_per_sweep=3000, seed=k)
+    cache = tmp_path / "cache"
+    assert main(["calibrate", str(logs), "--model", str(ckpt), "--cache", str(cache)]) == 0
+    out = capsys.readouterr().out
+    report = json.loads(out[out.index("{") :])
+    cal = load_calibrator(calibrator_path(ckpt))
+    assert report["drives"] == 2 and cal.fitted_on == ("road0", "road1")
+    assert cal.model_version == report["model_version"] and len(list(cache.glob("*.pkl"))) == 2
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["calibrate", str(empty), "--model", str(ckpt)]) == 2
+    assert "no scene log (*.mcap)" in capsys.readouterr().err
+    nogt = write_straight_road_log(tmp_path / "nogt.mcap", seconds=1.0, points_per_sweep=500, with_gt=False)
+    assert main(["calibrate", str(nogt), "--model", str(ckpt), "--cache", str(cache)]) == 2
+    assert "needs a log with a ground-truth map" in capsys.readouterr().err
