@@ -245,3 +245,21 @@ def test_calibrate_cli_refits_beside_the_checkpoint_and_names_bad_drives(tmp_pat
     nogt = write_straight_road_log(tmp_path / "nogt.mcap", seconds=1.0, points_per_sweep=500, with_gt=False)
     assert main(["calibrate", str(nogt), "--model", str(ckpt), "--cache", str(cache)]) == 2
     assert "needs a log with a ground-truth map" in capsys.readouterr().err
+
+
+def test_worker_labeling_passes_the_auto_accept_setting(tmp_path):
+    import torch
+
+    from autolabel.predict import load_checkpoint
+    from workers.labeling import label_log
+
+    torch.set_num_threads(1)
+    log = write_straight_road_log(tmp_path / "road.mcap", seconds=2.0, points_per_sweep=3000)
+    model = load_checkpoint(DEFAULT_MODEL)
+    on = label_log(log, model=model, out_dir=tmp_path / "on", auto_accept_precision=0.98)
+    off = label_log(log, model=model, out_dir=tmp_path / "off", auto_accept_precision=None)
+    assert on.summary["auto_accept"]["enabled"] and on.config["auto_accept_precision"] == 0.98
+    assert not off.summary["auto_accept"]["enabled"] and off.summary["auto_accept"]["accepted"] == 0
+    assert {e.attrs["review_state"] for e in off.vector_map} == {PENDING}
+    # the same labels: only the review states differ
+    assert [e.score for e in on.vector_map] == [e.score for e in off.vector_map]
