@@ -10,11 +10,13 @@ Chamfer AP (REFERENCE.md section 2), per class and threshold t over the whole ev
 4. VOC all-point AP of the cumulative precision/recall curve; class AP = mean over thresholds,
    mAP = mean over classes. A class without GT has AP 0 (MapTR divides recall by max(n_gt, eps)).
 
-One deliberate addition: before resampling, each element's vertex order is canonicalised (open
-polylines start at their lexicographically smaller end; rings start at their lexicographically
-smallest vertex and run counter-clockwise). The field's evaluators sample a ring from whatever
-vertex the writer started at, which moves the samples by up to half a spacing; canonical order
-makes AP exactly invariant to reversing a polyline or rotating a polygon's start vertex.
+Vertex order: by default a ring is sampled from the vertex its file starts at, in the file's
+direction, as MapTR's evaluator does, so the figures compare with published ones. With
+`canonical_order=True` each element's vertex order is made canonical first (open polylines start
+at their lexicographically smaller end; rings start at their lexicographically smallest vertex
+and run counter-clockwise): the samples then no longer move with the writer's start vertex (by
+up to half a spacing), and AP is exactly invariant to reversing a polyline or rotating a
+polygon's start vertex. The project's own benches and training reports use the canonical order.
 
 Speed (no Python loop over point pairs or element pairs): all elements of a class are resampled
 in one vectorised pass; pairs whose bounding boxes lie farther apart than the largest threshold
@@ -47,10 +49,11 @@ _BUFFER_TEST_EVERY = 4
 # ----------------------------------------------------------------------------- resampling
 
 
-def canonical_vertex_order(
-    points_m: Sequence[np.ndarray], closed: np.ndarray
+def ordered_vertices(
+    points_m: Sequence[np.ndarray], closed: np.ndarray, *, canonical_order: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Concatenate elements in canonical vertex order; rings get their closing vertex.
+    """Concatenate elements, rings with their closing vertex, in the file's vertex order or,
+    with `canonical_order`, the canonical one (see the module docstring).
 
     points_m: E arrays [n_e, 2]; closed: [E] bool. Returns (vertices [V, 2], counts [E]) where
     element e occupies counts[e] consecutive rows (n_e + 1 for rings, n_e for polylines).
@@ -61,6 +64,22 @@ def canonical_vertex_order(
         return np.zeros((0, 2)), n
     flat = np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in points_m])
     starts = np.concatenate([[0], np.cumsum(n)[:-1]])
+    if canonical_order:
+        k, d = _canonical_start_and_direction(flat, n, starts, closed)
+    else:  # MapTR: as written, rings closed on their first vertex
+        k, d = np.zeros(len(n), np.int64), np.ones(len(n), np.int64)
+    out_n = n + closed
+    out_starts = np.concatenate([[0], np.cumsum(out_n)[:-1]])
+    e2 = np.repeat(np.arange(len(n)), out_n)
+    j2 = np.arange(int(out_n.sum())) - out_starts[e2]
+    idx = starts[e2] + np.mod(k[e2] + d[e2] * j2, n[e2])
+    return flat[idx], out_n
+
+
+def _canonical_start_and_direction(
+    flat: np.ndarray, n: np.ndarray, starts: np.ndarray, closed: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per element: the index of its canonical first vertex and the step (+1 or -1)."""
     elem = np.repeat(np.arange(len(n)), n)
     local = np.arange(len(flat)) - starts[elem]
     # rings: start at the lexicographically smallest vertex, counter-clockwise
@@ -74,26 +93,25 @@ def canonical_vertex_order(
     rev = (first[:, 0] > last[:, 0]) | ((first[:, 0] == last[:, 0]) & (first[:, 1] > last[:, 1]))
     k = np.where(closed, k_min, np.where(rev, n - 1, 0))
     d = np.where(closed, np.where(area2 < 0, -1, 1), np.where(rev, -1, 1))
-    out_n = n + closed
-    out_starts = np.concatenate([[0], np.cumsum(out_n)[:-1]])
-    e2 = np.repeat(np.arange(len(n)), out_n)
-    j2 = np.arange(int(out_n.sum())) - out_starts[e2]
-    idx = starts[e2] + np.mod(k[e2] + d[e2] * j2, n[e2])
-    return flat[idx], out_n
+    return k, d
 
 
 def resample_polylines(
-    points_m: Sequence[np.ndarray], closed: np.ndarray, *, num_points: int = DEFAULT_NUM_POINTS
+    points_m: Sequence[np.ndarray],
+    closed: np.ndarray,
+    *,
+    num_points: int = DEFAULT_NUM_POINTS,
+    canonical_order: bool = False,
 ) -> np.ndarray:
     """Resample E polylines to `num_points` points evenly spaced by arc length.
 
     points_m: E arrays [n_e, 2] metres; closed: [E] bool (rings are closed first, so their first
     and last samples coincide, as MapTR samples a closed LineString). Returns [E, num_points, 2].
-    Vertex order is canonicalised first (see the module docstring).
+    Vertex order: as given (MapTR), or canonical first with `canonical_order` (module docstring).
     """
     if num_points < 2:
         raise ValueError(f"num_points must be >= 2, got {num_points}")
-    verts, counts = canonical_vertex_order(points_m, closed)
+    verts, counts = ordered_vertices(points_m, closed, canonical_order=canonical_order)
     num = len(counts)
     if num == 0:
         return np.zeros((0, num_points, 2))
@@ -119,11 +137,19 @@ def resample_polylines(
 
 
 def resample_elements(
-    elements: Sequence[MapElement], *, num_points: int = DEFAULT_NUM_POINTS
+    elements: Sequence[MapElement],
+    *,
+    num_points: int = DEFAULT_NUM_POINTS,
+    canonical_order: bool = False,
 ) -> np.ndarray:
     """MapElements -> [E, num_points, 2]; crossings as closed rings."""
     closed = np.array([e.class_id in POLYGON_CLASSES for e in elements], dtype=bool)
-    return resample_polylines([e.points for e in elements], closed, num_points=num_points)
+    return resample_polylines(
+        [e.points for e in elements],
+        closed,
+        num_points=num_points,
+        canonical_order=canonical_order,
+    )
 
 
 # ----------------------------------------------------------------------------- Chamfer distance
@@ -383,6 +409,7 @@ class ChamferAP:
     num_pred: dict[str, int]
     num_points: int
     buffer_prefilter: bool
+    canonical_order: bool
 
     def class_ap(self, thresholds: Sequence[float]) -> dict[str, float]:
         """Class AP = mean over `thresholds` (each must have been evaluated)."""
@@ -413,7 +440,11 @@ class ChamferAP:
                 key(ts): self.mean_ap(ts, classes_with_gt=True) for ts in self.threshold_sets
             },
             "counts": {"gt": dict(self.num_gt), "pred": dict(self.num_pred)},
-            "options": {"num_points": self.num_points, "buffer_prefilter": self.buffer_prefilter},
+            "options": {
+                "num_points": self.num_points,
+                "buffer_prefilter": self.buffer_prefilter,
+                "canonical_order": self.canonical_order,
+            },
         }
 
 
@@ -446,11 +477,13 @@ def chamfer_ap(
     num_points: int = DEFAULT_NUM_POINTS,
     buffer_prefilter: bool = True,
     buffer_m: float = MAPTR_BUFFER_M,
+    canonical_order: bool = False,
 ) -> ChamferAP:
     """Chamfer AP of predictions (MapElement.score) against GT, both keyed by sample token.
 
     A sample missing from `pred` has no predictions; one missing from `gt` has no GT (its
-    predictions are all false positives).
+    predictions are all false positives). Vertex order: as written, as MapTR samples it, or
+    canonical with `canonical_order` (see the module docstring).
     """
     sets = tuple(tuple(float(t) for t in ts) for ts in threshold_sets)
     if not sets or any(not ts for ts in sets):
@@ -468,8 +501,8 @@ def chamfer_ap(
     for cls, name in enumerate(CLASSES):
         p_els, p_frame = _of_class(pred, tokens, cls)
         g_els, g_frame = _of_class(gt, tokens, cls)
-        pred_m = resample_elements(p_els, num_points=num_points)
-        gt_m = resample_elements(g_els, num_points=num_points)
+        pred_m = resample_elements(p_els, num_points=num_points, canonical_order=canonical_order)
+        gt_m = resample_elements(g_els, num_points=num_points, canonical_order=canonical_order)
         best_gt, best_cd = nearest_gt(
             pred_m,
             p_frame,
@@ -492,6 +525,7 @@ def chamfer_ap(
         num_pred=num_pred,
         num_points=num_points,
         buffer_prefilter=buffer_prefilter,
+        canonical_order=canonical_order,
     )
 
 

@@ -2,8 +2,8 @@
 
 Kept deliberately independent of `autolabel.metrics` (shapely `interpolate` per element, scipy
 `cdist` and a buffer test per element pair, Python loops for matching and the VOC area) so that
-tests and bench/eval_speed.py can check the vectorised version against it. It applies the same
-canonical vertex order (see autolabel.metrics) so both give identical APs. Slow: not for use.
+tests and bench/eval_speed.py can check the vectorised version against it, in both vertex orders
+(MapTR's, as written, and the canonical one: see autolabel.metrics). Slow: not for use.
 """
 
 from __future__ import annotations
@@ -18,8 +18,10 @@ from autolabel.elements import MapElement
 from autolabel.grid import CLASSES
 
 
-def _canonical(el: MapElement) -> np.ndarray:
+def _ordered(el: MapElement, canonical_order: bool) -> np.ndarray:
     pts = np.asarray(el.points, dtype=np.float64)
+    if not canonical_order:  # MapTR: the vertices as written, a ring closed on its first
+        return np.vstack([pts, pts[:1]]) if el.is_polygon else pts
     if el.is_polygon:
         start = min(range(len(pts)), key=lambda i: (pts[i, 0], pts[i, 1]))
         ring = np.roll(pts, -start, axis=0)
@@ -32,8 +34,8 @@ def _canonical(el: MapElement) -> np.ndarray:
     return pts
 
 
-def _resample(el: MapElement, num_points: int) -> np.ndarray:
-    line = LineString(_canonical(el))
+def _resample(el: MapElement, num_points: int, canonical_order: bool) -> np.ndarray:
+    line = LineString(_ordered(el, canonical_order))
     return np.array(
         [line.interpolate(d).coords[0] for d in np.linspace(0, line.length, num_points)]
     )
@@ -101,6 +103,7 @@ def reference_chamfer_ap(
     num_points: int = 100,
     buffer_prefilter: bool = True,
     buffer_m: float = 2.0,
+    canonical_order: bool = False,
 ) -> dict[str, dict[float, float]]:
     """ap[class_name][threshold] with MapTR's rules, one element pair at a time."""
     ap: dict[str, dict[float, float]] = {}
@@ -108,9 +111,15 @@ def reference_chamfer_ap(
         frames = []
         num_gt = 0
         for tok in sorted(set(gt) | set(pred)):
-            g = [_resample(e, num_points) for e in gt.get(tok, ()) if e.class_id == cls]
+            g = [
+                _resample(e, num_points, canonical_order)
+                for e in gt.get(tok, ())
+                if e.class_id == cls
+            ]
             p = [
-                (e.score, _resample(e, num_points)) for e in pred.get(tok, ()) if e.class_id == cls
+                (e.score, _resample(e, num_points, canonical_order))
+                for e in pred.get(tok, ())
+                if e.class_id == cls
             ]
             num_gt += len(g)
             frames.append(_nearest(p, g, buffer_prefilter, buffer_m))

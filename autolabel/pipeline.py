@@ -171,7 +171,7 @@ def evaluate_scene(
     from autolabel.metrics import chamfer_ap
 
     pred, gt = scene_patches(scene_map, gt_map, poses, grid)
-    result = chamfer_ap(pred, gt).to_dict()
+    result = chamfer_ap(pred, gt, canonical_order=True).to_dict()
     result["duplicate_rate"] = duplicate_rate(pred, gt)
     return result
 
@@ -220,9 +220,9 @@ def duplicate_rate(
         if not p_els or not g_els:
             continue
         best, cd = nearest_gt(
-            resample_elements([e for _, e in p_els]),
+            resample_elements([e for _, e in p_els], canonical_order=True),
             np.array([f for f, _ in p_els]),
-            resample_elements([e for _, e in g_els]),
+            resample_elements([e for _, e in g_els], canonical_order=True),
             np.array([f for f, _ in g_els]),
             max_threshold_m=threshold_m,
         )
@@ -451,7 +451,7 @@ def label_scene(
 
             t6 = time.perf_counter()
             assert gt_frames is not None
-            summary["per_frame"] = chamfer_ap(frames, gt_frames).to_dict()
+            summary["per_frame"] = chamfer_ap(frames, gt_frames, canonical_order=True).to_dict()
             summary["scene"] = evaluate_scene(scene_map, gt_map, poses_by_token, grid)
             timer.add("evaluate", time.perf_counter() - t6)
 

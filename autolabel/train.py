@@ -370,7 +370,8 @@ def evaluate(
 ) -> dict[str, Any]:
     """Per-frame validation: mask IoU per class (autolabel.metrics.class_mask_iou), and, when
     the samples carry GT vectors and `vectorize`, Chamfer AP of the vectorized predictions
-    (autolabel.metrics.chamfer_ap) at both threshold sets. JSON-ready dict."""
+    (autolabel.metrics.chamfer_ap) at both threshold sets, in the canonical vertex order that
+    the figures of docs/MODEL.md use. JSON-ready dict."""
     from autolabel.metrics import chamfer_ap, class_mask_iou
 
     if not samples:
@@ -410,5 +411,5 @@ def evaluate(
             for t, s in zip(tiles, samples, strict=True)
         }
         gt = {s.token: list(s.elements) for s in samples}
-        result["chamfer_ap"] = chamfer_ap(pred, gt).to_dict()
+        result["chamfer_ap"] = chamfer_ap(pred, gt, canonical_order=True).to_dict()
     return result

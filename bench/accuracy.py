@@ -1,4 +1,4 @@
-"""Model accuracy (issue 5): per-frame Chamfer AP and mask IoU on the Argoverse 2 validation
+"""Model accuracy: per-frame Chamfer AP and mask IoU on the Argoverse 2 validation
 geometry (simulated LiDAR along the real trajectories; never trained on), the oracle ceiling
 on the same frames, the model / oracle ratio, and the model on the real AV2 LiDAR log.
 
@@ -14,6 +14,9 @@ The validation cache is made by
 Several --val caches are pooled into one set (their channels must agree): two simulations of
 the same drives with different --seed values differ by ~0.02 in mAP (docs/MODEL.md), and
 pooling them averages part of that sensor noise out of a comparison.
+
+Scored in the canonical vertex order (`chamfer_ap(canonical_order=True)`, as `autolabel train`
+reports), the order of the figures in docs/MODEL.md; `autolabel eval` defaults to MapTR's.
 """
 
 from __future__ import annotations
@@ -74,6 +77,7 @@ def main() -> int:
     oracle = chamfer_ap(
         {s.token: vectorize_instances(s.masks, s.class_ids, np.ones(len(s.class_ids)), grid) for s in samples},
         {s.token: list(s.elements) for s in samples},
+        canonical_order=True,  # as autolabel.train.evaluate, the model's side of the ratio
     ).to_dict()
     models = args.model or [ROOT / "autolabel" / "assets" / "polymap_default.pt"]
     results = [_one_model(path, samples, oracle, grid, args) for path in models]

@@ -4,6 +4,8 @@
 the GT, plus false positives), scored at both threshold sets {0.5,1.0,1.5} and {0.2,0.5,1.0}.
 Both evaluators run in this process on the same data; the script prints seconds, the speed-up
 and whether the APs agree. Run: .venv/bin/python bench/eval_speed.py [--frames N] [--no-buffer]
+Both run in the canonical vertex order (its extra sort included in the time), the order of the
+figures in docs/EVALUATION.md.
 """
 
 from __future__ import annotations
@@ -70,11 +72,15 @@ def main() -> None:
     )
 
     t0, c0 = time.perf_counter(), time.process_time()
-    fast = chamfer_ap(pred, gt, threshold_sets=DEFAULT_THRESHOLD_SETS, buffer_prefilter=buffer)
+    fast = chamfer_ap(
+        pred, gt, threshold_sets=DEFAULT_THRESHOLD_SETS, buffer_prefilter=buffer, canonical_order=True
+    )
     t_fast, c_fast = time.perf_counter() - t0, time.process_time() - c0
     thresholds = sorted({t for ts in DEFAULT_THRESHOLD_SETS for t in ts})
     t0, c0 = time.perf_counter(), time.process_time()
-    ref = reference_chamfer_ap(pred, gt, thresholds=thresholds, buffer_prefilter=buffer)
+    ref = reference_chamfer_ap(
+        pred, gt, thresholds=thresholds, buffer_prefilter=buffer, canonical_order=True
+    )
     t_ref, c_ref = time.perf_counter() - t0, time.process_time() - c0
 
     diff = max(abs(fast.ap[c][t] - ref[c][t]) for c in ref for t in thresholds)

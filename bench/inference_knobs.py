@@ -125,7 +125,7 @@ def ap_cells(pred: dict, gt: dict) -> str:
     per class, as the benches here print them."""
     from autolabel.metrics import chamfer_ap
 
-    r = chamfer_ap(pred, gt).to_dict()
+    r = chamfer_ap(pred, gt, canonical_order=True).to_dict()
     c = r["class_ap"][A]
     return (
         f"{r['mAP'][A]:>8.3f}{r['mAP'][B]:>8.3f}   "

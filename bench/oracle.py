@@ -11,6 +11,8 @@ along the lanes of procedural maps. Every patch is run at each resolution with e
     .venv/bin/python bench/oracle.py --failures 5          # worst elements per class
 
 Needs ../shared/data for the real maps (sources without data are skipped, with a note).
+Scored in the canonical vertex order (`chamfer_ap(canonical_order=True)`), the order of the
+figures in docs/ORACLE.md; `autolabel eval` defaults to MapTR's order.
 """
 
 from __future__ import annotations
@@ -179,7 +181,7 @@ def oracle_ap(run: Run, draws: int) -> tuple[dict, dict]:
             tok: [replace(e, score=1.0 - 1e-6 * rng.random()) for e in els]
             for tok, els in run.pred.items()
         }
-        result = chamfer_ap(pred, run.gt, threshold_sets=SETS)
+        result = chamfer_ap(pred, run.gt, threshold_sets=SETS, canonical_order=True)
         for s in SETS:
             for c, v in result.class_ap(s).items():
                 class_ap[s][c] += v / draws
@@ -200,7 +202,9 @@ def failures(run: Run, n: int) -> list[str]:
             if not p:
                 worst += [(np.inf, tok, e, None) for e in g]
                 continue
-            cd = chamfer_matrix(resample_elements(p), resample_elements(g))  # [P, G]
+            cd = chamfer_matrix(
+                resample_elements(p, canonical_order=True), resample_elements(g, canonical_order=True)
+            )  # [P, G]
             for j, e in enumerate(g):
                 i = int(np.argmin(cd[:, j]))
                 worst.append((float(cd[i, j]), tok, e, p[i]))

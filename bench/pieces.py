@@ -94,7 +94,8 @@ def _nearest(a: list, b: list) -> np.ndarray:
         return np.zeros(0)
     if not b:
         return np.full(len(a), np.inf)
-    return chamfer_matrix(resample_elements(a), resample_elements(b)).min(axis=1)
+    ra, rb = resample_elements(a, canonical_order=True), resample_elements(b, canonical_order=True)
+    return chamfer_matrix(ra, rb).min(axis=1)
 
 
 def _bucket(lo: float, hi: float, unit: str = "m") -> str:

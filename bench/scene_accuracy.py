@@ -12,6 +12,8 @@ twice with the same Chamfer AP code, pooled over all the logs given:
 Logs are MCAP files or folders of them, with a GT map (simulated drives: `autolabel simulate
 --map av2:LOGDIR ... --lidar av2 --seconds 30 --seed 900` gives the AV2 validation drives as
 logs). The fused patches are cut at the keyframes too, so both protocols see the same poses.
+Scored in the canonical vertex order (`chamfer_ap(canonical_order=True)`), as `autolabel label`
+scores a scene with a GT map; `autolabel eval` defaults to MapTR's order.
 """
 
 from __future__ import annotations
@@ -118,11 +120,13 @@ def main() -> int:
             pool[0].update(part[0])
             pool[1].update(part[1])
         logs_out[name] = {"log": str(log), "keyframes": len(res.frames), "seconds": round(time.perf_counter() - t0, 1),
-                          "per_frame": chamfer_ap(*pf).to_dict(), "fused": chamfer_ap(*fu).to_dict()}
+                          "per_frame": chamfer_ap(*pf, canonical_order=True).to_dict(),
+                          "fused": chamfer_ap(*fu, canonical_order=True).to_dict()}
         print(f"  {name}: {len(res.frames)} keyframes, {len(res.scene_map)} fused elements, {logs_out[name]['seconds']} s")
 
     out = {"who": who_label, "keyframe_hz": cfg.keyframe_hz, "fusion": cfg.fusion.__dict__,
-           "per_frame": chamfer_ap(*per_frame).to_dict(), "fused": chamfer_ap(*fused).to_dict()}
+           "per_frame": chamfer_ap(*per_frame, canonical_order=True).to_dict(),
+           "fused": chamfer_ap(*fused, canonical_order=True).to_dict()}
     if args.per_log:
         out["per_log"] = logs_out
     print(f"\n{'logs':<24}{'protocol':<11}{'frames':>7}" + "".join(f"{'mAP@{' + s + '}':>18}" for s in SETS) + "   AP divider / crossing / boundary {" + SETS[0] + "}")

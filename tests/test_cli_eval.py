@@ -7,11 +7,15 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
-from ap_cases import worked_case
+from ap_cases import rect, worked_case
 
 from autolabel.cli import main
+from autolabel.elements import MapElement
+from autolabel.grid import PED_CROSSING
 from autolabel.maptr_format import write_results
+from autolabel.metrics_reference import reference_chamfer_ap
 
 
 @pytest.fixture
@@ -31,7 +35,11 @@ def test_json_report_of_the_worked_case(files, capsys):
     assert report["ap"]["divider"] == {"0.2": 0.0, "0.5": 0.5, "1.0": 1.0, "1.5": 1.0}
     assert report["counts"]["gt"] == {"divider": 1, "ped_crossing": 1, "boundary": 1}
     assert report["counts"]["pred"]["divider"] == 2
-    assert report["options"] == {"num_points": 100, "buffer_prefilter": True}
+    assert report["options"] == {
+        "num_points": 100,
+        "buffer_prefilter": True,
+        "canonical_order": False,
+    }
 
 
 def test_table_and_custom_thresholds(files, capsys):
@@ -41,6 +49,30 @@ def test_table_and_custom_thresholds(files, capsys):
     assert "AP@1.0" in out and "AP@0.5" not in out
     # divider 1, crossing 1, boundary 0.5 -> mAP 0.833
     assert "mAP @ 1.0,1.5" in out and "0.833" in out
+
+
+def test_maptr_order_by_default_and_canonical_on_request(tmp_path, capsys):
+    """A crossing predicted with its ring started at the opposite corner (CD 0.080 m as
+    written, 0 once both rings restart at their smallest vertex): at 0.05 m it misses in
+    MapTR's order and hits in the canonical one, and each agrees with the per-pair reference."""
+    gt = {"s0": [rect(0.0, 0.0, 4.0, 4.0)]}
+    ring = np.roll(gt["s0"][0].points[::-1], -1, axis=0)
+    pred = {"s0": [MapElement(PED_CROSSING, ring, score=0.9)]}
+    write_results(tmp_path / "pred.json", pred, with_scores=True)
+    write_results(tmp_path / "gt.json", gt, with_scores=False)
+    args = ["eval", "--pred", str(tmp_path / "pred.json"), "--gt", str(tmp_path / "gt.json")]
+    args += ["--thresholds", "0.05,1.0", "--json"]
+    for extra, canonical, at_005 in (([], False, 0.0), (["--canonical-order"], True, 1.0)):
+        assert main(args + extra) == 0
+        report = json.loads(capsys.readouterr().out)
+        assert report["options"]["canonical_order"] is canonical
+        assert report["ap"]["ped_crossing"] == {"0.05": at_005, "1.0": 1.0}
+        ref = reference_chamfer_ap(pred, gt, thresholds=(0.05, 1.0), canonical_order=canonical)
+        assert ref["ped_crossing"] == {0.05: at_005, 1.0: 1.0}
+    assert main(args[:-1] + ["--canonical-order"]) == 0
+    assert "vertex order canonical" in capsys.readouterr().out
+    assert main(args[:-1]) == 0
+    assert "vertex order as written (MapTR)" in capsys.readouterr().out
 
 
 def test_malformed_prediction_is_reported_by_sample_and_field(files, tmp_path, capsys):

@@ -20,6 +20,7 @@ from autolabel.metrics import (
     chamfer_matrix,
     class_mask_iou,
     greedy_tp,
+    ordered_vertices,
     resample_elements,
     resample_polylines,
 )
@@ -33,11 +34,37 @@ def test_resample_matches_shapely_interpolate_and_is_even():
     out = resample_polylines([pts], np.array([False]), num_points=100)[0]
     ls = LineString(pts)
     ref = np.array([ls.interpolate(d).coords[0] for d in np.linspace(0, ls.length, 100)])
+    assert np.abs(out - ref).max() < 1e-9  # MapTR's order: as written
+    canon = resample_polylines([pts], np.array([False]), num_points=100, canonical_order=True)[0]
     # canonical order: a polyline runs from its lexicographically smaller end, here (-2, 10)
-    assert np.abs(out - ref[::-1]).max() < 1e-9
+    assert np.abs(canon - ref[::-1]).max() < 1e-9
     # chord lengths are equal except where a chord cuts a corner
     chords = np.hypot(*np.diff(out, axis=0).T)
     assert np.median(chords) == pytest.approx(ls.length / 99, rel=1e-9)
+
+
+SQUARE = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]])
+
+
+def test_ring_sampled_from_its_first_vertex_unless_canonical():
+    """MapTR samples a ring from the vertex the file starts at: the same square started at its
+    opposite corner lands its samples half a spacing off (CD 0.080 m); the canonical order
+    restarts both at (0, 0), counter-clockwise, and they coincide."""
+    gt = MapElement(PED_CROSSING, SQUARE)
+    moved = MapElement(PED_CROSSING, np.roll(SQUARE[::-1], -1, axis=0), score=0.9)
+    a, b = resample_elements([gt, moved])
+    assert a[0] == pytest.approx(SQUARE[0]) and b[0] == pytest.approx(SQUARE[2])
+    assert b[1] - b[0] == pytest.approx([0.0, -16 / 99])  # clockwise, as written
+    assert cd(gt, moved) == pytest.approx(0.0803347, abs=1e-6)
+    a, b = resample_elements([gt, moved], canonical_order=True)
+    assert np.abs(a - b).max() < 1e-12 and a[0] == pytest.approx(SQUARE[0])
+    # at a 0.05 m threshold the prediction is a FP in MapTR's order and a TP in the canonical
+    pred, gts = {"s": [moved]}, {"s": [gt]}
+    for canonical, expected in ((False, 0.0), (True, 1.0)):
+        fast = chamfer_ap(pred, gts, threshold_sets=[(0.05,)], canonical_order=canonical)
+        ref = reference_chamfer_ap(pred, gts, thresholds=(0.05,), canonical_order=canonical)
+        assert fast.ap["ped_crossing"] == ref["ped_crossing"] == {0.05: expected}
+        assert fast.to_dict()["options"]["canonical_order"] is canonical
 
 
 def test_polygon_resampled_as_closed_ring():
@@ -94,8 +121,11 @@ def test_worked_case_map():
     assert res.ap["boundary"] == {0.2: 0.0, 0.5: 0.0, 1.0: 0.0, 1.5: 1.0}
     assert res.mean_ap((0.5, 1.0, 1.5)) == pytest.approx(0.611, abs=5e-4)
     assert res.mean_ap((0.2, 0.5, 1.0)) == pytest.approx(0.278, abs=5e-4)
-    ref = reference_chamfer_ap(pred, gt, thresholds=(0.2, 0.5, 1.0, 1.5))
-    assert ref == res.ap
+    for canonical in (False, True):
+        ref = reference_chamfer_ap(
+            pred, gt, thresholds=(0.2, 0.5, 1.0, 1.5), canonical_order=canonical
+        )
+        assert ref == res.ap == chamfer_ap(pred, gt, canonical_order=canonical).ap
 
 
 # ------------------------------------------------------------------ one case per rule
@@ -256,7 +286,37 @@ def test_reversal_and_start_vertex_change_nothing(gt, seed, shift):
 
     moved_pred = {t: [permute(e) for e in els] for t, els in pred.items()}
     moved_gt = {t: [permute(e) for e in els] for t, els in gt.items()}
-    assert chamfer_ap(moved_pred, moved_gt).ap == chamfer_ap(pred, gt).ap
+    assert (
+        chamfer_ap(moved_pred, moved_gt, canonical_order=True).ap
+        == chamfer_ap(pred, gt, canonical_order=True).ap
+    )
+
+
+def _restarted(samples: dict) -> dict:
+    """Every element rewritten in the canonical vertex order (rings without the closing vertex)."""
+    out = {}
+    for tok, els in samples.items():
+        verts, counts = ordered_vertices(
+            [e.points for e in els], np.array([e.is_polygon for e in els]), canonical_order=True
+        )
+        ends = np.cumsum(counts)
+        out[tok] = [
+            e.with_points(verts[end - n : end - 1 if e.is_polygon else end])
+            for e, n, end in zip(els, counts, ends, strict=True)
+        ]
+    return out
+
+
+@SETTINGS
+@given(frames(), st.integers(0, 10_000))
+def test_canonical_order_is_maptrs_order_on_restarted_rings(gt, seed):
+    # the two orders differ only in where the samples start: on files already written in the
+    # canonical order, MapTR's order gives the canonical figures exactly
+    pred = _noisy(gt, seed)
+    assert (
+        chamfer_ap(_restarted(pred), _restarted(gt)).ap
+        == chamfer_ap(pred, gt, canonical_order=True).ap
+    )
 
 
 @SETTINGS
@@ -291,12 +351,16 @@ def test_lowest_score_prediction_never_lowers_ap_and_a_false_one_changes_nothing
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
 )
-@given(frames(), st.integers(0, 10_000), st.booleans())
-def test_vectorised_equals_per_pair_reference(gt, seed, prefilter):
+@given(frames(), st.integers(0, 10_000), st.booleans(), st.booleans())
+def test_vectorised_equals_per_pair_reference(gt, seed, prefilter, canonical):
     pred = _noisy(gt, seed)
-    fast = chamfer_ap(pred, gt, buffer_prefilter=prefilter).ap
+    fast = chamfer_ap(pred, gt, buffer_prefilter=prefilter, canonical_order=canonical).ap
     ref = reference_chamfer_ap(
-        pred, gt, thresholds=(0.2, 0.5, 1.0, 1.5), buffer_prefilter=prefilter
+        pred,
+        gt,
+        thresholds=(0.2, 0.5, 1.0, 1.5),
+        buffer_prefilter=prefilter,
+        canonical_order=canonical,
     )
     for c in ref:
         for t in ref[c]:

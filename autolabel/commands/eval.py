@@ -43,10 +43,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="score every pair (StreamMapNet); default: MapTR's 2 m buffer pre-filter",
     )
+    parser.add_argument(
+        "--canonical-order",
+        action="store_true",
+        help="restart each ring at its smallest vertex, counter-clockwise, and run each polyline "
+        "from its smaller end before resampling (AP then ignores the writer's start vertex); "
+        "default: MapTR's order, the vertices as written",
+    )
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
 
 def _table(report: dict[str, Any]) -> str:
+    order = "canonical" if report["options"]["canonical_order"] else "as written (MapTR)"
     lines = []
     for set_key, class_ap in report["class_ap"].items():
         thresholds = set_key.split(",")
@@ -69,7 +77,8 @@ def _table(report: dict[str, Any]) -> str:
         f"{report['counts']['samples']} samples; "
         f"{report['counts']['samples_without_pred']} without predictions; "
         f"resampled to {report['options']['num_points']} points; "
-        f"buffer pre-filter {'on' if report['options']['buffer_prefilter'] else 'off'}"
+        f"buffer pre-filter {'on' if report['options']['buffer_prefilter'] else 'off'}; "
+        f"vertex order {order}"
     )
     return "\n".join(lines)
 
@@ -94,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
         threshold_sets=sets,
         num_points=args.num_points,
         buffer_prefilter=not args.no_buffer_prefilter,
+        canonical_order=args.canonical_order,
     )
     report = result.to_dict()
     report["counts"]["samples"] = len(gt.samples)
