@@ -265,7 +265,7 @@ def _surface_fit(z_min: np.ndarray, grid: BevGrid) -> RoadSurface:
 
     Along the heading a cubic spline with knots every 15 m, across it a quadratic: real
     streets crest, sag and are crowned, and where a street climbs away from a flat junction
-    a quadratic over the 60 m patch lies 1-2 m under the road (7fab2350; `bench/ground_fit.py`),
+    a quadratic over the 60 m patch lies 1-2 m under the road (7fab2350; `experiments/ground_fit.py`),
     the road reads as raised and drop_moving sees no car pass. Still a smooth surface, not a
     local one, so curbs and sidewalks stay positive: the profile's second differences and the
     lateral curvature carry a ridge, which makes the surface a plane where the road seen is a

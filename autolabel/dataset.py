@@ -168,7 +168,7 @@ def mix_parts(path: str | Path) -> list[tuple[Path, int]]:
         {"caches": [{"path": "urban_a"}, {"path": "skewed_a", "repeat": 3}]}
 
     Relative paths are resolved against the mix file's directory (and normalised: a mix in
-    bench/mixes/ naming ../../data/cache/urban_a gives data/cache/urban_a). ValueError naming the file
+    recipes/mixes/ naming ../../data/cache/urban_a gives data/cache/urban_a). ValueError naming the file
     and the entry for a malformed mix (not JSON, unknown keys, repeat not an integer >= 1, a
     mix inside a mix); FileNotFoundError for a cache that is not there."""
     path = Path(path)

@@ -134,7 +134,7 @@ def crossing_ring(edge_a: np.ndarray, edge_b: np.ndarray) -> np.ndarray | None:
 def nearest_line_distances(lines: Sequence[np.ndarray], min_length_m: float = 4.0) -> list[float]:
     """For each polyline at least `min_length_m` long, the distance from its midpoint to the
     nearest other of those lines (inf when it is alone): how close beside a lane line its twin
-    runs (bike-lane lines, split yellow centres; bench/cache_gt_stats.py, docs/MAPS.md)."""
+    runs (bike-lane lines, split yellow centres; experiments/cache_gt_stats.py, docs/MAPS.md)."""
     long = [ln for ln in (LineString(p) for p in lines if len(p) >= 2) if ln.length >= min_length_m]
     out = []
     for i, a in enumerate(long):

@@ -1,7 +1,7 @@
 """Paint vs asphalt in simulated returns: single returns, and 0.15 m cells accumulated over 21
 sweeps (2 s around a keyframe), on a procedural world with the vlp32 preset.
 
-    .venv/bin/python bench/sim_paint_contrast.py [--map procedural:2] [--lidar vlp32]
+    .venv/bin/python experiments/sim_paint_contrast.py [--map procedural:2] [--lidar vlp32]
 """
 
 from __future__ import annotations

@@ -4,10 +4,10 @@ here one threshold T for every class moves (`predict._scored(mask_threshold=T)`:
 the score over it), from one forward pass per frame. Class AP depends on that class's instances
 alone, so one row per T gives every class's curve.
 
-    .venv/bin/python bench/mask_threshold.py --val data/cache/tune4 [--val ...] [--model CKPT]
+    .venv/bin/python experiments/mask_threshold.py --val data/cache/tune4 [--val ...] [--model CKPT]
 
 Choose on tuning caches (never the AV2 validation caches), then look at AV2 once. The fused
-scene maps read the same binarised masks: judge a change on them too (bench/candidate.sh).
+scene maps read the same binarised masks: judge a change on them too (recipes/candidate.sh).
 Session 27 (docs/MODEL.md): curbs at 0.3 gain per frame and lose in the fused Lanelet2 map.
 """
 

@@ -5,7 +5,7 @@ higher-scored one). Neither is in `predict`; this measures whether they would pa
 VectorizeOptions of the boundary rule (the curb splitting at junctions, the length below which
 a curb piece scores less), at the default score threshold.
 
-    .venv/bin/python bench/inference_knobs.py --val data/cache/tune4 [--val ...] [--model CKPT]
+    .venv/bin/python experiments/inference_knobs.py --val data/cache/tune4 [--val ...] [--model CKPT]
         [--vectorize-only]
 
 Choose on tuning caches (never the AV2 validation caches), then look at AV2 once.

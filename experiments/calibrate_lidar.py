@@ -7,7 +7,7 @@ scene gets procedural clutter. Masks follow shared/data/README.md: ground = z_eg
 range < 30 m; paint = within 0.12 m of a marked lane boundary (the GT dividers); road = drivable,
 > 0.5 m from markings, outside crossings; off-road = outside the drivable area.
 
-    .venv/bin/python bench/calibrate_lidar.py [--seeds 3] [--markdown]
+    .venv/bin/python experiments/calibrate_lidar.py [--seeds 3] [--markdown]
 """
 
 from __future__ import annotations

@@ -1,30 +1,30 @@
 #!/usr/bin/env bash
 # Every training cache of polymap_v14's mix (g_mix5s, docs/MODEL.md), with the flat replay
 # worlds and the bike-lane / second skewed worlds of sessions 9-10, in one place, for the mix
-# bench/mixes/full.json (+-1 s LiDAR window, the caches under data/cache/) or full_w2.json
+# recipes/mixes/full.json (+-1 s LiDAR window, the caches under data/cache/) or full_w2.json
 # (+-2 s, the default window since session 15, under data/cache/w2/). Each datagen resumes,
 # so the script can be stopped and run again. Current code draws the GT right, so none of these
 # need tools/relabel_cache.py (the g_* caches of the card were relabeled copies of older ones).
 # Since session 16 datagen drops moving objects by default (BevConfig.drop_moving); the caches
 # under data/cache/ and data/cache/w2/ keep them (built before), and a cache refuses to be
 # resumed with the other setting, so MOVING=drop builds into data/cache/d/ or data/cache/w2d/
-# (mix bench/mixes/full_d.json or full_w2d.json). Since session 19 it also builds 24 worlds of
+# (mix recipes/mixes/full_d.json or full_w2d.json). Since session 19 it also builds 24 worlds of
 # the sheared style (crossings laid along the cross street, docs/MAPS.md) and 24 of the
 # unmarked style (sheared, some lane lines unpainted), which only the mixes
 # full_w2d_sheared.json (full_w2d + the sheared worlds) and full_w2d_unmarked.json (+ both) list.
 # Since session 21 the BEV's road surface is a spline along the heading (bev.ROAD_SURFACE),
 # and every directory name gains an "s": data/cache/w2ds/ for the +-2 s window with moving
-# objects dropped (mix bench/mixes/full_w2ds_wide.json: the whole mix with the wide worlds;
+# objects dropped (mix recipes/mixes/full_w2ds_wide.json: the whole mix with the wide worlds;
 # full_w2ds_median.json: also the 48 median worlds of session 23).
 #
-#   bash bench/mixes/build_full.sh [JOBS] [WINDOW] [PART] [MOVING]
+#   bash recipes/mixes/build_full.sh [JOBS] [WINDOW] [PART] [MOVING]
 #     JOBS    scenes at once (default 2, one per core)
 #     WINDOW  LiDAR window in seconds, 1 or 2 (default 2)
 #     PART    N: only the first 1/N of every cache's worlds and drives (default 1: all), a
 #             smaller mix of the same styles in the same shares; a later run with a smaller N
 #             completes the caches (the shards already made are kept)
 #     MOVING  keep (default: the caches built before session 16) or drop (the labeling default)
-#   DRY=1 bash bench/mixes/build_full.sh ...   builds nothing: one line per cache, with the
+#   DRY=1 bash recipes/mixes/build_full.sh ...   builds nothing: one line per cache, with the
 #     shards it holds (a drive with no usable keyframe counts, as its .empty marker) against
 #     the shards these arguments build (what is left to do)
 #
@@ -32,7 +32,7 @@
 # first cache, 492 kf, took 6 min 31 s there in session 14: 75 kf per minute). Then a fine-tune of polymap_v14 on it, with the
 # flags of v20_m11 (docs/MODEL.md), ~25 min per 2,500 steps on the 2 cores; polymap_v14 itself
 # was two such passes (the second --init from the first's model.pt):
-#   autolabel train --data bench/mixes/full_w2.json --init autolabel/assets/polymap_default.pt \
+#   autolabel train --data recipes/mixes/full_w2.json --init autolabel/assets/polymap_default.pt \
 #     --out runs/v22_full --dilation 1 --epochs 1000 --max-steps 2500 --batch 4 --lr 3e-5 \
 #     --warmup 50 --threads 2 --checkpoint-every 100 --no-progress --seed 18
 set -euo pipefail
@@ -120,4 +120,4 @@ for m in 400 424; do
   $DG --map median:$(r $m-$((m + 23))) --scenes 1 $DRIVE $S -o $C/median_$m
 done
 [ -n "${DRY:-}" ] && exit 0
-echo "caches ready for bench/mixes/$MIX.json (and ${MIX}_sheared.json, ${MIX}_unmarked.json, ${MIX}_wide.json, ${MIX}_median.json where they exist)"
+echo "caches ready for recipes/mixes/$MIX.json (and ${MIX}_sheared.json, ${MIX}_unmarked.json, ${MIX}_wide.json, ${MIX}_median.json where they exist)"

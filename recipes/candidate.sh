@@ -6,18 +6,18 @@
 # the simulated logs under runs/p2/ (~10 min) and the AV2 validation caches over the current
 # road surface (data/cache/val_av2_r_w2s and its seed-901 twin, ~5 min).
 #
-#   bash bench/candidate.sh MODEL.pt [LOG_PREFIX [BASELINE_PREFIX]]
+#   bash recipes/candidate.sh MODEL.pt [LOG_PREFIX [BASELINE_PREFIX]]
 #     logs: runs/LOG_PREFIX_{tune,l2,acc_r,acc_pool,av2_logs}.log; with BASELINE_PREFIX (an
 #     earlier run's prefix, e.g. v31_s21) also the four tuning and Lanelet2 changes against
 #     it and their sum, the choice rule of docs/MODEL.md (a sum under ~0.04 is within what
 #     two seeds of one recipe differ by)
-#   FLAGS="--flip-tta" bash bench/candidate.sh ...: inference flags for every figure (the
+#   FLAGS="--flip-tta" bash recipes/candidate.sh ...: inference flags for every figure (the
 #     scene and per-frame benches take the same ones)
 #
 # About 6 min on the 2 cores once the inputs exist (v31 in session 21, datagen beside it).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-MODEL="${1:?usage: bash bench/candidate.sh MODEL.pt [LOG_PREFIX]}"
+MODEL="${1:?usage: bash recipes/candidate.sh MODEL.pt [LOG_PREFIX]}"
 [ -f "$MODEL" ] || { echo "no model file $MODEL" >&2; exit 2; }
 PREFIX="${2:-$(basename "$(dirname "$MODEL")")}"
 BASE="${3:-}"
@@ -28,8 +28,8 @@ PY=".venv/bin/python"
 AV2=../shared/data/av2
 LOGS=(7fab2350-7eaf-3b7e-a39d-6937a4c1bede 3bffdcff-c3a7-38b6-a0f2-64196d130958 3b3570b4-7b0b-3268-a571-b0889dbf40b6)
 [ -d "$AV2" ] || { echo "needs the AV2 logs of ../shared/data/av2" >&2; exit 2; }
-# shellcheck source=bench/tuning_drives.sh
-source bench/tuning_drives.sh
+# shellcheck source=recipes/tuning_drives.sh
+source recipes/tuning_drives.sh
 TUNE=$(tune_opts 0.3)
 tuning_drives 0.3
 L2="lanelet2:../shared/data/lanelet2/mapping_example.osm"

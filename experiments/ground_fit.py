@@ -13,7 +13,7 @@ keyframes with more than a fifth of those cells above 0.15 m; then over the whol
 road (the cells outside every boundary mask), the median over keyframes of each keyframe's
 median |lowest height|, and the share of keyframes where that exceeds 0.15 m.
 
-    .venv/bin/python bench/ground_fit.py data/cache/val_av2_r_w2d data/cache/w2d/urban_a ...
+    .venv/bin/python experiments/ground_fit.py data/cache/val_av2_r_w2d data/cache/w2d/urban_a ...
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""bench/grow_decoder.py: the grown decoder repeats the trained layers, so its predictions up
+"""experiments/grow_decoder.py: the grown decoder repeats the trained layers, so its predictions up
 to the old depth are the old model's, and the checkpoint it writes loads as the deeper config."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from autolabel.model.checkpoint import load_checkpoint, save_checkpoint
 from autolabel.model.polymap import build_model, tiny_config
 
 ROOT = Path(__file__).resolve().parents[2]
-_spec = importlib.util.spec_from_file_location("grow_decoder", ROOT / "bench" / "grow_decoder.py")
+_spec = importlib.util.spec_from_file_location("grow_decoder", ROOT / "experiments" / "grow_decoder.py")
 grow = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(grow)
 
@@ -34,7 +34,7 @@ def test_grown_model_repeats_the_old_refinement(trained: Path, tmp_path: Path) -
     subprocess.run(
         [
             sys.executable,
-            str(ROOT / "bench" / "grow_decoder.py"),
+            str(ROOT / "experiments" / "grow_decoder.py"),
             str(trained),
             str(out),
             "--layers",
@@ -66,7 +66,7 @@ def test_refuses_a_shallower_decoder(trained: Path, tmp_path: Path) -> None:
     r = subprocess.run(
         [
             sys.executable,
-            str(ROOT / "bench" / "grow_decoder.py"),
+            str(ROOT / "experiments" / "grow_decoder.py"),
             str(trained),
             str(tmp_path / "x.pt"),
             "--layers",

@@ -1,6 +1,6 @@
 """Figures of the map sources for docs/MAPS.md: class counts and lengths, load times.
 
-.venv/bin/python bench/maps_figures.py [--shared ../shared/data] [--seeds 20]
+.venv/bin/python experiments/maps_figures.py [--shared ../shared/data] [--seeds 20]
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ from any divider or curb: the AUC of `cam_grey_mean` and of `cam_grey_max` (0.5 
 signal, 1 = every divider cell brighter than every road cell), the medians, and the time per
 keyframe.
 
-    .venv/bin/python bench/camera_sampling.py [--map procedural:1000] [--seconds 6]
+    .venv/bin/python experiments/camera_sampling.py [--map procedural:1000] [--seconds 6]
 """
 
 from __future__ import annotations

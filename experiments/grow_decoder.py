@@ -5,7 +5,7 @@ refinement, and every other weight (backbone, pixel decoder, queries, heads, the
 statistics) is the old model's. A start for `autolabel train --init OUT.pt`: a fine-tune that
 can use the extra depth without learning the rest again (docs/MODEL.md, "Session 27").
 
-    .venv/bin/python bench/grow_decoder.py IN.pt OUT.pt --layers 6
+    .venv/bin/python experiments/grow_decoder.py IN.pt OUT.pt --layers 6
 
 The grown model before any training is judged like any checkpoint (bench/accuracy.py --model).
 """

@@ -1,9 +1,9 @@
 """Draw cached keyframes as PNGs: the BEV's `intensity_mean` on the left, the same with the GT
 (thick: divider green, crossing magenta, boundary blue) and the model's vectorized pieces (thin:
 divider red, crossing yellow, boundary cyan) on the right. Unobserved cells are dark grey; x
-(forward) points up. For looking at what `bench/pieces.py` counts.
+(forward) points up. For looking at what `experiments/pieces.py` counts.
 
-    .venv/bin/python bench/draw_keyframes.py --val data/cache/val_av2_r_w2s [--token 7fab2350]
+    .venv/bin/python experiments/draw_keyframes.py --val data/cache/val_av2_r_w2s [--token 7fab2350]
         [--model CKPT] [--class divider ...] [--every 8] [--scale 4] [--out runs/draw]
 """
 

@@ -3,7 +3,7 @@ the model the others were fine-tuned from). Floating-point tensors (weights and 
 running statistics) are averaged in float64; integer ones (BatchNorm's batch counters) are
 taken from the first checkpoint. Its meta is kept, with meta["soup"] naming the parts.
 
-    .venv/bin/python bench/soup.py OUT.pt CKPT[=WEIGHT] CKPT[=WEIGHT] ...
+    .venv/bin/python recipes/soup.py OUT.pt CKPT[=WEIGHT] CKPT[=WEIGHT] ...
 
 Weights default to 1 and are normalised to sum to 1. Evaluate the result with
 bench/accuracy.py --model OUT.pt. docs/MODEL.md, "Averaging the fine-tunes", has what it gave.

@@ -3,7 +3,7 @@
 Times initdb + start on a fresh data dir, the first query, stop, and a restart on an existing
 data dir; prints the server version and the wheel size. docs/SERVICE.md records the figures.
 
-    .venv/bin/python bench/embedded_pg.py [--repeat 3]
+    .venv/bin/python experiments/embedded_pg.py [--repeat 3]
 """
 
 from __future__ import annotations

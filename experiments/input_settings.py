@@ -6,7 +6,7 @@ side. Prints, per model, the pipeline's stages per keyframe (decode = reading + 
 bev = building the input, inference, vectorize, all wall ms on this machine) and the per-frame
 mAP on that scene against its GT.
 
-    .venv/bin/python bench/input_settings.py --model runs/setting_lidar/model.pt \\
+    .venv/bin/python experiments/input_settings.py --model runs/setting_lidar/model.pt \\
         --model runs/setting_camera/model.pt --model runs/setting_fused/model.pt [--seconds 10]
 """
 

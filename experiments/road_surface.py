@@ -5,7 +5,7 @@ and the time per fit. Prints, per case, the largest |height_min| on the road and
 as the height channel shows it (sidewalk 3 m beyond the curb minus the road's centre: 0.15 m
 when the surface stays on the road).
 
-    .venv/bin/python bench/road_surface.py
+    .venv/bin/python experiments/road_surface.py
 """
 
 from __future__ import annotations

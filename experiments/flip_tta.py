@@ -4,7 +4,7 @@ IoU and averaged (`predict._merge_flipped`). One forward pass per frame and orie
 merge rule's two knobs (the IoU that pairs two queries, the factor on the class probability of
 a query the other pass did not find) are varied on the same passes.
 
-    .venv/bin/python bench/flip_tta.py --val data/cache/tune4 [--val ...] [--model CKPT]
+    .venv/bin/python experiments/flip_tta.py --val data/cache/tune4 [--val ...] [--model CKPT]
 
 Choose on tuning caches (never the AV2 validation caches), then look at AV2 once.
 """

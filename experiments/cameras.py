@@ -7,7 +7,7 @@
    keyframe (images within +-1 s, 6 cameras, 0.3 m grid 200 x 100); JPEG decode and the
    BEV (remap + accumulation) are timed apart.
 
-    .venv/bin/python bench/cameras.py [--map procedural:0] [--seconds 10] [--size 480x270]
+    .venv/bin/python experiments/cameras.py [--map procedural:0] [--seconds 10] [--size 480x270]
 """
 
 from __future__ import annotations

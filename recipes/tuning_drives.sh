@@ -1,4 +1,4 @@
-# Sourced by bench/candidate.sh and bench/tune_relief.sh (run from the repository root): the one
+# Sourced by recipes/candidate.sh and recipes/tune_relief.sh (run from the repository root): the one
 # definition of the tuning drives a LiDAR model is chosen on (docs/MODEL.md, "Session 18"
 # onwards) and of how their figures are read back.
 #

@@ -3,7 +3,7 @@ and curbs per keyframe, crossing size, how the crossings lie against the ego hea
 many dividers have a parallel twin close beside them (docs/MAPS.md compares the AV2
 validation keyframes with the simulated caches this way).
 
-    .venv/bin/python bench/cache_gt_stats.py data/cache/val_av2_r data/cache/urban_a ...
+    .venv/bin/python experiments/cache_gt_stats.py data/cache/val_av2_r data/cache/urban_a ...
 
 Orientation: the long axis of each crossing's minimum rotated rectangle (crossings >= 4 m
 long), folded into 0-90 degrees: 0 = along the ego heading (a side crossing, across the cross

@@ -12,11 +12,11 @@ back as labeling does, and builds every keyframe's camera BEV three ways:
   truth   the simulated world's own ground under each cell (the ceiling; no log has it)
 
 For each it prints how well `cam_grey_mean` / `cam_grey_max` separate the GT divider cells
-from road cells away from dividers and curbs (AUC, 0.5 = no signal), as bench/camera_sampling.py
+from road cells away from dividers and curbs (AUC, 0.5 = no signal), as experiments/camera_sampling.py
 does, and the camera BEV time per keyframe.
 
-    .venv/bin/python bench/camera_ground.py --map av2:../shared/data/av2/7fab2350-7eaf-3b7e-a39d-6937a4c1bede
-    .venv/bin/python bench/camera_ground.py --map procedural:1000 --terrain
+    .venv/bin/python experiments/camera_ground.py --map av2:../shared/data/av2/7fab2350-7eaf-3b7e-a39d-6937a4c1bede
+    .venv/bin/python experiments/camera_ground.py --map procedural:1000 --terrain
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ the occlusion test (obstacles from the keyframe's own LiDAR BEV, `model_input.li
 and compared with the clean one on the cells both see: mean |cam_grey_mean - clean|, the share
 of cells off by more than 0.05 (a car painted on the road), and the coverage each keeps.
 
-    .venv/bin/python bench/camera_occlusion.py [--map procedural:1000] [--seconds 10]
+    .venv/bin/python experiments/camera_occlusion.py [--map procedural:1000] [--seconds 10]
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ lane line on a curb or on the AV2 maps' gap between two drivable areas). The pre
 are bucketed by the same key as the GT rows (their own contrast or share near a GT boundary),
 or by length.
 
-    .venv/bin/python bench/pieces.py --val data/cache/tune_l2 [--val ...] [--model CKPT]
+    .venv/bin/python experiments/pieces.py --val data/cache/tune_l2 [--val ...] [--model CKPT]
                                      [--class boundary|divider|ped_crossing] [--token 3bffdcff]
                                      [--by length|contrast|boundary]
 """
