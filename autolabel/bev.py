@@ -52,14 +52,14 @@ MOVING_MAX_SHARE = 0.5
 class BevConfig:
     """How keyframe inputs are built."""
 
-    # sweeps within +-window_s of the keyframe. 2 s since session 15: polymap_v14, trained on
-    # +-1 s, scores per frame 0.580 / 0.612 / 0.620 / 0.631 / 0.626 at +-1 / 1.5 / 2 / 3 / 4 s
-    # on the tuning drives and its fused maps peak at 2 s (docs/MODEL.md, "Session 15")
+    # sweeps within +-window_s of the keyframe: polymap_v14, trained on +-1 s, scores per frame
+    # 0.580 / 0.612 / 0.620 / 0.631 / 0.626 at +-1 / 1.5 / 2 / 3 / 4 s on the tuning drives and
+    # its fused maps peak at 2 s (0.704; docs/experiments/2026-12-20-lidar-window-2s.md)
     window_s: float = 2.0
     max_height_m: float = 3.0  # points above the road surface by more than this are dropped
-    # leave out the returns of objects that move through the window (_moving_cells); on since
-    # session 16: the tuning and Lanelet2 drives gain per frame with polymap_v14 and v23b
-    # alike (docs/PIPELINE.md, "Moving objects left out of the BEV")
+    # leave out the returns of objects that move through the window (_moving_cells): the tuning
+    # drives gain per frame 0.620 -> 0.632 with polymap_v14 and 0.638 -> 0.652 with v23b, the
+    # Lanelet2 drives too (docs/experiments/2026-12-20-moving-objects-dropped.md)
     drop_moving: bool = True
 
     def __post_init__(self) -> None:
@@ -195,7 +195,9 @@ def _accumulate(cell, rel, li, n, max_h, skip, transient, low_m, st):  # pragma:
 
 
 # the road surface _surface_fit fits, which the height channels are measured from; sample
-# caches record it (datagen) so that one cache never holds two. "quadratic" until session 21
+# caches record it (datagen) so that one cache never holds two; "quadratic", the fit before,
+# lay 1-2 m under a street climbing away from a flat junction (7fab2350), and caches that
+# record no surface are over it (docs/experiments/2026-12-21-road-surface.md)
 ROAD_SURFACE = "spline"
 _SURF_U_M, _SURF_V_M = 30.0, 15.0  # coordinate scales of the surface fit (the default patch)
 _SURF_RIDGE = 0.001  # per kept cell: keeps the curvature terms near 0 where the data is thin
@@ -343,9 +345,10 @@ def _moving_cells(
     MOVING_MIN_FREE others it is seen with nothing standing in it, and the occupied sweeps
     are at most MOVING_MAX_SHARE of those that see it. A car driving through the window is
     such a cell wherever it passed: in the accumulated BEV it leaves a trail of car-height
-    returns along its lane (a "ladder" of one rung per sweep, docs/MODEL.md). A pole, wall
-    or parked car stands in its cells in every sweep that sees them, and curbs (0.15 m) and
-    sidewalks are never "standing". The occupied sweeps' points of a transient cell are
+    returns along its lane (a "ladder" of one rung per sweep,
+    docs/experiments/2026-12-20-moving-objects-dropped.md). A pole, wall or parked car stands in
+    its cells in every sweep that sees them, and curbs (0.15 m) and sidewalks are never
+    "standing". The occupied sweeps' points of a transient cell are
     dropped (all of them: the car's lower body too), and so are its other sweeps' points
     more than MOVING_LOW_M above the road (a bumper at the cell's edge); the ground stays.
     """

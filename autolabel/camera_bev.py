@@ -1,6 +1,6 @@
 """Camera bird's-eye-view features: images sampled at the ground under every BEV cell.
 
-No learning is needed for what geometry gives (issue 11): each BEV cell centre of the keyframe's
+No learning is needed for what geometry gives: each BEV cell centre of the keyframe's
 ego frame is put on the local ground (the LiDAR BEV's road surface, `autolabel.bev.road_ground`,
 or any per-cell ground height or plane, when the caller has it, else z = 0 in base_link), moved
 into the ego frame of the image's own time

@@ -333,8 +333,8 @@ def _read_manifest(cache: Path) -> tuple[Path, dict[str, Any] | None]:
 
 def cache_road_surface(cache: str | Path) -> str:
     """Which road surface (`bev.ROAD_SURFACE`) a cache directory's height channels are
-    measured from (or a shard file's, from its directory), from its channels.json: caches
-    from before it was recorded (session 21) are "quadratic"."""
+    measured from (or a shard file's, from its directory), from its channels.json: a cache
+    that records none is over "quadratic", the surface before the spline."""
     path, manifest = _read_manifest(Path(cache))
     surface = "quadratic" if manifest is None else manifest.get("road_surface", "quadratic")
     if not isinstance(surface, str):

@@ -1,6 +1,6 @@
 """The model's input per keyframe: LiDAR BEV, camera BEV, or both, from one function.
 
-Three input settings (issue 11), each a fixed channel list:
+Three input settings, each a fixed channel list:
   lidar   the 8 LiDAR channels of autolabel/bev.py (BEV_CHANNELS)
   camera  the 5 camera channels of autolabel/camera_bev.py (CAMERA_BEV_CHANNELS)
   fused   concat(lidar, camera): 13 channels, LiDAR first

@@ -69,7 +69,8 @@ def postprocess(
 # With the flip, a query pairs with the other pass's: keep candidates below the threshold, whose
 # mean with a confident partner can pass it.
 _TTA_CLASS_FLOOR = 0.1
-# The merge of the two passes (`_merge_flipped`), chosen with experiments/flip_tta.py (docs/MODEL.md)
+# The merge of the two passes (`_merge_flipped`), chosen with experiments/flip_tta.py
+# (docs/experiments/2026-12-21-flip-tta-pittsburgh-dividers.md)
 TTA_MIN_IOU = 0.5
 TTA_UNMATCHED = 0.75
 

@@ -12,7 +12,7 @@ on it.
 The validation cache is made by
     autolabel datagen --map av2:LOGDIR ... --lidar av2 --seconds 30 --seed 900 -o data/cache/val_av2
 Several --val caches are pooled into one set (their channels must agree): two simulations of
-the same drives with different --seed values differ by ~0.02 in mAP (docs/MODEL.md), and
+the same drives with different --seed values differ by ~0.02 in mAP (docs/experiments/2026-12-20-lidar-window-2s.md), and
 pooling them averages part of that sensor noise out of a comparison.
 
 Scored in the canonical vertex order (`chamfer_ap(canonical_order=True)`, as `autolabel train`

@@ -1,4 +1,4 @@
-"""Scene pipeline benchmark (issue 6): per-stage seconds on a simulated scene, end-to-end time
+"""Scene pipeline benchmark: per-stage seconds on a simulated scene, end-to-end time
 over the log's duration, per-frame vs scene mAP, duplicate rate, and peak RSS on a short and a
 long log (memory must not grow with the log's length).
 

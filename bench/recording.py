@@ -1,4 +1,4 @@
-"""Review-recording benchmark (issue 8): what the Rerun recording costs a labeling run, its size,
+"""Review-recording benchmark: what the Rerun recording costs a labeling run, its size,
 and what re-logging it with review states costs the server (the first GET recording.rrd after a
 review; later GETs are served from the watermark cache).
 

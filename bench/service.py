@@ -1,9 +1,9 @@
-"""Service overhead and GeoJSON latency (issue 7's benchmark). Prints its figures.
+"""Service overhead and GeoJSON latency. Prints its figures.
 
 1. Submit -> GeoJSON for one scene through `autolabel serve` (embedded PostgreSQL, one worker
    process, HTTP on loopback) vs `label_scene` called directly on the same scene, both warm
    (the worker has labeled one scene before; the direct call runs twice and the second counts),
-   and vs `autolabel label` run as a user runs it (a fresh process: the issue's baseline).
+   and vs `autolabel label` run as a user runs it (a fresh process: the baseline).
    Ratio = service / autolabel label (aim <= 1.2), and service / warm direct call (stricter),
    with the warm service run broken down (read, upload, queue, label, store, seen, GET).
 2. GET /scenes/{id}/map.geojson latency p50 / p99 under 50 concurrent clients (aim p99 <= 50 ms),
@@ -73,7 +73,7 @@ def _direct_s(log: Path, work: Path) -> float:
 
 
 def _cli_label_s(log: Path, work: Path) -> float:
-    """`autolabel label` on the scene (oracle, recording written): the issue's baseline, a
+    """`autolabel label` on the scene (oracle, recording written): the baseline, a
     fresh process each time as a user runs it."""
     exe = str(Path(sys.executable).parent / "autolabel")
     t0 = time.perf_counter()
@@ -275,7 +275,7 @@ def main() -> int:
                 f"service submit -> GeoJSON: first (cold worker) {warm:.2f} s, warm {service:.2f} s"
             )
             print(
-                f"overhead ratio service / autolabel label: {service / cli:.2f} (the issue's "
+                f"overhead ratio service / autolabel label: {service / cli:.2f} (the "
                 f"measure, aim <= 1.2); service / warm label_scene call: {service / direct:.2f}"
             )
             print(

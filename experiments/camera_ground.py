@@ -1,7 +1,7 @@
 """Which ground should the camera BEV sample on? Flat base_link, the LiDAR road surface, the truth.
 
-The camera BEV puts each cell on a ground height and samples the images there (issue 11,
-part 2: "project each BEV cell on the local ground surface"). Labeling projects on z = 0 in
+The camera BEV puts each cell on a ground height and samples the images there ("project each
+BEV cell on the local ground surface"). Labeling projects on z = 0 in
 base_link: right under a car resting on flat ground, metres off on real terrain (a 2 % sag
 15 m ahead is 0.3 m). This bench simulates one drive with LiDAR and the 6-camera rig, reads it
 back as labeling does, and builds every keyframe's camera BEV three ways:

@@ -1,4 +1,4 @@
-"""Does the camera BEV's occlusion test help? (issue 11, part 2: occluded samples get no weight)
+"""Does the camera BEV's occlusion test help? (occluded samples get no weight)
 
 One simulated drive is rendered twice by the 6-camera rig with the same noise and lighting: as
 simulated (parked cars, clutter, buildings) and with every obstacle removed, so the second

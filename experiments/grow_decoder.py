@@ -3,7 +3,7 @@ copies of the old ones in order (layer i of the grown decoder is layer i mod L o
 decoder of one cycle over the 3 feature levels becomes two or three cycles of the same
 refinement, and every other weight (backbone, pixel decoder, queries, heads, the BatchNorm
 statistics) is the old model's. A start for `autolabel train --init OUT.pt`: a fine-tune that
-can use the extra depth without learning the rest again (docs/MODEL.md, "Session 27").
+can use the extra depth without learning the rest again (docs/experiments/2026-12-22-decoder-depth.md).
 
     .venv/bin/python experiments/grow_decoder.py IN.pt OUT.pt --layers 6
 

@@ -1,4 +1,4 @@
-"""Speed per keyframe of each input setting (issue 11, part 5): LiDAR, camera, fused.
+"""Speed per keyframe of each input setting: LiDAR, camera, fused.
 
 Simulates one scene log with LiDAR and the 6-camera rig (an unseen procedural map), then
 labels it with each model given, one `autolabel label` process per model, in one run side by

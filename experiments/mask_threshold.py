@@ -8,7 +8,7 @@ alone, so one row per T gives every class's curve.
 
 Choose on tuning caches (never the AV2 validation caches), then look at AV2 once. The fused
 scene maps read the same binarised masks: judge a change on them too (recipes/candidate.sh).
-Session 27 (docs/MODEL.md): curbs at 0.3 gain per frame and lose in the fused Lanelet2 map.
+docs/experiments/2026-12-22-decoder-depth.md: curbs at 0.3 gain per frame and lose in the fused Lanelet2 map.
 """
 
 from __future__ import annotations

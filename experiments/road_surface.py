@@ -30,7 +30,7 @@ CASES = {
 def main() -> int:
     g = BevGrid()
     rng = np.random.default_rng(0)
-    # ROAD_SURFACE is recorded since session 21; run at an older commit, this is the quadratic
+    # a commit without bev.ROAD_SURFACE fits the quadratic
     print(f"road surface {getattr(bev, 'ROAD_SURFACE', 'quadratic')!r}")
     print(f"{'ground':<26}{'road half-width':>16}{'road max |h|':>14}{'curb step':>11}")
     for name, lift in CASES.items():

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The figures a LiDAR model candidate is judged by (docs/MODEL.md, "Session 18" onwards), in
+# The figures a LiDAR model candidate is judged by (docs/MODEL.md, "How to reproduce it"), in
 # one command: per frame and fused mAP on the tuning drives and the Lanelet2 drives (the
 # choice), then the AV2 validation caches and the six AV2 drives as logs (looked at after).
 # Missing inputs are made first, with the commands of docs/PIPELINE.md and docs/MODEL.md:
@@ -14,7 +14,7 @@
 #   FLAGS="--flip-tta" bash recipes/candidate.sh ...: inference flags for every figure (the
 #     scene and per-frame benches take the same ones)
 #
-# About 6 min on the 2 cores once the inputs exist (v31 in session 21, datagen beside it).
+# About 6 min on the 2 cores once the inputs exist (v31, datagen beside it).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 MODEL="${1:?usage: bash recipes/candidate.sh MODEL.pt [LOG_PREFIX]}"

@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
-# One fine-tune recipe of docs/MODEL.md run with two seeds, their soup, and all three judged:
-# `autolabel train` with the card's flags from INIT on MIX (runs/NAME_a, runs/NAME_b), then
+# One fine-tune recipe of docs/MODEL.md ("How to reproduce it") run with two seeds, their soup,
+# and all three judged: `autolabel train` with the card's flags from INIT on MIX (runs/NAME_a, runs/NAME_b), then
 # recipes/soup.py (runs/NAME_soup.pt, equal weights), then recipes/candidate.sh on each, against
 # the logs of BASELINE_PREFIX. Each training takes 20-35 min alone on the 2 cores (20 min 15 s
-# for v35h_a in session 24 on the half mix, 34 min for v33h in session 22; ~35 min on the whole
-# rebuilt mix, read from disk, session 25) and 12-15 GB of memory, so they run one after the
+# for v35h_a on the half mix, 34 min for v33h; ~35 min on the whole rebuilt mix, read from
+# disk: docs/experiments/2026-12-21-weight-average-half-mix.md, 2026-12-21-v31-half-mix.md,
+# 2026-12-21-second-seed-half-mix.md) and 12-15 GB of memory, so they run one after the
 # other (two side by side fill the machine). A stopped run resumes from its last checkpoint
 # when the script is started again.
 #
@@ -12,11 +13,11 @@
 #     INIT defaults to the shipped LiDAR model, BASELINE_PREFIX to v31_s23;
 #     STEPS=N (default 2500) and EVAL=0 (train and soup only) from the environment;
 #     WISE=W (e.g. 0.25) also makes and judges runs/NAME_wise.pt: INIT at 1 - W with the soup
-#     at W (recipes/soup.py, WiSE-FT; session 24's v31 + 0.25 of a narrow fine-tune held every
-#     figure that the narrow fine-tune alone lost)
+#     at W (recipes/soup.py, WiSE-FT; v31 + 0.25 of a narrow fine-tune held every figure that
+#     the narrow fine-tune alone lost, docs/experiments/2026-12-21-weight-average-half-mix.md)
 #
-# The runs of docs/MODEL.md "Next" item 1: on the first half of data/cache/w2ds/ (judged in
-# session 25), then on all of it (check with DRY=1 bash recipes/mixes/build_full.sh 2 2 1 drop)
+# The runs of docs/experiments/2026-12-22-next-steps.md, item 1: on the first half of
+# data/cache/w2ds/ (docs/experiments/2026-12-21-second-seed-half-mix.md), then on all of it (check with DRY=1 bash recipes/mixes/build_full.sh 2 2 1 drop)
 #   WISE=0.25 bash recipes/finetune_soup.sh recipes/mixes/half_w2ds_median.json v35h 35 37
 #   WISE=0.25 bash recipes/finetune_soup.sh recipes/mixes/full_w2ds_median.json v35 35 37
 set -euo pipefail

@@ -6,7 +6,7 @@ taken from the first checkpoint. Its meta is kept, with meta["soup"] naming the 
     .venv/bin/python recipes/soup.py OUT.pt CKPT[=WEIGHT] CKPT[=WEIGHT] ...
 
 Weights default to 1 and are normalised to sum to 1. Evaluate the result with
-bench/accuracy.py --model OUT.pt. docs/MODEL.md, "Averaging the fine-tunes", has what it gave.
+bench/accuracy.py --model OUT.pt. docs/experiments/2026-12-18-averaging-fine-tunes.md has what it gave.
 """
 
 from __future__ import annotations

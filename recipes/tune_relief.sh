@@ -2,7 +2,7 @@
 # The four tuning drives of recipes/candidate.sh (recipes/tuning_drives.sh) simulated again at
 # other road reliefs (the same maps, seeds, speeds and stops; `--road-relief` 0.3 there) and a
 # model judged on each set: how much rough roads cost a model on drives like its training
-# (docs/MODEL.md "Session 26").
+# (docs/experiments/2026-12-22-whole-rebuilt-mix.md).
 # ~80 s per drive to simulate, ~2 min per set to judge.
 #
 #   bash recipes/tune_relief.sh [MODEL.pt [RELIEF ...]]

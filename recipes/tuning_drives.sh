@@ -1,6 +1,6 @@
 # Sourced by recipes/candidate.sh and recipes/tune_relief.sh (run from the repository root): the one
-# definition of the tuning drives a LiDAR model is chosen on (docs/MODEL.md, "Session 18"
-# onwards) and of how their figures are read back.
+# definition of the tuning drives a LiDAR model is chosen on (docs/MODEL.md, "How to reproduce
+# it"; docs/experiments/2026-12-21-whole-mix-moving-dropped.md) and of how their figures are read back.
 #
 #   tuning_drives RELIEF [SUFFIX] simulates the four tuning drives (urban, skewed, bikelane and
 #                                 procedural worlds, map seed 5000, drive seeds 700-703) at road

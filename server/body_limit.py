@@ -2,7 +2,7 @@
 
 Uploads (multipart, octet-stream) have their own streamed limit in the scenes route; every JSON
 body (a review edit, a `{"uri"}` submission) is small by nature, so one cap for all of them keeps
-a client from making the API parse megabytes (issue 9: review edits with millions of vertices).
+a client from making the API parse megabytes (review edits with millions of vertices).
 """
 
 from __future__ import annotations

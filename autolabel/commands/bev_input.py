@@ -23,7 +23,7 @@ def add_bev_arguments(p: argparse.ArgumentParser) -> None:
         type=float,
         metavar="S",
         help="LiDAR sweeps within +-S seconds of each keyframe make its input "
-        "(default: autolabel.bev.BevConfig's window_s, 2 s since session 15)",
+        "(default: autolabel.bev.BevConfig's window_s, 2 s)",
     )
     p.add_argument(
         "--moving",

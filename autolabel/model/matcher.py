@@ -37,7 +37,7 @@ def dilate(masks: torch.Tensor, kernel: torch.Tensor) -> torch.Tensor:
     support. On probabilities it keeps each value's level: a summing convolution (the first
     version, clamp(conv(masks, kernel), 0, 1)) saturates any pixel whose 3 x 3 neighbourhood sums
     to 1, i.e. every pixel of an untrained query at p >= 0.11, so early in training all queries
-    cost the same against every GT and the assignment was arbitrary. docs/MODEL.md "Ablation"
+    cost the same against every GT and the assignment was arbitrary. docs/experiments/2026-12-17-paper-ablation.md
     measures both.
     """
     if kernel.shape[-1] == 1 and kernel.shape[-2] == 1 and float(kernel.flatten()[0]) == 1.0:

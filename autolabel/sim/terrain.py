@@ -15,7 +15,7 @@ the road surface are unchanged; sidewalks next to the curb stay at curb height.
 Road relief (`TerrainConfig.road_relief_m`, off by default): a smooth height field under the
 whole map, road included, so streets crest, sag and tilt within a patch. The BEV measures
 heights above a smooth fit to the road (autolabel/bev.py). When this was added the fit was a
-quadratic over the patch (a spline along the heading since session 21), which follows a
+quadratic over the patch (now a spline along the heading), which follows a
 gentle grade but not a real street's surface: on the AV2 validation geometry a quarter of the road cells lie
 more than 5 cm above that fit (p90 0.19 m, about a curb's height), on the procedural worlds
 none (p90 6 mm). The curbs ride on the relief, so they stay steps above the road beside them.

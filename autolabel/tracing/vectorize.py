@@ -98,7 +98,7 @@ class VectorizeOptions:
       each branch at least this long a divider of its own. Fusion melts dividers that cross or
       fork (Karlsruhe's junctions) into one mask, and the centerline rule would trace the
       network as one winding line; the fused map takes it from FusionConfig.divider_branch_m
-      (off by default, docs/PIPELINE.md).
+      (off by default, docs/experiments/2026-12-20-curbs-between-off-road-regions.md).
     """
 
     alphamax: float = 1.0

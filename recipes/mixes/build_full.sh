@@ -1,21 +1,23 @@
 #!/usr/bin/env bash
-# Every training cache of polymap_v14's mix (g_mix5s, docs/MODEL.md), with the flat replay
-# worlds and the bike-lane / second skewed worlds of sessions 9-10, in one place, for the mix
+# Every training cache of polymap_v14's mix (g_mix5s, docs/experiments/2026-12-18-polymap-v14.md),
+# with the flat replay worlds and the bike-lane / second skewed worlds
+# (docs/experiments/2026-12-18-bike-lane-share.md), in one place, for the mix
 # recipes/mixes/full.json (+-1 s LiDAR window, the caches under data/cache/) or full_w2.json
-# (+-2 s, the default window since session 15, under data/cache/w2/). Each datagen resumes,
+# (+-2 s, the default window, under data/cache/w2/). Each datagen resumes,
 # so the script can be stopped and run again. Current code draws the GT right, so none of these
 # need tools/relabel_cache.py (the g_* caches of the card were relabeled copies of older ones).
-# Since session 16 datagen drops moving objects by default (BevConfig.drop_moving); the caches
-# under data/cache/ and data/cache/w2/ keep them (built before), and a cache refuses to be
+# datagen drops moving objects by default (BevConfig.drop_moving); the caches
+# under data/cache/ and data/cache/w2/ keep them (built before that default), and a cache refuses to be
 # resumed with the other setting, so MOVING=drop builds into data/cache/d/ or data/cache/w2d/
-# (mix recipes/mixes/full_d.json or full_w2d.json). Since session 19 it also builds 24 worlds of
+# (mix recipes/mixes/full_d.json or full_w2d.json). It also builds 24 worlds of
 # the sheared style (crossings laid along the cross street, docs/MAPS.md) and 24 of the
 # unmarked style (sheared, some lane lines unpainted), which only the mixes
 # full_w2d_sheared.json (full_w2d + the sheared worlds) and full_w2d_unmarked.json (+ both) list.
-# Since session 21 the BEV's road surface is a spline along the heading (bev.ROAD_SURFACE),
-# and every directory name gains an "s": data/cache/w2ds/ for the +-2 s window with moving
-# objects dropped (mix recipes/mixes/full_w2ds_wide.json: the whole mix with the wide worlds;
-# full_w2ds_median.json: also the 48 median worlds of session 23).
+# The BEV's road surface is a spline along the heading (bev.ROAD_SURFACE; the caches of the
+# quadratic before it are under the names without "s"), and every directory name gains an
+# "s": data/cache/w2ds/ for the +-2 s window with moving objects dropped (mix
+# recipes/mixes/full_w2ds_wide.json: the whole mix with the wide worlds;
+# full_w2ds_median.json: also the 48 median worlds).
 #
 #   bash recipes/mixes/build_full.sh [JOBS] [WINDOW] [PART] [MOVING]
 #     JOBS    scenes at once (default 2, one per core)
@@ -23,14 +25,15 @@
 #     PART    N: only the first 1/N of every cache's worlds and drives (default 1: all), a
 #             smaller mix of the same styles in the same shares; a later run with a smaller N
 #             completes the caches (the shards already made are kept)
-#     MOVING  keep (default: the caches built before session 16) or drop (the labeling default)
+#     MOVING  keep (default: the caches of polymap_v14's mix) or drop (the labeling default)
 #   DRY=1 bash recipes/mixes/build_full.sh ...   builds nothing: one line per cache, with the
 #     shards it holds (a drive with no usable keyframe counts, as its .empty marker) against
 #     the shards these arguments build (what is left to do)
 #
 # 288 scenes (336 with the sheared and unmarked worlds), ~11,800 keyframes (~13,700): ~2.6 h with 2 jobs on the 2-core machine at +-1 s (flat_proc, the
-# first cache, 492 kf, took 6 min 31 s there in session 14: 75 kf per minute). Then a fine-tune of polymap_v14 on it, with the
-# flags of v20_m11 (docs/MODEL.md), ~25 min per 2,500 steps on the 2 cores; polymap_v14 itself
+# first cache, 492 kf, took 6 min 31 s there: 75 kf per minute,
+# docs/experiments/2026-12-20-faster-simulation-inference-knobs.md). Then a fine-tune of polymap_v14 on it, with the
+# flags of v20_m11 (docs/experiments/2026-12-18-averaging-fine-tunes.md), ~25 min per 2,500 steps on the 2 cores; polymap_v14 itself
 # was two such passes (the second --init from the first's model.pt):
 #   autolabel train --data recipes/mixes/full_w2.json --init autolabel/assets/polymap_default.pt \
 #     --out runs/v22_full --dilation 1 --epochs 1000 --max-steps 2500 --batch 4 --lr 3e-5 \
@@ -75,7 +78,7 @@ case "$MOVING" in
   drop) C=$([ "$WINDOW" = 1 ] && echo data/cache/d || echo data/cache/w2d); MIX=${MIX}d ;;
   *) echo "MOVING must be keep or drop, got $MOVING" >&2; exit 2 ;;
 esac
-# heights above the spline road surface since session 21 (bev.ROAD_SURFACE): new directories,
+# heights above the spline road surface (bev.ROAD_SURFACE): new directories,
 # the caches above hold the quadratic's and datagen refuses to resume them
 C=${C}s; MIX=${MIX}s
 S="--seconds 20 --lidar av2 --quiet --jobs $JOBS --window $WINDOW --moving $MOVING"
@@ -105,17 +108,17 @@ $DG --map skewed:$(r 256-267) --scenes 1 $DRIVE $S -o $C/skewed_256
 $DG --map skewed:$(r 268-279) --scenes 1 $DRIVE $S -o $C/skewed_268
 $DG --map bikelane:$(r 256-267) --scenes 1 $DRIVE $S -o $C/bikelane_a
 $DG --map bikelane:$(r 268-279) --scenes 1 $DRIVE $S -o $C/bikelane_b
-# skewed junctions with their crossings along the cross streets (session 19)
+# skewed junctions with their crossings along the cross streets (docs/MAPS.md, sheared)
 $DG --map sheared:$(r 280-291) --scenes 1 $DRIVE $S -o $C/sheared_280
 $DG --map sheared:$(r 292-303) --scenes 1 $DRIVE $S -o $C/sheared_292
-# the same with some lane lines and yellow centres unpainted (session 19)
+# the same with some lane lines and yellow centres unpainted (docs/MAPS.md, unmarked)
 $DG --map unmarked:$(r 304-315) --scenes 1 $DRIVE $S -o $C/unmarked_304
 $DG --map unmarked:$(r 316-327) --scenes 1 $DRIVE $S -o $C/unmarked_316
-# the same with bike lanes, split yellow centres and wide one-lane streets (session 20)
+# the same with bike lanes, split yellow centres and wide one-lane streets (docs/MAPS.md, wide)
 for w in 340 352 364 376; do
   $DG --map wide:$(r $w-$((w + 11))) --scenes 1 $DRIVE $S -o $C/wide_$w
 done
-# the same with split yellow centres made raised strips under their lines (session 23)
+# the same with split yellow centres made raised strips under their lines (docs/MAPS.md, median)
 for m in 400 424; do
   $DG --map median:$(r $m-$((m + 23))) --scenes 1 $DRIVE $S -o $C/median_$m
 done
