@@ -147,7 +147,7 @@ def _fused_scene_samples(world: World, *, seed: int, cfg: DatagenConfig) -> Iter
     """The drive simulated into a temporary scene log with cameras, read back as labeling reads
     a log: fused input per keyframe."""
     from autolabel.io.mcap_reader import SceneLogReader
-    from autolabel.io.simulated_log import write_simulated_log
+    from autolabel.logs.simulated import write_simulated_log
     from autolabel.model_input import build_projector, log_sweeps, stream_keyframe_inputs
 
     sim = cfg.sim_config()

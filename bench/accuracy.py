@@ -119,7 +119,7 @@ def _one_model(path: Path, samples: list, oracle: dict, grid, args: argparse.Nam
     if kind != "lidar":
         print("real AV2 log: skipped (it has no camera images)")
     elif args.real_av2.is_dir():
-        from autolabel.io.av2_import import import_av2
+        from autolabel.logs.av2 import import_av2
         from autolabel.pipeline import LabelConfig, label_scene
 
         with tempfile.TemporaryDirectory() as tmp:

@@ -59,7 +59,7 @@ def main() -> int:
     from autolabel.datagen import DatagenConfig, _samples
     from autolabel.grid import CLASSES
     from autolabel.io.mcap_reader import SceneLogReader
-    from autolabel.io.simulated_log import write_simulated_log
+    from autolabel.logs.simulated import write_simulated_log
     from autolabel.maps import load_world
     from autolabel.sim.terrain import with_terrain
 

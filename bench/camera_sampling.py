@@ -71,7 +71,7 @@ def main() -> int:
     from autolabel.camera_bev import CameraBevConfig, CameraBevProjector, stream_camera_features
     from autolabel.datagen import DatagenConfig, _samples
     from autolabel.io.mcap_reader import SceneLogReader
-    from autolabel.io.simulated_log import write_simulated_log
+    from autolabel.logs.simulated import write_simulated_log
     from autolabel.maps import load_world
 
     world = load_world(args.map)

@@ -22,7 +22,7 @@ import numpy as np
 from autolabel.camera_bev import CameraBevProjector, ImageWindow
 from autolabel.grid import BevGrid
 from autolabel.io import SceneLogReader
-from autolabel.io.simulated_log import write_simulated_log
+from autolabel.logs.simulated import write_simulated_log
 from autolabel.maps import load_world
 from autolabel.sim.camera import CameraSimulator, nuscenes_rig
 from autolabel.sim.lidar import build_lidar

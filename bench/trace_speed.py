@@ -1,6 +1,6 @@
 """Tracing speed per instance mask: our Potrace, the `potrace` program, OpenCV contours.
 
-Same corpus for all (autolabel/tracing/potrace_corpus.py: 200 x 100 frame masks), in one run:
+Same corpus for all (tests/helpers/potrace_corpus.py: 200 x 100 frame masks), in one run:
 - ours: trace_bitmap + flatten (first JIT compile excluded: one warm-up call);
 - potrace program, end to end: subprocess start + PBM in + SVG out + our SVG parsing;
 - potrace program, without process start-up: one process traces a PBM holding all masks
@@ -26,14 +26,18 @@ from __future__ import annotations
 import argparse
 import os
 import subprocess
+import sys
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
 
 from autolabel.tracing.potrace import flatten, trace_bitmap
-from autolabel.tracing.potrace_corpus import mask_corpus
-from autolabel.tracing.potrace_oracle import compare, potrace_available, run_potrace, to_pbm
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for tests.helpers
+from tests.helpers.potrace_corpus import mask_corpus  # noqa: E402
+from tests.helpers.potrace_oracle import compare, potrace_available, run_potrace, to_pbm  # noqa: E402
 
 
 def _times_ms(fn, masks: list[np.ndarray], repeat: int) -> np.ndarray:

@@ -89,7 +89,7 @@ def test_fused_samples_equal_the_input_labeling_builds(
     the same drive (same seed, same camera stream): bit for bit."""
     from autolabel.grid import BevGrid
     from autolabel.io.mcap_reader import SceneLogReader
-    from autolabel.io.simulated_log import write_simulated_log
+    from autolabel.logs.simulated import write_simulated_log
     from autolabel.model_input import build_projector, log_sweeps, stream_keyframe_inputs
 
     samples = fused_samples

@@ -42,7 +42,7 @@ def demo_serve_args(token: str, model: str | Path | None) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     import httpx
 
-    from autolabel.io.simulated_log import write_simulated_log
+    from autolabel.logs.simulated import write_simulated_log
     from autolabel.maps import load_world
     from autolabel.model.shipped import DEFAULT_MODEL
     from autolabel.service_process import ServiceStartError, free_port, serve_process, service_env

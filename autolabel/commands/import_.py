@@ -1,7 +1,7 @@
 """`autolabel import av2 LOGDIR -o scene.mcap`: a real Argoverse 2 log as a scene log.
 
 Real LiDAR sweeps and ego poses plus the GT map from the log's map archive
-(autolabel/io/av2_import.py; docs/SCENE_LOGS.md).
+(autolabel/logs/av2.py; docs/SCENE_LOGS.md).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from autolabel.io.av2_import import import_av2
+    from autolabel.logs.av2 import import_av2
 
     if args.source != "av2":  # argparse enforces the choice; kept for a future source
         raise UserError(f"unknown import source {args.source!r}")

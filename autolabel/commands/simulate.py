@@ -108,7 +108,7 @@ def scene_file_name(spec: str, seed: int) -> str:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from autolabel.io.simulated_log import write_simulated_log
+    from autolabel.logs.simulated import write_simulated_log
     from autolabel.maps import load_world
     from autolabel.sim.lidar import LIDAR_PRESETS
     from autolabel.sim.scene_sim import SimConfig

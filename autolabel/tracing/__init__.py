@@ -1,7 +1,7 @@
 """Tracing masks into vectors: our Potrace (potrace.py) and the per-class rules (vectorize.py).
 
 `from autolabel.tracing import trace_bitmap` works; the names load lazily so that importing a
-sibling module (e.g. the OpenCV baseline) does not pay for numba.
+sibling module (e.g. `outline` for the OpenCV baseline) does not pay for numba.
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ from autolabel.cli import main
 from autolabel.commands.simulate import scene_file_name
 from autolabel.elements import MapElement, VectorMap
 from autolabel.io import SceneLogReader
-from autolabel.io.simulated_log import gt_near_drive
+from autolabel.logs.simulated import gt_near_drive
 
 AV2_LOG = "av2/7fab2350-7eaf-3b7e-a39d-6937a4c1bede"
 

@@ -12,8 +12,8 @@ from hypothesis.extra.numpy import arrays
 from scipy.spatial import cKDTree
 
 from autolabel.tracing.potrace import Curve, TracedPath, flatten, trace_bitmap
-from autolabel.tracing.potrace_corpus import mask_corpus
-from autolabel.tracing.potrace_oracle import compare, potrace_available, run_potrace
+from tests.helpers.potrace_corpus import mask_corpus
+from tests.helpers.potrace_oracle import compare, potrace_available, run_potrace
 
 needs_potrace = pytest.mark.skipif(
     not potrace_available(), reason="Debian's `potrace` program is not installed (oracle)"
