@@ -2,11 +2,14 @@
 
 Every error names the file, the topic (when one is involved) and the problem, so the job runner
 can record it verbatim and the server can map the class to an HTTP status in one place. They
-subclass ValueError: a bad log is bad input, not a bug.
+subclass ValueError: a bad log is bad input, not a bug. `reading` is the one place where a
+parser's own exception becomes one of them.
 """
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
 
 
@@ -55,3 +58,33 @@ class MissingCalibrationError(MissingTopicError):
 
 class ImageDecodeError(SceneLogError):
     """A camera image that does not decode (corrupt, truncated, unknown format, wrong size)."""
+
+
+def describe(exc: BaseException) -> str:
+    """A parser's exception as one line: its class, and its message when it has one."""
+    text = str(exc).strip()
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+@contextlib.contextmanager
+def reading(
+    path: str | Path,
+    what: str,
+    *,
+    topic: str | None = None,
+    error: type[SceneLogError] = CorruptLogError,
+    catch: type[Exception] | tuple[type[Exception], ...] = Exception,
+    with_class: bool = True,
+    hint: str = "",
+) -> Iterator[None]:
+    """Turn a failure inside the block into `error` naming the file, the topic and `what` was
+    being read: "`what`: the exception" (its class too unless `with_class=False`, for our own
+    ValueErrors whose message says it all), then "; `hint`" when given. A SceneLogError
+    raised inside passes through unchanged, and only `catch` is caught."""
+    try:
+        yield
+    except SceneLogError:
+        raise
+    except catch as exc:
+        cause = describe(exc) if with_class else str(exc)
+        raise error(path, f"{what}: {cause}" + (f"; {hint}" if hint else ""), topic=topic) from None

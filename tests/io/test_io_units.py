@@ -13,7 +13,13 @@ from mcap_protobuf.writer import Writer as ProtobufWriter
 from mcap_samples import T0_NS, synthetic_scene, write_foxglove
 
 from autolabel.elements import Pose
-from autolabel.io import SceneLogReader
+from autolabel.io import (
+    CorruptLogError,
+    NoPosesError,
+    PointCloudFormatError,
+    SceneLogReader,
+)
+from autolabel.io.errors import reading
 from autolabel.io.pointcloud import (
     FOXGLOVE_TYPES,
     MISSING_RING,
@@ -171,3 +177,29 @@ def test_map_frame_cloud_is_moved_into_base_link(tmp_path):
         np.testing.assert_allclose(
             [sweep.points["x"][0], sweep.points["y"][0]], [10.0, 0.0], atol=1e-4
         )
+
+
+def test_reading_names_the_file_topic_and_what_failed() -> None:
+    """The one error wrapper of the reader: a parser's exception becomes the given
+    SceneLogError naming the file, the topic and what was being read; ours pass through."""
+    with (
+        pytest.raises(CorruptLogError) as err,
+        reading("a.mcap", "bad transform message", topic="/tf"),
+    ):
+        raise KeyError("x")
+    assert str(err.value) == "a.mcap topic /tf: bad transform message: KeyError: 'x'"
+    assert err.value.__cause__ is None and err.value.topic == "/tf"
+
+    with (
+        pytest.raises(PointCloudFormatError, match=r"^a.mcap: bad point cloud: too short; see"),
+        reading("a.mcap", "bad point cloud", error=PointCloudFormatError, with_class=False, hint="see"),
+    ):
+        raise ValueError("too short")
+
+    own = NoPosesError("a.mcap", "no poses")
+    with pytest.raises(NoPosesError) as passed, reading("a.mcap", "anything"):
+        raise own
+    assert passed.value is own
+
+    with pytest.raises(TypeError), reading("a.mcap", "only ValueError", catch=ValueError):
+        raise TypeError("not caught")
