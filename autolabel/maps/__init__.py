@@ -61,8 +61,7 @@ def load_world(spec: str, *, seed: int | None = None) -> World:
             )
         from autolabel.maps.procedural import STYLES, generate_world
 
-        flags = dict.fromkeys(STYLES[kind], True)
-        return generate_world(seed=int(arg) if sep else (seed or 0), **flags)
+        return generate_world(seed=int(arg) if sep else (seed or 0), style=STYLES[kind])
     if kind == "lanelet2" and arg:
         origin = None
         m = re.fullmatch(r"(.+)@(-?[\d.]+),(-?[\d.]+)", arg)

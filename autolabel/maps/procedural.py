@@ -30,6 +30,15 @@ from autolabel.maps.geometry import clip_lines, outline_polylines
 from autolabel.maps.paint import crossing_stripes, line_paint, with_wear
 from autolabel.maps.procedural_layout import Layout, grid_layout
 from autolabel.maps.procedural_road import RoadProfile, RoadSpec, build_profile, ramp
+from autolabel.maps.procedural_styles import (
+    SKEW_DEG,
+    STYLES,
+    MapStyle,
+    with_bike_lanes,
+    with_raised_splits,
+    with_unmarked_lanes,
+    with_wide_lanes,
+)
 from autolabel.world import Obstacle, Surface, World
 
 Interval = tuple[float, float]
@@ -662,157 +671,13 @@ def _ground(rng: np.random.Generator) -> Callable[[np.ndarray], np.ndarray] | No
     return ground_height
 
 
-SKEW_DEG = (15.0, 40.0)  # |lean| of the columns in the skewed style
-BIKE_LANE_P = 0.5  # bikelane style: the share of streets with bike lanes
-BIKE_WIDTH_M = (1.4, 2.0)  # line to line; the Pittsburgh logs' pairs of white lines 1.4-1.7 m apart
-SPLIT_YELLOW_P = 0.6  # bikelane style: double yellow centres drawn as two lines, one per direction
-SPLIT_YELLOW_GAP_M = (0.4, 0.9)  # the Pittsburgh logs' pairs of solid yellow lines 0.4-0.8 m apart
-UNMARKED_P = 0.5  # unmarked style: the share of streets without lines between their lanes
-UNCENTRED_P = 0.3  # unmarked style: the share of yellow-centred two-way streets left uncentred
-
-
-def with_bike_lanes(specs: list[RoadSpec], rng: np.random.Generator) -> list[RoadSpec]:
-    """The bikelane style's streets: bike lanes on a share of them (both sides of a two-way
-    street, the right side of a one-way one, no edge lines), and double yellow centres split
-    into two solid lines with a narrow gap, each its own divider (as the Argoverse 2 maps draw
-    one yellow line per direction). Draws the same count of numbers per street, so a street's
-    change does not depend on the others'."""
-    out = []
-    for sp in specs:
-        u = rng.random(4)
-        if u[0] < BIKE_LANE_P:
-            sp = replace(
-                sp,
-                bike_right=True,
-                bike_left=sp.lanes_bwd > 0,
-                bike_width_m=float(BIKE_WIDTH_M[0] + u[1] * (BIKE_WIDTH_M[1] - BIKE_WIDTH_M[0])),
-                edge_lines=False,
-            )
-        if sp.centre == "double_yellow" and u[2] < SPLIT_YELLOW_P:
-            lo, hi = SPLIT_YELLOW_GAP_M
-            sp = replace(sp, centre="painted", median_width_m=float(lo + u[3] * (hi - lo)))
-        out.append(sp)
-    return out
-
-
-def with_unmarked_lanes(specs: list[RoadSpec], rng: np.random.Generator) -> list[RoadSpec]:
-    """The unmarked style's streets: on a share of them no lines between the lanes of one
-    direction (`RoadSpec.lane_lines`), and on a share of the two-way streets with a yellow
-    centre no centre line, as on the wide Pittsburgh streets of the Argoverse 2 logs, whose
-    lanes are mostly unpainted where they border no same-direction lane (7fab2350: 242 of
-    the 266 such lane-segment sides, `lane_mark_type` NONE). Raised medians stay. Draws two
-    numbers per street, so a street's change does not depend on the others'."""
-    out = []
-    for sp in specs:
-        u = rng.random(2)
-        if u[0] < UNMARKED_P:
-            sp = replace(sp, lane_lines=False)
-        if sp.lanes_bwd and sp.centre in ("double_yellow", "dashed_yellow") and u[1] < UNCENTRED_P:
-            sp = replace(sp, centre="none")
-        out.append(sp)
-    return out
-
-
-WIDE_P = 0.7  # wide style: the share of two-way streets of at most two lanes each way widened
-WIDE_CURB_M = (12.0, 16.0)  # their width curb to curb, as 7fab2350's streets
-
-
-def with_wide_lanes(specs: list[RoadSpec], rng: np.random.Generator) -> list[RoadSpec]:
-    """The wide style's streets: most two-way streets of at most two lanes each way made one
-    wide lane each way, 12-16 m curb to curb, with no bike lane and their parking (if any)
-    unmarked, so only the centre line is painted between the curbs. 7fab2350's streets are
-    so: of its 29 keyframes with a curb on both sides, 21 lie on streets 12-16 m curb to curb
-    with 2 lines between and 6 with 1 (`bench/cache_gt_stats.py`, "wide bare" 1.00 against
-    0.25-0.34 for the other styles' caches). Never narrows a lane. Draws two numbers per
-    street, so a street's change does not depend on the others'."""
-    lo, hi = WIDE_CURB_M
-    out = []
-    for sp in specs:
-        u = rng.random(2)
-        if sp.lanes_bwd and max(sp.lanes_fwd, sp.lanes_bwd) <= 2 and u[0] < WIDE_P:
-            one = replace(sp, lanes_fwd=1, lanes_bwd=1, bike_right=False, bike_left=False)
-            rest = 2 * one.median_half_m + one.side_width_m(True) + one.side_width_m(False)
-            if rest + 2 * one.lane_width_m <= hi:  # a wide raised median may not fit
-                lane = max(one.lane_width_m, (lo + u[1] * (hi - lo) - rest) / 2)
-                sp = replace(one, lane_width_m=float(lane), parking_line=False, edge_lines=False)
-        out.append(sp)
-    return out
-
-
-RAISED_SPLIT_P = 0.7  # median style: the share of split yellow centres made raised strips
-RAISED_SPLIT_M = (0.7, 1.8)  # their width: 3bffdcff's strips, p25 0.78 m and p75 1.83 m
-
-
-def with_raised_splits(specs: list[RoadSpec], rng: np.random.Generator) -> list[RoadSpec]:
-    """The median style's streets: most split yellow centres (`with_bike_lanes`: two solid
-    lines) made a narrow raised strip 0.7-1.8 m wide whose two curbs carry the yellow lines,
-    so each line is a divider and lies on a boundary. The Argoverse 2 maps draw 3bffdcff's
-    double yellow centres so: the two directions' drivable areas end at their own yellow
-    line, the union keeps the gap between them, and the AV2 GT has a boundary along each line
-    (the simulated AV2 world raises the gap: `maps/av2.py`'s sidewalk band). 27 % of its GT
-    dividers lie so, and the shipped model finds none of them (docs/MODEL.md, "Session 23").
-    Draws two numbers per street, so a street's change does not depend on the others'."""
-    lo, hi = RAISED_SPLIT_M
-    out = []
-    for sp in specs:
-        u = rng.random(2)
-        split = sp.centre == "painted" and sp.median_width_m <= SPLIT_YELLOW_GAP_M[1]
-        if split and u[0] < RAISED_SPLIT_P:
-            width = float(lo + u[1] * (hi - lo))
-            sp = replace(sp, centre="raised", median_width_m=width, median_lines=True)
-        out.append(sp)
-    return out
-
-
-# The generator's styles: each is a map spec kind (`load_world("KIND:SEED")`) and the flags of
-# `generate_world` that make it; no other combination of flags is a style.
-STYLES: dict[str, frozenset[str]] = {
-    "procedural": frozenset(),
-    "urban": frozenset({"urban"}),
-    "skewed": frozenset({"urban", "skewed"}),
-    "bikelane": frozenset({"urban", "skewed", "bike_lanes"}),
-    "sheared": frozenset({"urban", "skewed", "sheared_crossings"}),
-    "unmarked": frozenset({"urban", "skewed", "sheared_crossings", "unmarked_lanes"}),
-    "wide": frozenset(
-        {"urban", "skewed", "sheared_crossings", "unmarked_lanes", "bike_lanes", "wide_lanes"}
-    ),
-    "median": frozenset(
-        {
-            "urban",
-            "skewed",
-            "sheared_crossings",
-            "unmarked_lanes",
-            "bike_lanes",
-            "wide_lanes",
-            "raised_splits",
-        }
-    ),
-}
-
-
-def _style_of(flags: frozenset[str]) -> str:
-    """The style (map spec kind) the flags make; ValueError names the flags that make none."""
-    for kind, need in STYLES.items():
-        if flags == need:
-            return kind
-    known = "; ".join(f"{k} = {' + '.join(sorted(v)) or 'no flags'}" for k, v in STYLES.items())
-    raise ValueError(
-        f"the flags {' + '.join(sorted(flags))} make no world style; the styles are: {known}"
-    )
-
-
 def generate_world(
     *,
     seed: int = 0,
-    urban: bool = False,
-    skewed: bool = False,
-    bike_lanes: bool = False,
-    sheared_crossings: bool = False,
-    unmarked_lanes: bool = False,
-    wide_lanes: bool = False,
-    raised_splits: bool = False,
+    style: MapStyle = STYLES["procedural"],
 ) -> World:
-    """The procedural World of `seed` (deterministic: same seed, same world).
+    """The procedural World of `seed` in `style` (deterministic: same seed and style, same
+    world). The features of the styles (`MapStyle`, `STYLES`):
 
     `urban`: the downtown style of the AV2 logs' junctions, where the model has the most to
     learn (3.7 crossings per AV2 keyframe against 1.0 in the default worlds' drives): a
@@ -854,46 +719,38 @@ def generate_world(
     `raised_splits` (the `median:SEED` spec, with every flag above): the wide world with most
     split yellow centres made narrow raised strips whose curbs carry the yellow lines, as the
     Argoverse 2 maps separate the two directions (`with_raised_splits`, from a sixth random
-    stream). Any other combination of the flags is refused (`STYLES`)."""
+    stream)."""
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    flags = {
-        "urban": urban,
-        "skewed": skewed,
-        "bike_lanes": bike_lanes,
-        "sheared_crossings": sheared_crossings,
-        "unmarked_lanes": unmarked_lanes,
-        "wide_lanes": wide_lanes,
-        "raised_splits": raised_splits,
-    }
-    kind = _style_of(frozenset(k for k, on in flags.items() if on))
+    if not isinstance(style, MapStyle):
+        raise TypeError(f"style must be a MapStyle (see STYLES), got {type(style).__name__}")
     rng = np.random.default_rng(int(seed))
-    style = sample_style(rng)
-    if urban:  # the default 3-12 m curb returns mapped onto 3-6 m
-        style = replace(
-            style, crosswalk_p=1.0, curb_radius_m=3.0 + (style.curb_radius_m - 3.0) / 3, bay_p=0.0
+    knobs = sample_style(rng)
+    if style.urban:  # the default 3-12 m curb returns mapped onto 3-6 m
+        knobs = replace(
+            knobs, crosswalk_p=1.0, curb_radius_m=3.0 + (knobs.curb_radius_m - 3.0) / 3, bay_p=0.0
         )
     shear = 0.0
-    if skewed:
+    if style.skewed:
         lean = np.random.default_rng([int(seed), 1])
         shear = float(lean.choice([-1.0, 1.0]) * lean.uniform(*SKEW_DEG))
     layout = grid_layout(rng, shear_deg=shear)
-    specs = [sample_spec(rng, style, urban=urban) for _ in range(layout.streets)]
-    if bike_lanes:
+    specs = [sample_spec(rng, knobs, urban=style.urban) for _ in range(layout.streets)]
+    if style.bike_lanes:
         specs = with_bike_lanes(specs, np.random.default_rng([int(seed), 2]))
-    if unmarked_lanes:
+    if style.unmarked_lanes:
         specs = with_unmarked_lanes(specs, np.random.default_rng([int(seed), 3]))
-    if wide_lanes:
+    if style.wide_lanes:
         specs = with_wide_lanes(specs, np.random.default_rng([int(seed), 4]))
-    if raised_splits:
+    if style.raised_splits:
         specs = with_raised_splits(specs, np.random.default_rng([int(seed), 5]))
-    roads = _build_roads(layout, specs, style, rng, sheared_crossings=sheared_crossings)
+    roads = _build_roads(layout, specs, knobs, rng, sheared_crossings=style.sheared_crossings)
     world_box = box(*layout.box_m)
 
     # Drivable area: carriageways united, concave corners closed by the curb-return radius
     # (curb returns at every junction corner), raised medians cut out.
     ribbons = [shapely.make_valid(Polygon(r.prof.ribbon())) for r in roads]
-    rad = style.curb_radius_m
+    rad = knobs.curb_radius_m
     carriage = shapely.unary_union(ribbons).buffer(rad, quad_segs=8).buffer(-rad, quad_segs=8)
     medians = [m for m in (_median(r) for r in roads) if m is not None]
     median_area = shapely.unary_union(medians) if medians else Polygon()
@@ -906,15 +763,15 @@ def generate_world(
         elements.append(MapElement(BOUNDARY, ring, element_id=f"boundary:{k}"))
     n_div = 0
     for r in roads:
-        for ln in _road_lines(r, style):
-            phase = float(rng.uniform(0, style.dash_m + style.gap_m))
+        for ln in _road_lines(r, knobs):
+            phase = float(rng.uniform(0, knobs.dash_m + knobs.gap_m))
             paint += line_paint(
                 ln.points,
                 pattern=ln.pattern,
                 double=ln.double,  # type: ignore[arg-type]
-                width_m=style.line_width_m,
-                dash_m=style.dash_m,
-                gap_m=style.gap_m,
+                width_m=knobs.line_width_m,
+                dash_m=knobs.dash_m,
+                gap_m=knobs.gap_m,
                 phase_m=phase,
             )
             for piece in clip_lines([ln.points], inner):
@@ -937,30 +794,30 @@ def generate_world(
                 )
             )
             n_cross += 1
-            if style.crosswalk_style in ("zebra", "ladder"):
-                paint += crossing_stripes(e0, e1, stripe_m=style.stripe_m, gap_m=style.stripe_m)
-            if style.crosswalk_style in ("lines", "ladder"):
-                # US-style crossings: two transverse bars along the walking edges.
+            if knobs.crosswalk_style in ("zebra", "ladder"):
+                paint += crossing_stripes(e0, e1, stripe_m=knobs.stripe_m, gap_m=knobs.stripe_m)
+            if knobs.crosswalk_style in ("lines", "ladder"):
+                # US-knobs crossings: two transverse bars along the walking edges.
                 paint += line_paint(e0, width_m=0.3) + line_paint(e1, width_m=0.3)
         p = r.prof
         # Stop lines across the lanes arriving at a junction, just before its crossing.
-        if layout.inside[r.b] and rng.random() < style.stop_line_p:
+        if layout.inside[r.b] and rng.random() < knobs.stop_line_p:
             paint += _stop_line(
                 p, p.length_m - r.lines_to + 0.5, p.fwd_line(0), p.fwd_line(p.n_fwd)
             )
-        if p.spec.lanes_bwd and layout.inside[r.a] and rng.random() < style.stop_line_p:
+        if p.spec.lanes_bwd and layout.inside[r.a] and rng.random() < knobs.stop_line_p:
             paint += _stop_line(p, r.lines_from - 0.5, p.bwd_line(0), p.bwd_line(p.n_bwd))
 
     lanes, successors = _lanes(roads, layout)
 
     obstacles: list[Obstacle] = []
     for r in roads:
-        obstacles += _parked_cars(r, style, rng)
-        obstacles += _street_furniture(r, style, rng)
-    setback = style.sidewalk_m + rng.uniform(1.0, 6.0)
+        obstacles += _parked_cars(r, knobs, rng)
+        obstacles += _street_furniture(r, knobs, rng)
+    setback = knobs.sidewalk_m + rng.uniform(1.0, 6.0)
     blocks = shapely.difference(world_box, drivable.buffer(setback))
     for part in shapely.get_parts(blocks):
-        if part.area > 300 and rng.random() < style.building_p:
+        if part.area > 300 and rng.random() < knobs.building_p:
             fp = part.buffer(-rng.uniform(0.0, 4.0)).simplify(0.5)
             for g in shapely.get_parts(fp):
                 if isinstance(g, Polygon) and g.area > 50:
@@ -969,19 +826,19 @@ def generate_world(
                     )
     obstacles = [o for o in obstacles if o.footprint.intersects(world_box)]
 
-    sidewalks = shapely.difference(drivable.buffer(style.sidewalk_m, quad_segs=8), drivable)
+    sidewalks = shapely.difference(drivable.buffer(knobs.sidewalk_m, quad_segs=8), drivable)
     raised = shapely.intersection(shapely.unary_union([sidewalks, median_area]), world_box)
     surface = Surface(
         drivable=shapely.intersection(drivable, world_box),
         raised=raised,
-        paint=tuple(with_wear(paint, rng, max_wear=style.max_wear)),
-        curb_height_m=style.curb_height_m,
+        paint=tuple(with_wear(paint, rng, max_wear=knobs.max_wear)),
+        curb_height_m=knobs.curb_height_m,
     )
     origin = GeoOrigin(
         lat_deg=float(rng.uniform(-55.0, 60.0)), lon_deg=float(rng.uniform(-179.0, 179.0))
     )
     return World(
-        name=f"{kind}:{int(seed)}",
+        name=f"{style.name}:{int(seed)}",
         gt=VectorMap(tuple(elements), frame="map", origin=origin),
         surface=surface,
         lanes=tuple(lanes),

@@ -15,21 +15,24 @@ from autolabel.grid import BOUNDARY, DIVIDER, PED_CROSSING
 from autolabel.maps import load_world
 from autolabel.maps.geometry import nearest_line_distances
 from autolabel.maps.procedural import (
-    BIKE_WIDTH_M,
-    SPLIT_YELLOW_GAP_M,
-    STYLES,
     _crossing,
     _sheared_reach,
     generate_world,
     sample_spec,
     sample_style,
+)
+from autolabel.maps.procedural_layout import grid_layout
+from autolabel.maps.procedural_road import RoadSpec, build_profile, ramp
+from autolabel.maps.procedural_styles import (
+    BIKE_WIDTH_M,
+    SPLIT_YELLOW_GAP_M,
+    STYLES,
+    MapStyle,
     with_bike_lanes,
     with_raised_splits,
     with_unmarked_lanes,
     with_wide_lanes,
 )
-from autolabel.maps.procedural_layout import grid_layout
-from autolabel.maps.procedural_road import RoadSpec, build_profile, ramp
 
 SEEDS = range(10)
 
@@ -175,7 +178,10 @@ def test_urban_worlds_cross_every_junction_approach_on_wider_streets(worlds) -> 
     assert crossings["urban"] > 1.2 * crossings["default"]
     assert lanes["urban"] > 1.1 * lanes["default"]  # 1,208 against 1,026 on these seeds
     # deterministic like the default style
-    a, b = generate_world(seed=4, urban=True), generate_world(seed=4, urban=True)
+    a, b = (
+        generate_world(seed=4, style=STYLES["urban"]),
+        generate_world(seed=4, style=STYLES["urban"]),
+    )
     assert [e.points.tobytes() for e in a.gt] == [e.points.tobytes() for e in b.gt]
 
 
@@ -190,7 +196,7 @@ def test_skewed_worlds_lean_the_columns_and_keep_everything_else() -> None:
         assert abs(len(skewed.gt.of_class(PED_CROSSING)) - n_cross) <= 0.1 * n_cross, s
         assert skewed.surface.drivable.is_valid
         assert not shapely.equals(skewed.surface.drivable, urban.surface.drivable)
-    a, b = load_world("skewed:5"), generate_world(seed=5, urban=True, skewed=True)
+    a, b = load_world("skewed:5"), generate_world(seed=5, style=MapStyle(urban=True, skewed=True))
     assert [e.points.tobytes() for e in a.gt] == [e.points.tobytes() for e in b.gt]
     # the layout: the plain one's junctions, x moved by tan(shear) * y; columns lean that much
     for seed in range(6):
@@ -248,7 +254,7 @@ def test_bikelane_worlds_add_the_pittsburgh_markings_to_the_skewed_ones() -> Non
     lane's) and split yellow centres; the streets and crossings are the same."""
     a, b = (
         load_world("bikelane:258"),
-        generate_world(seed=258, urban=True, skewed=True, bike_lanes=True),
+        generate_world(seed=258, style=MapStyle(urban=True, skewed=True, bike_lanes=True)),
     )
     assert a.name == b.name == "bikelane:258"
     assert [e.points.tobytes() for e in a.gt] == [e.points.tobytes() for e in b.gt]
@@ -289,7 +295,7 @@ def test_sheared_worlds_lay_the_crossings_along_the_cross_streets() -> None:
     the crossings' areas stay; no lane line enters a crossing."""
     a, b = (
         load_world("sheared:281"),
-        generate_world(seed=281, urban=True, skewed=True, sheared_crossings=True),
+        generate_world(seed=281, style=MapStyle(urban=True, skewed=True, sheared_crossings=True)),
     )
     assert a.name == b.name == "sheared:281"
     assert [e.points.tobytes() for e in a.gt] == [e.points.tobytes() for e in b.gt]
@@ -320,9 +326,9 @@ def test_sheared_worlds_lay_the_crossings_along_the_cross_streets() -> None:
     assert along_x["skewed"] <= 0.1 * total["skewed"]
     assert along_x["sheared"] >= 0.3 * total["sheared"]
     with pytest.raises(ValueError, match="sheared_crossings"):
-        generate_world(seed=1, urban=True, sheared_crossings=True)
+        MapStyle(urban=True, sheared_crossings=True)
     with pytest.raises(ValueError, match="sheared_crossings"):
-        generate_world(seed=1, urban=True, skewed=True, bike_lanes=True, sheared_crossings=True)
+        MapStyle(urban=True, skewed=True, bike_lanes=True, sheared_crossings=True)
 
 
 def test_a_sheared_crossing_reaches_over_a_road_widened_under_it() -> None:
@@ -354,7 +360,8 @@ def test_unmarked_worlds_leave_lane_lines_unpainted_on_some_streets() -> None:
     a, b = (
         load_world("unmarked:283"),
         generate_world(
-            seed=283, urban=True, skewed=True, sheared_crossings=True, unmarked_lanes=True
+            seed=283,
+            style=MapStyle(urban=True, skewed=True, sheared_crossings=True, unmarked_lanes=True),
         ),
     )
     assert a.name == b.name == "unmarked:283"
@@ -391,7 +398,7 @@ def test_unmarked_worlds_leave_lane_lines_unpainted_on_some_streets() -> None:
         for o, sp in zip(out, specs, strict=True)
     )
     with pytest.raises(ValueError, match="unmarked_lanes"):
-        generate_world(seed=1, urban=True, skewed=True, unmarked_lanes=True)
+        MapStyle(urban=True, skewed=True, unmarked_lanes=True)
 
 
 def _bikelane_specs() -> list[RoadSpec]:
@@ -408,15 +415,7 @@ def test_wide_worlds_make_narrower_streets_one_wide_lane_each_way() -> None:
     of up to two lanes each way one lane each way, 12-16 m curb to curb, lined at the centre
     only: the other streets are left as they were."""
     a = load_world("wide:341")
-    b = generate_world(
-        seed=341,
-        urban=True,
-        skewed=True,
-        bike_lanes=True,
-        sheared_crossings=True,
-        unmarked_lanes=True,
-        wide_lanes=True,
-    )
+    b = generate_world(seed=341, style=STYLES["wide"])
     assert a.name == b.name == "wide:341"
     assert [e.points.tobytes() for e in a.gt] == [e.points.tobytes() for e in b.gt]
     for s in (340, 341, 342, 343):
@@ -457,7 +456,11 @@ def test_styles_are_the_generated_spec_kinds_and_other_flag_sets_are_refused() -
         {"skewed": True},
     ):
         with pytest.raises(ValueError, match="make no world style"):
-            generate_world(seed=1, **flags)
+            MapStyle(**flags)
+    for kind, style in STYLES.items():
+        assert style.name == kind and MapStyle(**dict.fromkeys(style.features, True)) == style
+    with pytest.raises(TypeError, match="MapStyle"):
+        generate_world(seed=1, style="urban")  # type: ignore[arg-type]
 
 
 def test_bad_specs() -> None:
@@ -480,7 +483,7 @@ def test_bad_specs() -> None:
     with pytest.raises(ValueError, match="seed"):
         generate_world(seed=-1)
     with pytest.raises(ValueError, match="bike_lanes"):
-        generate_world(seed=1, urban=True, bike_lanes=True)
+        MapStyle(urban=True, bike_lanes=True)
     with pytest.raises(TypeError):
         load_world(3)  # type: ignore[arg-type]
 
