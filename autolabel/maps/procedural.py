@@ -8,6 +8,8 @@ raised median with curbs / unmarked, parking lanes with parked cars, edge lines)
 crosswalks (zebra, two transverse lines or ladder), stop lines, turn bays and lane additions
 (lane-count changes), mid-block crossings; per world the curb-return radius, dash pattern, line
 width, sidewalk width, paint wear, ground slope; obstacles (parked cars, poles, trees, buildings).
+The named styles (`urban:SEED`, `skewed:SEED`, ...) and the street changes each makes live in
+`procedural_styles.py`.
 
 The GT follows the AV2 conventions of the real readers: divider = every painted longitudinal
 line (one per line, dashed or not), boundary = the curbs, i.e. the outline of the drivable area
