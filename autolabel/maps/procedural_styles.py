@@ -146,7 +146,7 @@ def with_wide_lanes(specs: list[RoadSpec], rng: np.random.Generator) -> list[Roa
     wide lane each way, 12-16 m curb to curb, with no bike lane and their parking (if any)
     unmarked, so only the centre line is painted between the curbs. 7fab2350's streets are
     so: of its 29 keyframes with a curb on both sides, 21 lie on streets 12-16 m curb to curb
-    with 2 lines between and 6 with 1 (`bench/cache_gt_stats.py`, "wide bare" 1.00 against
+    with 2 lines between and 6 with 1 (`experiments/cache_gt_stats.py`, "wide bare" 1.00 against
     0.25-0.34 for the other styles' caches). Never narrows a lane. Draws two numbers per
     street, so a street's change does not depend on the others'."""
     lo, hi = WIDE_CURB_M
@@ -174,7 +174,7 @@ def with_raised_splits(specs: list[RoadSpec], rng: np.random.Generator) -> list[
     double yellow centres so: the two directions' drivable areas end at their own yellow
     line, the union keeps the gap between them, and the AV2 GT has a boundary along each line
     (the simulated AV2 world raises the gap: `maps/av2.py`'s sidewalk band). 27 % of its GT
-    dividers lie so, and the shipped model finds none of them (docs/MODEL.md, the median style).
+    dividers lie so, and the shipped model finds none of them (docs/experiments/2026-12-21-flip-tta-pittsburgh-dividers.md).
     Draws two numbers per street, so a street's change does not depend on the others'."""
     lo, hi = RAISED_SPLIT_M
     out = []
