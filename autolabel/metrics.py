@@ -32,8 +32,8 @@ from typing import Any
 import numpy as np
 import shapely
 
-from autolabel.elements import MapElement
-from autolabel.grid import CLASSES, POLYGON_CLASSES
+from autolabel.elements import MapElement, Pose, VectorMap, clip_to_patch
+from autolabel.grid import CLASSES, NUM_CLASSES, POLYGON_CLASSES, BevGrid
 
 DEFAULT_THRESHOLD_SETS: tuple[tuple[float, ...], ...] = ((0.5, 1.0, 1.5), (0.2, 0.5, 1.0))
 DEFAULT_NUM_POINTS = 100  # MapTR; StreamMapNet uses 200
@@ -542,3 +542,76 @@ def class_mask_iou(pairs: Iterable[tuple[np.ndarray, np.ndarray]]) -> np.ndarray
         raise ValueError("class_mask_iou needs at least one (pred, gt) pair")
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(union_sum > 0, inter_sum / np.maximum(union_sum, 1), np.nan)
+
+
+# ----------------------------------------------------------------------------- scene evaluation
+# Protocol 2 (DESIGN.md): a fused scene map against the GT map, on the keyframes' ego patches.
+
+
+def evaluate_scene(
+    scene_map: VectorMap, gt_map: VectorMap, poses: Mapping[str, Pose], grid: BevGrid
+) -> dict[str, Any]:
+    """Protocol 2: the fused map against the GT map on ego patches along the trajectory, with
+    the per-frame AP code, plus the duplicate rate (fused elements whose nearest GT, within
+    1.0 m, was already matched by a higher-scored element)."""
+    pred, gt = scene_patches(scene_map, gt_map, poses, grid)
+    result = chamfer_ap(pred, gt).to_dict()
+    result["duplicate_rate"] = duplicate_rate(pred, gt)
+    return result
+
+
+def scene_patches(
+    scene_map: VectorMap, gt_map: VectorMap, poses: Mapping[str, Pose], grid: BevGrid
+) -> tuple[dict[str, list[MapElement]], dict[str, list[MapElement]]]:
+    """Protocol 2's frames: the fused map and the GT map cut to each keyframe's ego patch
+    (token -> elements), ready for the per-frame AP code (several scenes pool by token)."""
+    pred = {t: _patch_elements(scene_map, p, grid) for t, p in poses.items()}
+    gt = {t: _patch_elements(gt_map, p, grid) for t, p in poses.items()}
+    return pred, gt
+
+
+def _patch_elements(
+    vmap: VectorMap, pose: Pose, grid: BevGrid, *, min_width_m: float = 0.5
+) -> list[MapElement]:
+    """A map clipped to a patch, without the slivers clipping leaves at the patch edge (a fused
+    crossing 10 cm longer than its GT would otherwise score a false positive in the next patch).
+    Applied to prediction and GT alike."""
+    out = []
+    for e in clip_to_patch(vmap, pose, grid):
+        if e.is_polygon:
+            rect = np.asarray(shapely.minimum_rotated_rectangle(e.geometry()).exterior.coords)
+            sides = np.hypot(*np.diff(rect[:3], axis=0).T)
+            if sides.min() < min_width_m:
+                continue
+        out.append(e)
+    return out
+
+
+def duplicate_rate(
+    pred: Mapping[str, Sequence[MapElement]],
+    gt: Mapping[str, Sequence[MapElement]],
+    *,
+    threshold_m: float = 1.0,
+) -> float:
+    """Share of predictions whose nearest GT (CD <= threshold) a higher-scored one already took."""
+    tokens = {t: i for i, t in enumerate(sorted(set(pred) | set(gt)))}
+    dup = total = 0
+    for c in range(NUM_CLASSES):
+        p_els = [(tokens[t], e) for t, els in pred.items() for e in els if e.class_id == c]
+        g_els = [(tokens[t], e) for t, els in gt.items() for e in els if e.class_id == c]
+        total += len(p_els)
+        if not p_els or not g_els:
+            continue
+        best, cd = nearest_gt(
+            resample_elements([e for _, e in p_els]),
+            np.array([f for f, _ in p_els]),
+            resample_elements([e for _, e in g_els]),
+            np.array([f for f, _ in g_els]),
+            max_threshold_m=threshold_m,
+        )
+        scores = np.array([e.score for _, e in p_els])
+        tp = greedy_tp(scores, best, cd, threshold_m)
+        order = np.argsort(-scores, kind="stable")
+        close = (best[order] >= 0) & (cd[order] <= threshold_m)
+        dup += int((close & ~tp).sum())
+    return dup / total if total else 0.0

@@ -68,8 +68,8 @@ def main() -> int:
     import torch
 
     from autolabel.io.mcap_reader import SceneLogReader
-    from autolabel.metrics import chamfer_ap
-    from autolabel.pipeline import LabelConfig, label_scene, scene_patches
+    from autolabel.metrics import chamfer_ap, scene_patches
+    from autolabel.pipeline import LabelConfig, label_scene
     from autolabel.predict import load_checkpoint
 
     torch.set_num_threads(args.threads)

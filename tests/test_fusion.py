@@ -241,7 +241,7 @@ def _curbs_fused(cfg: FusionConfig, curbs_y: list[float], *, heading: float = 0.
     keyframe's boundary instances rasterized from the map by Algorithm 1. Returns the canvas
     and the fused scene's boundary polylines in the road's frame."""
     from autolabel.elements import VectorMap, clip_to_patch
-    from autolabel.pipeline import LabelConfig, _vectorize_fused
+    from autolabel.fusion import vectorize_scene
     from autolabel.raster import rasterize_instances
     from autolabel.tracing.vectorize import VectorizeOptions
 
@@ -255,7 +255,7 @@ def _curbs_fused(cfg: FusionConfig, curbs_y: list[float], *, heading: float = 0.
         pose = Pose.from_xy_yaw(*(rot @ np.array([x, 100.0 + 0.1 * np.sin(x)])), heading)
         inst = rasterize_instances(clip_to_patch(vmap, pose, grid), grid)
         canvas.add_frame(inst.masks, inst.class_ids, np.full(len(inst.class_ids), 0.9), pose, grid)
-    els = _vectorize_fused(canvas, LabelConfig(fusion=cfg), "s", VectorizeOptions())
+    els = vectorize_scene(canvas, scene_id="s", backend="potrace", options=VectorizeOptions())
     return canvas, [e.with_points(e.points @ rot) for e in els if e.class_id == BOUNDARY]
 
 
@@ -329,25 +329,25 @@ def test_duplicate_boundary_instances_make_no_seam():
 
 
 def test_seam_votes_between_distinct_regions_only():
-    from autolabel.fusion import _boundary_seam
+    from autolabel.fusion.boundary import boundary_seam
 
     a = np.zeros((20, 30), bool)
     a[:, :10] = True
     b = np.zeros_like(a)
     b[:, 11:] = True  # a and b: two regions, one cell apart
-    seam = _boundary_seam(np.stack([a, b]), np.array([BOUNDARY, BOUNDARY]), 0.05)
+    seam = boundary_seam(np.stack([a, b]), np.array([BOUNDARY, BOUNDARY]), 0.05)
     assert seam[:, 10].all() and seam.sum() == 20
     dup = np.zeros_like(a)
     dup[5:, :10] = True  # a's duplicate, sharing its edge
-    assert _boundary_seam(np.stack([a, dup]), np.array([BOUNDARY, BOUNDARY]), 0.05).sum() == 0
+    assert boundary_seam(np.stack([a, dup]), np.array([BOUNDARY, BOUNDARY]), 0.05).sum() == 0
     # other classes never vote
-    assert _boundary_seam(np.stack([a, b]), np.array([BOUNDARY, PED_CROSSING]), 0.05).sum() == 0
+    assert boundary_seam(np.stack([a, b]), np.array([BOUNDARY, PED_CROSSING]), 0.05).sum() == 0
 
 
 def test_crossing_dividers_come_out_as_two_lines_when_branches_are_split():
     """Two painted lines crossing in a junction melt into one fused divider mask; with
     divider_branch_m the fused map traces them as the two lines, not as one V."""
-    from autolabel.pipeline import LabelConfig, _vectorize_fused
+    from autolabel.fusion import vectorize_scene
     from autolabel.tracing.vectorize import VectorizeOptions
 
     lines = [np.array([[-25.0, 92.0], [25.0, 108.0]]), np.array([[-25.0, 108.0], [25.0, 92.0]])]
@@ -363,7 +363,7 @@ def test_crossing_dividers_come_out_as_two_lines_when_branches_are_split():
             canvas.add_frame(
                 masks.astype(bool), np.array([DIVIDER] * 2), np.full(2, 0.9), pose, grid
             )
-        els = _vectorize_fused(canvas, LabelConfig(fusion=cfg), "s", VectorizeOptions())
+        els = vectorize_scene(canvas, scene_id="s", backend="potrace", options=VectorizeOptions())
         return [e for e in els if e.class_id == DIVIDER]
 
     split = run(FusionConfig(divider_branch_m=3.0))
