@@ -102,18 +102,19 @@ class StageTimings(LabelObserver):
     """Wall-clock seconds per stage. A stage entered inside another (the sweeps the BEV stream
     pulls are decoded inside "bev") counts for itself only, so every second is counted once."""
 
-    def __init__(self) -> None:
+    def __init__(self, clock: Callable[[], float] = time.perf_counter) -> None:
         self.seconds: dict[str, float] = {}
+        self._clock = clock
         self._inner = [0.0]  # per open stage, the seconds of the stages inside it
 
     @contextmanager
     def stage(self, name: Stage) -> Iterator[None]:
         self._inner.append(0.0)
-        t0 = time.perf_counter()
+        t0 = self._clock()
         try:
             yield
         finally:
-            dt = time.perf_counter() - t0
+            dt = self._clock() - t0
             own = dt - self._inner.pop()
             self.seconds[name] = self.seconds.get(name, 0.0) + own
             self._inner[-1] += dt

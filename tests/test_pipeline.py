@@ -167,3 +167,84 @@ def test_label_cli_lidar_input_reaches_the_run_and_its_summary(oracle_run, tmp_p
     assert main([*argv[:3], str(bad), *argv[4:], "--window", "-2"]) == 2
     assert "--window must be 0-30 seconds" in capsys.readouterr().err
     assert not bad.exists()
+
+
+def test_an_observer_sees_each_keyframe_once_in_order_and_changes_nothing(oracle_run, tmp_path):
+    from autolabel.label_observers import LabelObserver
+
+    class Watcher(LabelObserver):
+        def __init__(self) -> None:
+            self.events: list[tuple] = []
+            self.sweeps_seen = 0
+
+        def started(self, scene):
+            self.events.append(("started", len(scene.keyframes)))
+
+        def sweeps(self, sweeps):
+            for sweep in sweeps:
+                self.sweeps_seen += 1
+                yield sweep
+
+        def keyframe(self, frame):
+            self.events.append(("keyframe", frame.index, frame.token))
+
+        def fused(self, scene_map):
+            self.events.append(("fused", len(scene_map)))
+
+        def finished(self):
+            self.events.append(("finished",))
+
+    first, d = oracle_run
+    watcher = Watcher()
+    # 8 keyframes in batches of 3: two full batches and a last one of 2
+    result = label_scene(
+        d / "road.mcap",
+        model=None,
+        config=LabelConfig(oracle=True, batch_size=3),
+        out_dir=tmp_path / "out",
+        observers=[watcher],
+    )
+    keyframes = [e for e in watcher.events if e[0] == "keyframe"]
+    assert watcher.events[0] == ("started", 8)
+    assert [e[1] for e in keyframes] == list(range(8))
+    assert [e[2] for e in keyframes] == sorted(result.frames, key=int)
+    assert watcher.events[-2:] == [("fused", len(result.scene_map)), ("finished",)]
+    assert watcher.sweeps_seen > 8
+    # the tapped sweep stream and the batches change no label
+    for key in ("frames", "geojson"):
+        assert result.files[key].read_bytes() == first.files[key].read_bytes()
+    timings = result.summary["timings_s"]
+    stages = {"decode", "bev", "rasterize_gt", "vectorize", "fusion", "recording", "evaluate"}
+    assert stages | {"write"} == set(timings)
+    assert sum(timings.values()) <= result.summary["total_s"]
+
+
+def test_stage_timings_count_a_nested_stage_once():
+    """The sweeps a BEV stream pulls are decoded inside "bev": their seconds count as decode
+    only, through `Observers.timed` as through nested stages."""
+    from autolabel.label_observers import Observers, StageTimings
+
+    now = [0.0]
+
+    def tick(dt: float) -> None:
+        now[0] += dt
+
+    timings = StageTimings(clock=lambda: now[0])
+    watch = Observers([timings])
+
+    def decoded():
+        for k in range(3):
+            tick(1.0)
+            yield k
+
+    def built(items):
+        for k in items:
+            tick(0.5)
+            yield k
+
+    assert list(watch.timed("bev", built(watch.timed("decode", decoded())))) == [0, 1, 2]
+    with watch.stage("fusion"):
+        tick(2.0)
+        with watch.stage("recording"):
+            tick(0.25)
+    assert timings.seconds == {"decode": 3.0, "bev": 1.5, "fusion": 2.0, "recording": 0.25}
