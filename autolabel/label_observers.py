@@ -23,6 +23,8 @@ from autolabel.elements import MapElement, Pose, VectorMap
 from autolabel.grid import BevGrid
 
 if TYPE_CHECKING:
+    import rerun as rr
+
     from autolabel.keyframe_lidar import KeyframeLidarTap
 
 Stage = Literal[
@@ -132,9 +134,7 @@ class ProgressReport(LabelObserver):
 
     def keyframe(self, frame: LabeledKeyframe) -> None:
         self._done += 1
-        self._progress(
-            0.95 * self._done / self._total, f"keyframe {self._done}/{self._total}"
-        )
+        self._progress(0.95 * self._done / self._total, f"keyframe {self._done}/{self._total}")
 
     def finished(self) -> None:
         self._progress(1.0, "done")
@@ -152,7 +152,7 @@ class RerunRecording(LabelObserver):
     ) -> None:
         self.path = path
         self._version, self._grpc_url, self._window_s = version, grpc_url, lidar_window_s
-        self._rec = None
+        self._rec: rr.RecordingStream | None = None
         self._scene: SceneStart | None = None
         self._lidar: KeyframeLidarTap | None = None
 
@@ -160,12 +160,12 @@ class RerunRecording(LabelObserver):
         from autolabel import rerun_log
 
         self._scene = scene
-        self._rec = rerun_log.open_recording(
+        self._rec = rec = rerun_log.open_recording(
             scene.scene_id, self._version, path=self.path, grpc_url=self._grpc_url
         )
-        rerun_log.log_trajectory(self._rec, [p for _, p in scene.keyframes])
+        rerun_log.log_trajectory(rec, [p for _, p in scene.keyframes])
         if scene.gt_map is not None:
-            rerun_log.log_gt_map(self._rec, scene.gt_map)
+            rerun_log.log_gt_map(rec, scene.gt_map)
 
     def sweeps(self, sweeps: Iterator[Sweep]) -> Iterator[Sweep]:
         from autolabel.keyframe_lidar import KeyframeLidarTap

@@ -315,7 +315,9 @@ def label_scene(
     from autolabel.tracing.vectorize import options_for_boundary_mode
 
     # a model trained on polyline boundary masks (the ablation) has its boundaries traced as lines
-    vec_options = options_for_boundary_mode(None if model is None else model.meta.get("boundary_mode"))
+    vec_options = options_for_boundary_mode(
+        None if model is None else model.meta.get("boundary_mode")
+    )
     with SceneLogReader(log_path, require_lidar=False) as reader:
         with watch.stage("decode"):
             scene = _scene_inputs(reader, log_path, model, config, scene_id)

@@ -230,4 +230,3 @@ class MapCanvas:
                 )
         hits = np.minimum(canvas[_HITS], np.iinfo(np.uint16).max).astype(np.uint16)
         return FusedInstances(crop, tuple(out), ~covered, hits)
-

@@ -41,7 +41,6 @@ def window_overlap(
     )
 
 
-
 def window_affine(canvas: BevGrid, r0: int, c0: int, ego_pose: Pose, grid: BevGrid) -> np.ndarray:
     """2x3 matrix taking the pixel centres of a window of the `canvas` grid whose corner is
     canvas pixel (r0, c0) to source (ego raster on `grid`) pixel centres, cv2-style."""
@@ -59,5 +58,3 @@ def densify(points_m: np.ndarray, step_m: float) -> np.ndarray:
         n = max(1, int(np.ceil(np.hypot(*(b - a)) / step_m)))
         out.append(a + (b - a) * (np.arange(1, n + 1)[:, None] / n))
     return np.concatenate(out)
-
-

@@ -42,9 +42,7 @@ class FusedInstances:
         de-duplication look across instances)."""
         if not indices:
             raise ValueError("stacked needs at least one instance")
-        offs = [
-            (*offset_px(self.grid, self.instances[k].grid), self.instances[k]) for k in indices
-        ]
+        offs = [(*offset_px(self.grid, self.instances[k].grid), self.instances[k]) for k in indices]
         r0 = max(min(r for r, _, _ in offs) - margin_px, 0)
         c0 = max(min(c for _, c, _ in offs) - margin_px, 0)
         r1 = min(max(r + i.grid.rows for r, _, i in offs) + margin_px, self.grid.rows)
@@ -69,4 +67,3 @@ class FusedInstances:
         r0, c0 = offset_px(self.grid, inst.grid)
         out[r0 : r0 + inst.grid.rows, c0 : c0 + inst.grid.cols] = inst.mask
         return out
-

@@ -351,7 +351,6 @@ class InstanceTracks:
         return groups_of(len(tracks), one)
 
 
-
 def groups_of(n: int, joined: Callable[[int, int], bool]) -> list[list[int]]:
     """0..n-1 split into the groups that `joined(i, j)` (i < j) links, transitively."""
     parent = list(range(n))
@@ -370,5 +369,3 @@ def groups_of(n: int, joined: Callable[[int, int], bool]) -> list[list[int]]:
     for i in range(n):
         groups.setdefault(root(i), []).append(i)
     return list(groups.values())
-
-
