@@ -29,7 +29,8 @@ _NUM_CH = 2 * NUM_CLASSES + 3
 
 
 class MapCanvas:
-    """Accumulates per-keyframe class probabilities in the map frame."""
+    """Accumulates per-keyframe class probabilities in the map frame (and the tracks of
+    FusionConfig.tracked_classes); `fuse` gives the scene's instances."""
 
     def __init__(self, origin_xy_m: np.ndarray, cfg: FusionConfig | None = None) -> None:
         self.cfg = cfg or FusionConfig()

@@ -1,6 +1,6 @@
 """The fusion's settings.
 
-Where a default was chosen, its comment gives the figure and the section of docs/PIPELINE.md
+Where a default was chosen, its comment gives the figure and the heading of docs/PIPELINE.md
 that measured it. "The tuning drives" are the four simulated drives listed there (one per
 generator style, 244 keyframes) on which every fusion setting was chosen; "the Lanelet2
 drives" its three Karlsruhe drives; "AV2" its simulations of the AV2 logs, which choose
@@ -91,7 +91,8 @@ class FusionConfig:
     # crossings tracked the oracle's AV2 map rises 0.754 -> 0.965, but the model's instances
     # change from keyframe to keyframe and the tracks keep the pieces: AV2 0.574 -> 0.561, a
     # Lanelet2 drive 0.404 -> 0.347, the tuning drives 0.675 -> 0.684 ("Fusion per instance,
-    # and votes weighted by range"; curbs tracked: "Tracking the curbs"; the shipped model:
+    # and votes weighted by range"; curbs tracked: "Tracking the curbs"). The shipped model
+    # loses too: `make demo`'s drive 0.882 -> 0.706, AV2 3bffdcff 0.531 -> 0.444 (the table in
     # autolabel/fusion/tracks.py). (DIVIDER, PED_CROSSING) turns them on.
     tracked_classes: tuple[int, ...] = ()
     # The fields below act on tracked classes only; each was set once on GT and model masks

@@ -4,14 +4,25 @@ they overlap, and after fusion the class canvas's cells are split among the trac
 their evidence, so that elements of one class lying on or beside one another (crossings at a
 junction's corners, twin dividers) come out apart instead of as one blob.
 
-Why it is off by default, and kept: on GT masks it lifts the fused map a long way (the oracle
-on the simulated AV2 drives 0.754 -> 0.966 mAP with dividers and crossings tracked), but the
-model's instances of one element change from keyframe to keyframe, and the tracks keep the
-pieces that the class canvas averages into one: the shipped model scores the same or lower
-with it on every drive it was measured on (docs/PIPELINE.md, "Fusion per instance" and
-"Tracking the curbs"). It is the fusion's way past the per-class canvas's ceiling once a
-model's instances are steadier; `bench/scene_accuracy.py --tracked divider,ped_crossing`
-measures a new model with it.
+Off by default, and kept, on these figures (fused mAP at {0.5, 1.0, 1.5} m,
+`bench/scene_accuracy.py LOGS [--oracle] --tracked none|divider,ped_crossing --per-log`, on
+`make demo`'s drive (procedural:1000, seed 0, 20 s), the urban tuning drive (urban:5000, seed
+700) and the AV2 drive 3bffdcff simulated with seed 900):
+
+| fused mAP | demo | urban tuning | AV2 3bffdcff |
+|---|---|---|---|
+| shipped model (01f82d0c7bba), per class | 0.882 | 0.763 | 0.531 |
+| shipped model, dividers and crossings tracked | 0.706 | 0.762 | 0.444 |
+| oracle (GT masks), per class | 0.999 | 0.992 | 0.702 |
+| oracle, dividers and crossings tracked | 0.999 | 0.992 | 0.973 |
+
+The model's instances of one element change from keyframe to keyframe and the tracks keep the
+pieces that the class canvas averages into one: its crossings on the demo drive fall from AP
+0.976 to 0.302, its AV2 dividers from 0.237 to 0.112 (polymap_v14 lost with them as well on
+the AV2 and Lanelet2 drives: docs/PIPELINE.md, "Fusion per instance"). On GT masks the tracks lift the per-class canvas's ceiling
+where elements of a class overlap (the AV2 crossings 0.375 -> 1.000, its twin dividers 0.799
+-> 0.985). They are the fusion's way past that ceiling once a model's instances are steadier;
+the same command measures a new model with them.
 """
 
 from __future__ import annotations
