@@ -10,11 +10,13 @@ Chamfer AP (REFERENCE.md section 2), per class and threshold t over the whole ev
 4. VOC all-point AP of the cumulative precision/recall curve; class AP = mean over thresholds,
    mAP = mean over classes. A class without GT has AP 0 (MapTR divides recall by max(n_gt, eps)).
 
-One deliberate addition: before resampling, each element's vertex order is canonicalised (open
-polylines start at their lexicographically smaller end; rings start at their lexicographically
-smallest vertex and run counter-clockwise). The field's evaluators sample a ring from whatever
-vertex the writer started at, which moves the samples by up to half a spacing; canonical order
-makes AP exactly invariant to reversing a polyline or rotating a polygon's start vertex.
+Vertex order: by default a ring is sampled from the vertex its file starts at, in the file's
+direction, as MapTR's evaluator does, so the figures compare with published ones. With
+`canonical_order=True` each element's vertex order is made canonical first (open polylines start
+at their lexicographically smaller end; rings start at their lexicographically smallest vertex
+and run counter-clockwise): the samples then no longer move with the writer's start vertex (by
+up to half a spacing), and AP is exactly invariant to reversing a polyline or rotating a
+polygon's start vertex. The project's own benches and training reports use the canonical order.
 
 Speed (no Python loop over point pairs or element pairs): all elements of a class are resampled
 in one vectorised pass; pairs whose bounding boxes lie farther apart than the largest threshold
@@ -32,8 +34,8 @@ from typing import Any
 import numpy as np
 import shapely
 
-from autolabel.elements import MapElement
-from autolabel.grid import CLASSES, POLYGON_CLASSES
+from autolabel.elements import MapElement, Pose, VectorMap, clip_to_patch
+from autolabel.grid import CLASSES, NUM_CLASSES, POLYGON_CLASSES, BevGrid
 
 DEFAULT_THRESHOLD_SETS: tuple[tuple[float, ...], ...] = ((0.5, 1.0, 1.5), (0.2, 0.5, 1.0))
 DEFAULT_NUM_POINTS = 100  # MapTR; StreamMapNet uses 200
@@ -47,10 +49,11 @@ _BUFFER_TEST_EVERY = 4
 # ----------------------------------------------------------------------------- resampling
 
 
-def canonical_vertex_order(
-    points_m: Sequence[np.ndarray], closed: np.ndarray
+def ordered_vertices(
+    points_m: Sequence[np.ndarray], closed: np.ndarray, *, canonical_order: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Concatenate elements in canonical vertex order; rings get their closing vertex.
+    """Concatenate elements, rings with their closing vertex, in the file's vertex order or,
+    with `canonical_order`, the canonical one (see the module docstring).
 
     points_m: E arrays [n_e, 2]; closed: [E] bool. Returns (vertices [V, 2], counts [E]) where
     element e occupies counts[e] consecutive rows (n_e + 1 for rings, n_e for polylines).
@@ -61,6 +64,22 @@ def canonical_vertex_order(
         return np.zeros((0, 2)), n
     flat = np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in points_m])
     starts = np.concatenate([[0], np.cumsum(n)[:-1]])
+    if canonical_order:
+        k, d = _canonical_start_and_direction(flat, n, starts, closed)
+    else:  # MapTR: as written, rings closed on their first vertex
+        k, d = np.zeros(len(n), np.int64), np.ones(len(n), np.int64)
+    out_n = n + closed
+    out_starts = np.concatenate([[0], np.cumsum(out_n)[:-1]])
+    e2 = np.repeat(np.arange(len(n)), out_n)
+    j2 = np.arange(int(out_n.sum())) - out_starts[e2]
+    idx = starts[e2] + np.mod(k[e2] + d[e2] * j2, n[e2])
+    return flat[idx], out_n
+
+
+def _canonical_start_and_direction(
+    flat: np.ndarray, n: np.ndarray, starts: np.ndarray, closed: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per element: the index of its canonical first vertex and the step (+1 or -1)."""
     elem = np.repeat(np.arange(len(n)), n)
     local = np.arange(len(flat)) - starts[elem]
     # rings: start at the lexicographically smallest vertex, counter-clockwise
@@ -74,26 +93,25 @@ def canonical_vertex_order(
     rev = (first[:, 0] > last[:, 0]) | ((first[:, 0] == last[:, 0]) & (first[:, 1] > last[:, 1]))
     k = np.where(closed, k_min, np.where(rev, n - 1, 0))
     d = np.where(closed, np.where(area2 < 0, -1, 1), np.where(rev, -1, 1))
-    out_n = n + closed
-    out_starts = np.concatenate([[0], np.cumsum(out_n)[:-1]])
-    e2 = np.repeat(np.arange(len(n)), out_n)
-    j2 = np.arange(int(out_n.sum())) - out_starts[e2]
-    idx = starts[e2] + np.mod(k[e2] + d[e2] * j2, n[e2])
-    return flat[idx], out_n
+    return k, d
 
 
 def resample_polylines(
-    points_m: Sequence[np.ndarray], closed: np.ndarray, *, num_points: int = DEFAULT_NUM_POINTS
+    points_m: Sequence[np.ndarray],
+    closed: np.ndarray,
+    *,
+    num_points: int = DEFAULT_NUM_POINTS,
+    canonical_order: bool = False,
 ) -> np.ndarray:
     """Resample E polylines to `num_points` points evenly spaced by arc length.
 
     points_m: E arrays [n_e, 2] metres; closed: [E] bool (rings are closed first, so their first
     and last samples coincide, as MapTR samples a closed LineString). Returns [E, num_points, 2].
-    Vertex order is canonicalised first (see the module docstring).
+    Vertex order: as given (MapTR), or canonical first with `canonical_order` (module docstring).
     """
     if num_points < 2:
         raise ValueError(f"num_points must be >= 2, got {num_points}")
-    verts, counts = canonical_vertex_order(points_m, closed)
+    verts, counts = ordered_vertices(points_m, closed, canonical_order=canonical_order)
     num = len(counts)
     if num == 0:
         return np.zeros((0, num_points, 2))
@@ -119,11 +137,19 @@ def resample_polylines(
 
 
 def resample_elements(
-    elements: Sequence[MapElement], *, num_points: int = DEFAULT_NUM_POINTS
+    elements: Sequence[MapElement],
+    *,
+    num_points: int = DEFAULT_NUM_POINTS,
+    canonical_order: bool = False,
 ) -> np.ndarray:
     """MapElements -> [E, num_points, 2]; crossings as closed rings."""
     closed = np.array([e.class_id in POLYGON_CLASSES for e in elements], dtype=bool)
-    return resample_polylines([e.points for e in elements], closed, num_points=num_points)
+    return resample_polylines(
+        [e.points for e in elements],
+        closed,
+        num_points=num_points,
+        canonical_order=canonical_order,
+    )
 
 
 # ----------------------------------------------------------------------------- Chamfer distance
@@ -383,6 +409,7 @@ class ChamferAP:
     num_pred: dict[str, int]
     num_points: int
     buffer_prefilter: bool
+    canonical_order: bool
 
     def class_ap(self, thresholds: Sequence[float]) -> dict[str, float]:
         """Class AP = mean over `thresholds` (each must have been evaluated)."""
@@ -413,7 +440,11 @@ class ChamferAP:
                 key(ts): self.mean_ap(ts, classes_with_gt=True) for ts in self.threshold_sets
             },
             "counts": {"gt": dict(self.num_gt), "pred": dict(self.num_pred)},
-            "options": {"num_points": self.num_points, "buffer_prefilter": self.buffer_prefilter},
+            "options": {
+                "num_points": self.num_points,
+                "buffer_prefilter": self.buffer_prefilter,
+                "canonical_order": self.canonical_order,
+            },
         }
 
 
@@ -446,11 +477,13 @@ def chamfer_ap(
     num_points: int = DEFAULT_NUM_POINTS,
     buffer_prefilter: bool = True,
     buffer_m: float = MAPTR_BUFFER_M,
+    canonical_order: bool = False,
 ) -> ChamferAP:
     """Chamfer AP of predictions (MapElement.score) against GT, both keyed by sample token.
 
     A sample missing from `pred` has no predictions; one missing from `gt` has no GT (its
-    predictions are all false positives).
+    predictions are all false positives). Vertex order: as written, as MapTR samples it, or
+    canonical with `canonical_order` (see the module docstring).
     """
     sets = tuple(tuple(float(t) for t in ts) for ts in threshold_sets)
     if not sets or any(not ts for ts in sets):
@@ -468,8 +501,8 @@ def chamfer_ap(
     for cls, name in enumerate(CLASSES):
         p_els, p_frame = _of_class(pred, tokens, cls)
         g_els, g_frame = _of_class(gt, tokens, cls)
-        pred_m = resample_elements(p_els, num_points=num_points)
-        gt_m = resample_elements(g_els, num_points=num_points)
+        pred_m = resample_elements(p_els, num_points=num_points, canonical_order=canonical_order)
+        gt_m = resample_elements(g_els, num_points=num_points, canonical_order=canonical_order)
         best_gt, best_cd = nearest_gt(
             pred_m,
             p_frame,
@@ -492,6 +525,7 @@ def chamfer_ap(
         num_pred=num_pred,
         num_points=num_points,
         buffer_prefilter=buffer_prefilter,
+        canonical_order=canonical_order,
     )
 
 
@@ -502,6 +536,7 @@ def match_flags(
     threshold_m: float = 1.0,
     num_points: int = DEFAULT_NUM_POINTS,
     buffer_prefilter: bool = True,
+    canonical_order: bool = False,
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """Which predictions are right and which GT elements they find, under the matching AP
     uses at one threshold (step 3: by descending score, each prediction takes its nearest GT
@@ -520,9 +555,9 @@ def match_flags(
         p_els = [pred[t][i] for t, i in p_idx]
         g_els = [gt[t][i] for t, i in g_idx]
         best, cd = nearest_gt(
-            resample_elements(p_els, num_points=num_points),
+            resample_elements(p_els, num_points=num_points, canonical_order=canonical_order),
             np.array([tokens[t] for t, _ in p_idx]),
-            resample_elements(g_els, num_points=num_points),
+            resample_elements(g_els, num_points=num_points, canonical_order=canonical_order),
             np.array([tokens[t] for t, _ in g_idx]),
             max_threshold_m=threshold_m,
             buffer_prefilter=buffer_prefilter,
@@ -586,3 +621,76 @@ def class_mask_iou(pairs: Iterable[tuple[np.ndarray, np.ndarray]]) -> np.ndarray
         raise ValueError("class_mask_iou needs at least one (pred, gt) pair")
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(union_sum > 0, inter_sum / np.maximum(union_sum, 1), np.nan)
+
+
+# ----------------------------------------------------------------------------- scene evaluation
+# Protocol 2 (DESIGN.md): a fused scene map against the GT map, on the keyframes' ego patches.
+
+
+def evaluate_scene(
+    scene_map: VectorMap, gt_map: VectorMap, poses: Mapping[str, Pose], grid: BevGrid
+) -> dict[str, Any]:
+    """Protocol 2: the fused map against the GT map on ego patches along the trajectory, with
+    the per-frame AP code, plus the duplicate rate (fused elements whose nearest GT, within
+    1.0 m, was already matched by a higher-scored element)."""
+    pred, gt = scene_patches(scene_map, gt_map, poses, grid)
+    result = chamfer_ap(pred, gt, canonical_order=True).to_dict()
+    result["duplicate_rate"] = duplicate_rate(pred, gt)
+    return result
+
+
+def scene_patches(
+    scene_map: VectorMap, gt_map: VectorMap, poses: Mapping[str, Pose], grid: BevGrid
+) -> tuple[dict[str, list[MapElement]], dict[str, list[MapElement]]]:
+    """Protocol 2's frames: the fused map and the GT map cut to each keyframe's ego patch
+    (token -> elements), ready for the per-frame AP code (several scenes pool by token)."""
+    pred = {t: _patch_elements(scene_map, p, grid) for t, p in poses.items()}
+    gt = {t: _patch_elements(gt_map, p, grid) for t, p in poses.items()}
+    return pred, gt
+
+
+def _patch_elements(
+    vmap: VectorMap, pose: Pose, grid: BevGrid, *, min_width_m: float = 0.5
+) -> list[MapElement]:
+    """A map clipped to a patch, without the slivers clipping leaves at the patch edge (a fused
+    crossing 10 cm longer than its GT would otherwise score a false positive in the next patch).
+    Applied to prediction and GT alike."""
+    out = []
+    for e in clip_to_patch(vmap, pose, grid):
+        if e.is_polygon:
+            rect = np.asarray(shapely.minimum_rotated_rectangle(e.geometry()).exterior.coords)
+            sides = np.hypot(*np.diff(rect[:3], axis=0).T)
+            if sides.min() < min_width_m:
+                continue
+        out.append(e)
+    return out
+
+
+def duplicate_rate(
+    pred: Mapping[str, Sequence[MapElement]],
+    gt: Mapping[str, Sequence[MapElement]],
+    *,
+    threshold_m: float = 1.0,
+) -> float:
+    """Share of predictions whose nearest GT (CD <= threshold) a higher-scored one already took."""
+    tokens = {t: i for i, t in enumerate(sorted(set(pred) | set(gt)))}
+    dup = total = 0
+    for c in range(NUM_CLASSES):
+        p_els = [(tokens[t], e) for t, els in pred.items() for e in els if e.class_id == c]
+        g_els = [(tokens[t], e) for t, els in gt.items() for e in els if e.class_id == c]
+        total += len(p_els)
+        if not p_els or not g_els:
+            continue
+        best, cd = nearest_gt(
+            resample_elements([e for _, e in p_els], canonical_order=True),
+            np.array([f for f, _ in p_els]),
+            resample_elements([e for _, e in g_els], canonical_order=True),
+            np.array([f for f, _ in g_els]),
+            max_threshold_m=threshold_m,
+        )
+        scores = np.array([e.score for _, e in p_els])
+        tp = greedy_tp(scores, best, cd, threshold_m)
+        order = np.argsort(-scores, kind="stable")
+        close = (best[order] >= 0) & (cd[order] <= threshold_m)
+        dup += int((close & ~tp).sum())
+    return dup / total if total else 0.0

@@ -1,4 +1,4 @@
-"""Model accuracy (issue 5): per-frame Chamfer AP and mask IoU on the Argoverse 2 validation
+"""Model accuracy: per-frame Chamfer AP and mask IoU on the Argoverse 2 validation
 geometry (simulated LiDAR along the real trajectories; never trained on), the oracle ceiling
 on the same frames, the model / oracle ratio, and the model on the real AV2 LiDAR log.
 
@@ -12,8 +12,11 @@ on it.
 The validation cache is made by
     autolabel datagen --map av2:LOGDIR ... --lidar av2 --seconds 30 --seed 900 -o data/cache/val_av2
 Several --val caches are pooled into one set (their channels must agree): two simulations of
-the same drives with different --seed values differ by ~0.02 in mAP (docs/MODEL.md), and
+the same drives with different --seed values differ by ~0.02 in mAP (docs/experiments/2026-12-20-lidar-window-2s.md), and
 pooling them averages part of that sensor noise out of a comparison.
+
+Scored in the canonical vertex order (`chamfer_ap(canonical_order=True)`, as `autolabel train`
+reports), the order of the figures in docs/MODEL.md; `autolabel eval` defaults to MapTR's.
 """
 
 from __future__ import annotations
@@ -74,6 +77,7 @@ def main() -> int:
     oracle = chamfer_ap(
         {s.token: vectorize_instances(s.masks, s.class_ids, np.ones(len(s.class_ids)), grid) for s in samples},
         {s.token: list(s.elements) for s in samples},
+        canonical_order=True,  # as autolabel.train.evaluate, the model's side of the ratio
     ).to_dict()
     models = args.model or [ROOT / "autolabel" / "assets" / "polymap_default.pt"]
     results = [_one_model(path, samples, oracle, grid, args) for path in models]
@@ -119,7 +123,7 @@ def _one_model(path: Path, samples: list, oracle: dict, grid, args: argparse.Nam
     if kind != "lidar":
         print("real AV2 log: skipped (it has no camera images)")
     elif args.real_av2.is_dir():
-        from autolabel.io.av2_import import import_av2
+        from autolabel.logs.av2 import import_av2
         from autolabel.pipeline import LabelConfig, label_scene
 
         with tempfile.TemporaryDirectory() as tmp:

@@ -24,6 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from autolabel.commands.calibrate import drive_logs, labeled_drive  # noqa: E402
 from autolabel.confidence.calibrator import (  # noqa: E402
     LEVELS,
     auroc,
@@ -32,7 +33,7 @@ from autolabel.confidence.calibrator import (  # noqa: E402
     load_calibrator,
     reliability,
 )
-from autolabel.confidence.drives import DriveRows, drive_rows, labeled_drive  # noqa: E402
+from autolabel.confidence.drives import DriveRows, drive_rows  # noqa: E402
 from autolabel.grid import CLASSES  # noqa: E402
 
 
@@ -139,7 +140,6 @@ def main() -> int:
     ap.add_argument("--json", type=Path, help="write the figures here")
     args = ap.parse_args()
 
-    from autolabel.commands.calibrate import drive_logs
     from autolabel.predict import load_checkpoint
 
     model = load_checkpoint(args.model)

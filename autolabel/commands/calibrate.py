@@ -9,10 +9,16 @@ writes it beside the checkpoint (`<stem>.calibrator.json`) unless -o says where.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
+import pickle
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from autolabel.cli import UserError
+
+if TYPE_CHECKING:
+    from autolabel.confidence.drives import LabeledDrive
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -28,6 +34,47 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--precision", type=float, default=0.98, help="auto-accept precision target to report"
     )
+
+
+# the cache key's version: 2 = per-frame elements carry their paint contrast
+_CACHE_VERSION = "2"
+
+
+def _key(log_path: Path, model_version: str) -> str:
+    st = log_path.stat()
+    ident = f"{_CACHE_VERSION}|{log_path.resolve()}|{st.st_size}|{model_version}"
+    return hashlib.sha1(ident.encode()).hexdigest()[:16]
+
+
+def labeled_drive(log_path: Path, model, *, cache_dir: Path | None = None) -> LabeledDrive:  # type: ignore[no-untyped-def]
+    """Label one log with GT as `autolabel label` does (raw scores, no recording; `model` a
+    LoadedModel), cached per (log, model version) under `cache_dir` (a pickle of our own
+    labels: the cache is this machine's, never shipped)."""
+    log_path = Path(log_path)
+    cached = cache_dir / f"{log_path.stem}-{_key(log_path, model.version)}.pkl" if cache_dir else None
+    if cached is not None and cached.exists():
+        with cached.open("rb") as f:
+            return pickle.load(f)  # noqa: S301 (our own cache file)
+    from autolabel.confidence.drives import LabeledDrive
+    from autolabel.io.mcap_reader import SceneLogReader
+    from autolabel.pipeline import LabelConfig, label_scene
+
+    config = LabelConfig(write_recording=False, calibrated=False, auto_accept_precision=None)
+    result = label_scene(log_path, model=model, config=config, out_dir=None)
+    with SceneLogReader(log_path, require_lidar=False) as reader:
+        gt_map = reader.gt_map()
+    if gt_map is None or result.gt_frames is None:
+        raise ValueError(f"{log_path}: calibration needs a log with a ground-truth map")
+    drive = LabeledDrive(
+        log_path.stem, result.frames, result.gt_frames, result.scene_map, gt_map, result.keyframe_poses
+    )
+    if cached is not None:
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        tmp = cached.with_name(f".{cached.name}.tmp")
+        with tmp.open("wb") as f:
+            pickle.dump(drive, f)
+        tmp.replace(cached)
+    return drive
 
 
 def drive_logs(paths: list[Path]) -> list[Path]:
@@ -50,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from autolabel.confidence.calibrator import calibrator_path, fit_calibrator
-    from autolabel.confidence.drives import drive_rows, labeled_drive
+    from autolabel.confidence.drives import drive_rows
     from autolabel.confidence.features import (
         FRAME_FEATURES,
         FRAME_SUBSETS,

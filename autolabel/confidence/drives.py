@@ -1,18 +1,15 @@
 """Labeled drives -> calibration rows: features (features.py) and whether each element is right.
 
-`labeled_drive` labels one scene log with GT as `autolabel label` does (raw scores, no
-recording), cached per (log, model version) so that refits and benches do not label again;
-`drive_rows` scores every element: a per-frame element against its keyframe's GT, a fused
-element on each keyframe's patch that it reaches (protocol 2: one row per piece, with its
-element's features).
+A `LabeledDrive` is one scene log with GT labeled as `autolabel label` does, with raw scores
+(autolabel/commands/calibrate.py: `labeled_drive`, cached); `drive_rows` scores every element:
+a per-frame element against its keyframe's GT, a fused element on each keyframe's patch that
+it reaches (protocol 2: one row per piece, with its element's features), with the vertex order
+canonical as in the project's own AP figures.
 """
 
 from __future__ import annotations
 
-import hashlib
-import pickle
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -24,8 +21,6 @@ from autolabel.confidence.features import (
 )
 from autolabel.elements import MapElement, Pose, VectorMap
 from autolabel.grid import NUM_CLASSES, BevGrid
-
-_CACHE_VERSION = "2"  # 2: per-frame elements carry their paint contrast
 
 
 @dataclass(frozen=True)
@@ -61,51 +56,14 @@ class LabeledDrive:
     poses: dict[str, Pose]
 
 
-def _key(log_path: Path, model_version: str) -> str:
-    st = log_path.stat()
-    ident = f"{_CACHE_VERSION}|{log_path.resolve()}|{st.st_size}|{model_version}"
-    return hashlib.sha1(ident.encode()).hexdigest()[:16]
-
-
-def labeled_drive(log_path: Path, model, *, cache_dir: Path | None = None) -> LabeledDrive:  # type: ignore[no-untyped-def]
-    """Label one log with GT as `autolabel label` does (raw scores, no recording; `model` a
-    LoadedModel), cached per (log, model version) under `cache_dir` (a pickle of our own
-    labels: the cache is this machine's, never shipped)."""
-    log_path = Path(log_path)
-    cached = cache_dir / f"{log_path.stem}-{_key(log_path, model.version)}.pkl" if cache_dir else None
-    if cached is not None and cached.exists():
-        with cached.open("rb") as f:
-            return pickle.load(f)  # noqa: S301 (our own cache file)
-    from autolabel.io.mcap_reader import SceneLogReader
-    from autolabel.pipeline import LabelConfig, label_scene
-
-    config = LabelConfig(write_recording=False, calibrated=False, auto_accept_precision=None)
-    result = label_scene(log_path, model=model, config=config, out_dir=None)
-    with SceneLogReader(log_path, require_lidar=False) as reader:
-        gt_map = reader.gt_map()
-    if gt_map is None or result.gt_frames is None:
-        raise ValueError(f"{log_path}: calibration needs a log with a ground-truth map")
-    drive = LabeledDrive(
-        log_path.stem, result.frames, result.gt_frames, result.scene_map, gt_map, result.keyframe_poses
-    )
-    if cached is not None:
-        cached.parent.mkdir(parents=True, exist_ok=True)
-        tmp = cached.with_name(f".{cached.name}.tmp")
-        with tmp.open("wb") as f:
-            pickle.dump(drive, f)
-        tmp.replace(cached)
-    return drive
-
-
 def drive_rows(drive: LabeledDrive, grid: BevGrid | None = None) -> DriveRows:
     """The calibration rows of a labeled drive: features and rightness of every element."""
-    from autolabel.metrics import match_flags
-    from autolabel.pipeline import scene_patches
+    from autolabel.metrics import match_flags, scene_patches
 
     grid = grid or BevGrid()
     poses, frames, scene_map = drive.poses, drive.frames, drive.scene_map
     # per frame
-    right, _ = match_flags(frames, drive.gt_frames, threshold_m=1.0)
+    right, _ = match_flags(frames, drive.gt_frames, threshold_m=1.0, canonical_order=True)
     tokens = sorted(frames)
     fx = [frame_features(frames[t], poses[t], grid, scene_map) for t in tokens]
     f_cls = [np.array([e.class_id for e in frames[t]], np.int64) for t in tokens]
@@ -126,7 +84,7 @@ def drive_rows(drive: LabeledDrive, grid: BevGrid | None = None) -> DriveRows:
     ex = fused_features(scene_map, frames, poses, grid)
     index = {e.element_id: k for k, e in enumerate(scene_map)}
     pred, gt = scene_patches(scene_map, drive.gt_map, poses, grid)
-    p_right, _ = match_flags(pred, gt, threshold_m=1.0)
+    p_right, _ = match_flags(pred, gt, threshold_m=1.0, canonical_order=True)
     elem = np.array([_element_of(e.element_id, index) for t in sorted(pred) for e in pred[t]], np.int64)
     n_gt_fused = np.bincount([e.class_id for els in gt.values() for e in els], minlength=NUM_CLASSES)
     fused = Rows(
