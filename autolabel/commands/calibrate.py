@@ -1,7 +1,7 @@
 """`autolabel calibrate DRIVE... --model CKPT`: refit the checkpoint's confidence calibrator.
 
 Labels each drive (scene logs with a GT map: simulated drives that are neither training nor
-evaluation drives, bench/calibration_drives.sh) with the model, scores every per-frame and
+evaluation drives, recipes/calibration_drives.sh) with the model, scores every per-frame and
 fused element against the GT, fits the calibrator (autolabel/confidence/calibrator.py) and
 writes it beside the checkpoint (`<stem>.calibrator.json`) unless -o says where.
 """

@@ -113,7 +113,7 @@ class Calibrator:
             },
         }
         tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_text(json.dumps(obj, indent=1))
+        tmp.write_text(json.dumps(obj, separators=(",", ":")))
         tmp.replace(path)
 
 

@@ -8,11 +8,11 @@
 #
 #   calibration_drives     simulates them into runs/cal/<style>/ (each unless a log is there)
 #   calibration_dirs       prints those directories
-#   unseen_drives          the tuning drives (bench/tuning_drives.sh, relief 0.3) and the three
+#   unseen_drives          the tuning drives (recipes/tuning_drives.sh, relief 0.3) and the three
 #                          AV2 maps simulated at seed 900 into runs/p2/sim_<log8>/
 #   unseen_dirs            prints those directories
-# shellcheck source=bench/tuning_drives.sh
-. bench/tuning_drives.sh
+# shellcheck source=recipes/tuning_drives.sh
+. recipes/tuning_drives.sh
 
 CALIBRATION=(urban:800 skewed:801 bikelane:802 procedural:803 wide:804 median:805 sheared:806 unmarked:807)
 AV2_LOGS=(7fab2350-7eaf-3b7e-a39d-6937a4c1bede 3bffdcff-c3a7-38b6-a0f2-64196d130958 3b3570b4-7b0b-3268-a571-b0889dbf40b6)
