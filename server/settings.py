@@ -54,7 +54,8 @@ class Settings(BaseSettings):
     # the actor `auto` (a review entry like any other, reversible by a person). Needs a
     # checkpoint with a calibrator; oracle labels are never auto-accepted.
     auto_accept: bool = True
-    # 0.98: the precision target issue 39 sets (measured on unseen drives: bench/auto_accept.py)
+    # 0.98: what a mapping team can take unreviewed (measured on unseen drives by
+    # bench/auto_accept.py, docs/CONFIDENCE.md)
     auto_accept_precision: float = Field(default=0.98, gt=0, le=1)
     # Keyframes per model call in a worker.
     batch_size: int = Field(default=8, ge=1)

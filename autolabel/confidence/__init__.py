@@ -29,7 +29,8 @@ if TYPE_CHECKING:
 __all__ = ["Confident", "assign_confidence", "calibrator_for"]
 
 AUTO_ACCEPTED, PENDING = "auto_accepted", "pending"
-# The precision auto-accepted labels must reach on the calibration drives (issue 39's target).
+# The precision auto-accepted labels must reach on the calibration drives: 98 %, what a mapping
+# team can take unreviewed (measured on unseen drives in docs/CONFIDENCE.md).
 DEFAULT_PRECISION = 0.98
 
 
