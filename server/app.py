@@ -13,9 +13,18 @@ from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
+from fastapi.staticfiles import StaticFiles
 
 from server import storage
-from server.api.routes import elements, health, jobs, recordings, review_queue, scenes
+from server.api.routes import (
+    elements,
+    health,
+    jobs,
+    recordings,
+    review_page,
+    review_queue,
+    scenes,
+)
 from server.auth import check_token_config
 from server.body_limit import JsonBodyLimit
 from server.db.engine import build_engine, build_sessionmaker
@@ -95,6 +104,9 @@ def create_app(settings: Settings, *, database_url: str | None = None) -> FastAP
     for router in (scenes.router, recordings.router, jobs.router, elements.router, health.router):
         app.include_router(router)
     app.include_router(review_queue.router)
+    app.include_router(review_page.router)
+    # the review page's script and style (server/static; the page is GET /scenes/{id}/review)
+    app.mount("/static", StaticFiles(directory=review_page.STATIC_DIR), name="static")
     return app
 
 

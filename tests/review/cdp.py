@@ -93,8 +93,37 @@ class Browser:
         return base64.b64decode(data)
 
     def location(self) -> str:
-        res = self.call("Runtime.evaluate", session=self.session, expression="location.href")
-        return str(res["result"]["value"])
+        return str(self.evaluate("location.href"))
+
+    def evaluate(self, expression: str) -> Any:
+        """The value of a JavaScript expression in the page (JSON-serialisable results)."""
+        res = self.call(
+            "Runtime.evaluate", session=self.session, expression=expression, returnByValue=True
+        )
+        if "exceptionDetails" in res:
+            raise RuntimeError(f"{expression!r} threw: {res['exceptionDetails']}")
+        return res["result"].get("value")
+
+    def press(self, key: str) -> None:
+        """One key typed into the focused element: a printable character or "Enter"."""
+        if key == "Enter":
+            down: dict[str, Any] = {"key": "Enter", "code": "Enter", "text": "\r", "windowsVirtualKeyCode": 13}
+        elif len(key) == 1:
+            down = {"key": key, "text": key}
+            if key.isascii() and key.isalpha():
+                down |= {"code": f"Key{key.upper()}", "windowsVirtualKeyCode": ord(key.upper())}
+            elif key.isdigit():
+                down |= {"code": f"Digit{key}", "windowsVirtualKeyCode": ord(key)}
+        else:
+            raise ValueError(f"press() takes one character or 'Enter', got {key!r}")
+        self.call("Input.dispatchKeyEvent", session=self.session, type="keyDown", **down)
+        up = {k: v for k, v in down.items() if k != "text"}
+        self.call("Input.dispatchKeyEvent", session=self.session, type="keyUp", **up)
+
+    def type_text(self, text: str) -> None:
+        """Text typed into the focused element, character by character."""
+        for ch in text:
+            self.press(ch)
 
     def close(self) -> None:
         for f in (self._w, self._r):
