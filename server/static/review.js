@@ -231,7 +231,8 @@ function renderQueue() {
     const why = document.createElement("span");
     why.className = "why";
     why.textContent = i.reason;
-    li.append(pos, name, conf, why);
+    why.title = i.reason;
+    li.append(pos, name, why, conf);
     li.addEventListener("click", () => select(i.element_id));
     return li;
   }));
@@ -305,6 +306,7 @@ async function decide(decision) {
   if (!item || st.busy) return;
   if (!token()) { askToken("A decision needs a reviewer token."); return; }
   st.busy = true;
+  const t0 = performance.now();
   render();
   try {
     const review = await api(`/elements/${item.element_id}/review`, {
@@ -328,6 +330,8 @@ async function decide(decision) {
   } catch (err) {
     if (!authFailed(err)) status(`could not reload the queue: ${err.message}`, true);
   }
+  // key to the refreshed queue on screen (the decision's POST and the two reads)
+  document.body.dataset.decisionMs = String(Math.round(performance.now() - t0));
 }
 
 $("btn-accept").addEventListener("click", () => decide("accept"));
@@ -343,9 +347,18 @@ document.addEventListener("keydown", (e) => {
   if (action) { e.preventDefault(); action(); }
 });
 
-// Keys typed while the viewer has focus go to the viewer: say so, and how to come back.
+// The viewer takes the keyboard focus when it (re)loads. Taken while the pointer is not over it,
+// the focus comes back to the panel, so the keys keep deciding; a reviewer who clicked into the
+// viewer keeps it there and is told how to come back.
+let pointerOnViewer = false;
+$("viewer").addEventListener("mouseenter", () => { pointerOnViewer = true; });
+$("viewer").addEventListener("mouseleave", () => { pointerOnViewer = false; });
 window.addEventListener("blur", () => {
-  setTimeout(() => { $("focus-hint").hidden = document.activeElement !== $("viewer"); }, 0);
+  setTimeout(() => {
+    if (document.activeElement !== $("viewer")) return;
+    if (pointerOnViewer) $("focus-hint").hidden = false;
+    else $("panel").focus();
+  }, 0);
 });
 window.addEventListener("focus", () => { $("focus-hint").hidden = true; });
 

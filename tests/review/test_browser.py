@@ -5,9 +5,7 @@ divider in its review colour. The image is kept under pytest's tmp dir (path pri
 
 from __future__ import annotations
 
-import socket
 import sys
-import threading
 import time
 
 import numpy as np
@@ -15,24 +13,11 @@ import pytest
 
 from autolabel.rerun_hub import start_hub
 from tests.review.cdp import Browser, chromium_path
+from tests.review.live import free_port, live_api, png_rgb
 
 fx = sys.modules["autolabel_service_fixtures"]
 
 ACCEPTED_RGB = np.array([40, 220, 90])  # rerun_log.REVIEW_COLORS["accepted"]
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _png_rgb(png: bytes) -> np.ndarray:
-    import cv2
-
-    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
-    assert img is not None, "not a PNG"
-    return img[:, :, ::-1].astype(np.int16)  # BGR -> RGB
 
 
 @pytest.mark.slow
@@ -42,10 +27,6 @@ def test_web_viewer_shows_the_reviewed_recording(service, tmp_path) -> None:  # 
         pytest.skip(
             "Debian chromium is not installed (.ci/run installs it: apt-get install chromium)"
         )
-    import uvicorn
-
-    from server.app import create_app
-
     body = service.submit(service.scene("browser")).json()
     assert service.wait_job(body["job"]["id"])["status"] == "succeeded"
     scene_id = body["scene"]["id"]
@@ -58,7 +39,7 @@ def test_web_viewer_shows_the_reviewed_recording(service, tmp_path) -> None:  # 
         )
         assert r.status_code == 201
 
-    hub = start_hub(port=_free_port(), web_port=_free_port(), log_path=tmp_path / "rerun.log")
+    hub = start_hub(port=free_port(), web_port=free_port(), log_path=tmp_path / "rerun.log")
     assert hub.viewer_url is not None
     web_port = hub.viewer_url.rstrip("/").rsplit(":", 1)[1]
     settings = service.settings.model_copy(
@@ -68,54 +49,38 @@ def test_web_viewer_shows_the_reviewed_recording(service, tmp_path) -> None:  # 
             "rerun_grpc_url": hub.grpc_url,
         }
     )
-    api_port = _free_port()
-    server = uvicorn.Server(
-        uvicorn.Config(
-            create_app(settings, database_url=service.url),
-            host="127.0.0.1",
-            port=api_port,
-            log_level="warning",
-        )
-    )
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
     browser = None
     try:
-        deadline = time.monotonic() + 20
-        while not server.started:
-            assert time.monotonic() < deadline, "the API did not start"
-            time.sleep(0.1)
-        browser = Browser(binary=binary, log=tmp_path / "chromium.log")
-        browser.navigate(f"http://127.0.0.1:{api_port}/scenes/{scene_id}/viewer")
-        shot = tmp_path / "viewer.png"
-        # The viewer loads its wasm, then the recording: poll until the accepted divider shows
-        # (REFERENCE.md: ~25 s with SwiftShader), give up after 90 s.
-        t0 = time.monotonic()
-        green = 0
-        img = None
-        while time.monotonic() - t0 < 90:
-            time.sleep(5)
-            png = browser.screenshot_png()
-            shot.write_bytes(png)
-            img = _png_rgb(png)
-            green = int((np.abs(img - ACCEPTED_RGB).max(axis=2) < 40).sum())
-            if green > 200:
-                break
-        print(
-            f"\nweb viewer screenshot: {shot} ({time.monotonic() - t0:.0f} s, {green} accepted-colour px)"
-        )
-        assert img is not None
-        assert browser.location().startswith(hub.viewer_url), browser.location()
-        assert float(img.std()) > 10.0, "blank screenshot"
-        assert len(np.unique(img.reshape(-1, 3) // 16, axis=0)) > 50, (
-            "too few colours: not rendered"
-        )
-        assert green > 200, (
-            f"the accepted divider ({ACCEPTED_RGB.tolist()}) is not on screen: {shot}"
-        )
+        with live_api(settings, service.url) as api:
+            browser = Browser(binary=binary, log=tmp_path / "chromium.log")
+            browser.navigate(f"{api}/scenes/{scene_id}/viewer")
+            shot = tmp_path / "viewer.png"
+            # The viewer loads its wasm, then the recording: poll until the accepted divider shows
+            # (REFERENCE.md: ~25 s with SwiftShader), give up after 90 s.
+            t0 = time.monotonic()
+            green = 0
+            img = None
+            while time.monotonic() - t0 < 90:
+                time.sleep(5)
+                png = browser.screenshot_png()
+                shot.write_bytes(png)
+                img = png_rgb(png)
+                green = int((np.abs(img - ACCEPTED_RGB).max(axis=2) < 40).sum())
+                if green > 200:
+                    break
+            print(
+                f"\nweb viewer screenshot: {shot} ({time.monotonic() - t0:.0f} s, {green} accepted-colour px)"
+            )
+            assert img is not None
+            assert browser.location().startswith(hub.viewer_url), browser.location()
+            assert float(img.std()) > 10.0, "blank screenshot"
+            assert len(np.unique(img.reshape(-1, 3) // 16, axis=0)) > 50, (
+                "too few colours: not rendered"
+            )
+            assert green > 200, (
+                f"the accepted divider ({ACCEPTED_RGB.tolist()}) is not on screen: {shot}"
+            )
     finally:
         if browser is not None:
             browser.close()
-        server.should_exit = True
-        thread.join(15)
         hub.stop()

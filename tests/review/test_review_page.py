@@ -5,9 +5,7 @@ the Rerun web viewer that `autolabel serve` runs (rerun_hub.start_hub)."""
 from __future__ import annotations
 
 import hashlib
-import socket
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -18,8 +16,10 @@ from fastapi.testclient import TestClient
 
 from autolabel import rerun_log
 from autolabel.elements import MapElement, Pose, VectorMap
+from autolabel.rerun_hub import start_hub
 from server.app import create_app
 from tests.review.cdp import Browser, chromium_path
+from tests.review.live import free_port, live_api, png_rgb
 from workers.labeling import LabelOutcome
 from workers.results import write_version
 
@@ -134,3 +134,124 @@ def test_with_token_reads_the_page_is_a_shell_and_its_data_needs_the_token(svc, 
         assert client.get(f"/scenes/{scene_id}/review-queue").status_code == 401
         ok = client.get(f"/scenes/{scene_id}/review-queue", headers={"Authorization": "Bearer read-token"})
         assert ok.status_code == 200 and ok.json()["total"] == N_ELEMENTS
+
+
+def _wait(browser: Browser, expression: str, *, timeout_s: float = 30.0) -> object:
+    """Poll a page expression until it is truthy (false while the page is still loading)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = browser.evaluate(f"(() => {{ try {{ return {expression}; }} catch (e) {{ return false; }} }})()")
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            state = browser.evaluate("JSON.stringify({...document.body.dataset, status: document.getElementById('status').textContent})")
+            raise AssertionError(f"page never had {expression} within {timeout_s:.0f} s: {state}")
+        time.sleep(0.05)
+
+
+# Which key a reviewer presses for the element at a given step: every 7th element is skipped
+# once (n) and decided when it comes back; the rest accepted, every third rejected.
+def _key_for(step: int, element_id: int, skipped: set[int]) -> str:
+    if step % 7 == 3 and element_id not in skipped:
+        return "n"
+    return "r" if element_id % 3 == 0 else "a"
+
+
+@pytest.mark.slow
+def test_a_reviewer_clears_a_40_element_queue_with_the_keys(svc, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    binary = chromium_path()
+    if binary is None:
+        pytest.skip("Debian chromium is not installed (.ci/run installs it: apt-get install chromium)")
+    scene = scene_with_forty(svc, "keys")
+    hub = start_hub(port=free_port(), web_port=free_port(), log_path=tmp_path / "rerun.log")
+    assert hub.viewer_url is not None
+    viewer_origin = hub.viewer_url.rstrip("/")
+    settings = svc.settings.model_copy(
+        update={"rerun_viewer_url": hub.viewer_url, "cors_origins": [viewer_origin]}
+    )
+    browser = None
+    t_start = time.monotonic()
+    try:
+        with live_api(settings, svc.url) as api:
+            browser = Browser(binary=binary, width=1400, height=900, log=tmp_path / "chromium.log")
+            browser.navigate(f"{api}/scenes/{scene}/review")
+            # the page asks for the token once, with the focus in its field
+            _wait(browser, "document.body.dataset.token === 'missing' && document.activeElement.id === 'token'")
+            browser.type_text("rev-token")
+            browser.press("Enter")
+            _wait(browser, f"document.body.dataset.state === 'ready' && document.body.dataset.total === '{N_ELEMENTS}'")
+            assert browser.evaluate("sessionStorage.getItem('autolabel.review.token')") == "rev-token"
+            assert "rev-token" not in browser.location()
+            assert browser.evaluate("document.getElementById('viewer').src").startswith(hub.viewer_url)
+            first = int(browser.evaluate("document.body.dataset.current"))
+            assert browser.evaluate("document.querySelector('#queue li.current').dataset.element") == str(first)
+
+            decided: dict[int, str] = {}
+            skipped: set[int] = set()
+            page_ms: list[int] = []
+            t_keys = time.monotonic()
+            for step in range(3 * N_ELEMENTS):
+                if browser.evaluate("document.body.dataset.state") == "done":
+                    break
+                current = int(browser.evaluate("document.body.dataset.current"))
+                assert current not in decided, f"element {current} came back after its decision"
+                key = _key_for(step, current, skipped)
+                n_before = len(decided)
+                browser.press(key)
+                if key == "n":
+                    skipped.add(current)
+                    _wait(browser, f"document.body.dataset.current !== '{current}'")
+                    # a skipped element stays pending, with no history
+                    hist = svc.client.get(f"/elements/{current}/history").json()
+                    assert hist["reviews"] == [] and hist["element"]["review_status"] == "pending"
+                else:
+                    decided[current] = {"a": "accept", "r": "reject"}[key]
+                    _wait(browser, f"document.body.dataset.decided === '{n_before + 1}' && document.body.dataset.decisionMs && document.body.dataset.state !== 'busy'")
+                    page_ms.append(int(browser.evaluate("document.body.dataset.decisionMs")))
+                    browser.evaluate("delete document.body.dataset.decisionMs")
+                    if len(decided) == N_ELEMENTS // 2:  # to look at: the list mid-review
+                        (tmp_path / "review-midway.png").write_bytes(browser.screenshot_png())
+            keys_s = time.monotonic() - t_keys
+            assert browser.evaluate("document.body.dataset.state") == "done"
+            assert len(decided) == N_ELEMENTS and len(skipped) >= 5, (len(decided), len(skipped))
+            assert "Queue cleared" in browser.evaluate("document.getElementById('current').textContent")
+
+            # through the API: the queue is empty, and each element has one decision by the reviewer
+            assert svc.client.get(f"/scenes/{scene}/review-queue").json()["total"] == 0
+            els = svc.client.get(f"/scenes/{scene}/map").json()["elements"]
+            assert {e["id"] for e in els} == set(decided)
+            for e in els:
+                reviews = svc.client.get(f"/elements/{e['id']}/history").json()["reviews"]
+                assert [(r["decision"], r["reviewer"]) for r in reviews] == [(decided[e["id"]], REVIEWER)]
+                assert e["review_status"] == {"accept": "accepted", "reject": "rejected"}[decided[e["id"]]]
+
+            # the viewer reloads the reviewed recording after the last decision: the accepted
+            # elements' green must show inside the viewer's frame
+            _wait(browser, "Number(document.body.dataset.viewerLoads) >= 2", timeout_s=15)
+            x, y, w, h = (int(v) for v in browser.evaluate(
+                "(() => { const r = document.getElementById('viewer').getBoundingClientRect(); return [r.x, r.y, r.width, r.height]; })()"
+            ))
+            assert w > 600 and h > 600, (w, h)
+            shot = tmp_path / "review.png"
+            t0 = time.monotonic()
+            green = 0
+            while time.monotonic() - t0 < 90:
+                time.sleep(3)
+                png = browser.screenshot_png()
+                shot.write_bytes(png)
+                area = png_rgb(png)[y : y + h, x : x + w]
+                green = int((np.abs(area - ACCEPTED_RGB).max(axis=2) < 40).sum())
+                if green > 200:
+                    break
+            print(
+                f"\nreview page screenshot: {shot}; {N_ELEMENTS} decisions ({len(skipped)} skips) "
+                f"with keys in {keys_s:.1f} s (page: key to refreshed queue median "
+                f"{int(np.median(page_ms))} ms, max {max(page_ms)} ms); {green} accepted-colour px in the viewer "
+                f"{time.monotonic() - t0:.0f} s later; test {time.monotonic() - t_start:.0f} s"
+            )
+            assert float(area.std()) > 10.0, f"blank viewer: {shot}"
+            assert green > 200, f"the accepted elements are not on screen in the viewer: {shot}"
+    finally:
+        if browser is not None:
+            browser.close()
+        hub.stop()
