@@ -109,6 +109,7 @@ function viewerSrc() {
   const rec = new URL(u.searchParams.get("url"));
   rec.searchParams.set("reload", String(st.reloads));
   u.searchParams.set("url", rec.toString());
+  u.searchParams.set("hide_welcome_screen", "");
   return u.toString();
 }
 
@@ -230,7 +231,8 @@ function renderQueue() {
     conf.textContent = i.confidence.toFixed(2);
     const why = document.createElement("span");
     why.className = "why";
-    why.textContent = i.reason;
+    // the flags beyond the confidence (shown beside it)
+    why.textContent = i.reasons.filter((r) => !r.startsWith("confidence ")).join("; ");
     why.title = i.reason;
     li.append(pos, name, why, conf);
     li.addEventListener("click", () => select(i.element_id));

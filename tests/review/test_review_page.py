@@ -177,9 +177,19 @@ def test_a_reviewer_clears_a_40_element_queue_with_the_keys(svc, tmp_path: Path)
             browser.navigate(f"{api}/scenes/{scene}/review")
             # the page asks for the token once, with the focus in its field
             _wait(browser, "document.body.dataset.token === 'missing' && document.activeElement.id === 'token'")
-            browser.type_text("rev-token")
+            # a token without the review scope: the decision is refused, nothing is written,
+            # and the page asks again
+            browser.type_text("read-token")
             browser.press("Enter")
             _wait(browser, f"document.body.dataset.state === 'ready' && document.body.dataset.total === '{N_ELEMENTS}'")
+            refused = int(browser.evaluate("document.body.dataset.current"))
+            browser.press("a")
+            _wait(browser, "document.body.dataset.token === 'missing' && document.activeElement.id === 'token'")
+            assert "lacks the 'review' scope" in browser.evaluate("document.getElementById('token-error').textContent")
+            assert svc.client.get(f"/elements/{refused}/history").json()["reviews"] == []
+            browser.type_text("rev-token")
+            browser.press("Enter")
+            _wait(browser, "document.body.dataset.token === 'set' && document.body.dataset.state === 'ready'")
             assert browser.evaluate("sessionStorage.getItem('autolabel.review.token')") == "rev-token"
             assert "rev-token" not in browser.location()
             assert browser.evaluate("document.getElementById('viewer').src").startswith(hub.viewer_url)
