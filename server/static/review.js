@@ -69,11 +69,10 @@ $("token-form").addEventListener("submit", (e) => {
 $("btn-forget").addEventListener("click", () => askToken(""));
 
 function authFailed(err) {
-  if (err instanceof ApiError && (err.status === 401 || err.status === 403)) {
-    askToken(err.status === 401 ? `Token refused: ${err.message}` : err.message);
-    return true;
-  }
-  return false;
+  if (!(err instanceof ApiError) || (err.status !== 401 && err.status !== 403)) return false;
+  if (err.status === 403) askToken(err.message);
+  else askToken(token() ? `Token refused: ${err.message}` : "Reads need a token on this service.");
+  return true;
 }
 
 async function start() {
@@ -115,6 +114,7 @@ function viewerSrc() {
 
 function loadViewer() {
   const frame = $("viewer");
+  $("viewer-controls").hidden = !st.viewerUrl;
   if (!st.viewerUrl) {
     frame.hidden = true;
     $("viewer-empty").hidden = false;

@@ -53,23 +53,25 @@ def forty_elements(prefix: str) -> VectorMap:
     )
 
 
-def scene_with_forty(svc, name: str) -> int:  # type: ignore[no-untyped-def]
-    """A submitted scene whose version 1 holds the 40 elements and a recording of them, written
-    as a worker writes its result (rerun_log, then write_version)."""
+def scene_with_forty(svc, name: str, *, recording: bool = True) -> int:  # type: ignore[no-untyped-def]
+    """A submitted scene whose version 1 holds the 40 elements and (by default) a recording of
+    them, written as a worker writes its result (rerun_log, then write_version)."""
     body = svc.submit(svc.scene(name)).json()
     scene_id = int(body["scene"]["id"])
     vmap = forty_elements(name)
-    rrd = svc.data_dir / "artifacts" / f"{name}.rrd"
-    rec = rerun_log.open_recording(f"scene-{scene_id}", 1, path=rrd)
-    rerun_log.log_trajectory(rec, [Pose.from_xy_yaw(x, 0.0, 0.0) for x in range(0, 160, 10)])
-    rerun_log.log_scene_map(rec, vmap)
-    rerun_log.close_recording(rec)
-    del rec
+    files = {}
+    if recording:
+        files["recording.rrd"] = rrd = svc.data_dir / "artifacts" / f"{name}.rrd"
+        rec = rerun_log.open_recording(f"scene-{scene_id}", 1, path=rrd)
+        rerun_log.log_trajectory(rec, [Pose.from_xy_yaw(x, 0.0, 0.0) for x in range(0, 160, 10)])
+        rerun_log.log_scene_map(rec, vmap)
+        rerun_log.close_recording(rec)
+        del rec
     outcome = LabelOutcome(
         vector_map=vmap,
         origin=fx.ORIGIN,
         summary={},
-        files={"recording.rrd": rrd},
+        files=files,
         model_version="test",
         extent_m=(-10.0, -20.0, 170.0, 20.0),
     )
@@ -265,3 +267,36 @@ def test_a_reviewer_clears_a_40_element_queue_with_the_keys(svc, tmp_path: Path)
         if browser is not None:
             browser.close()
         hub.stop()
+
+
+@pytest.mark.slow
+def test_with_token_reads_the_page_reads_with_the_token(svc, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    binary = chromium_path()
+    if binary is None:
+        pytest.skip("Debian chromium is not installed (.ci/run installs it: apt-get install chromium)")
+    scene = scene_with_forty(svc, "closed", recording=False)
+    settings = svc.settings.model_copy(
+        # nothing listens there: the page must not frame a viewer for a version without a recording
+        update={"read_requires_token": True, "rerun_viewer_url": f"http://127.0.0.1:{free_port()}/"}
+    )
+    browser = None
+    try:
+        with live_api(settings, svc.url) as api:
+            browser = Browser(binary=binary, log=tmp_path / "chromium.log")
+            browser.navigate(f"{api}/scenes/{scene}/review")
+            _wait(browser, "document.getElementById('token-error').textContent.includes('Reads need a token')")
+            assert browser.evaluate("document.body.dataset.total") is None  # nothing was read
+            browser.type_text("rev-token")
+            browser.press("Enter")
+            _wait(browser, f"document.body.dataset.state === 'ready' && document.body.dataset.total === '{N_ELEMENTS}'")
+            assert browser.evaluate("document.getElementById('viewer').hidden") is True
+            assert "has no Rerun recording" in browser.evaluate("document.getElementById('viewer-empty').textContent")
+            current = int(browser.evaluate("document.body.dataset.current"))
+            browser.press("r")
+            _wait(browser, f"document.body.dataset.decided === '1' && document.body.dataset.total === '{N_ELEMENTS - 1}'")
+            reviews = svc.client.get(f"/elements/{current}/history").json()["reviews"]
+            assert [(r["decision"], r["reviewer"]) for r in reviews] == [("reject", REVIEWER)]
+            (tmp_path / "review-no-recording.png").write_bytes(browser.screenshot_png())
+    finally:
+        if browser is not None:
+            browser.close()
