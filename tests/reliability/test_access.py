@@ -23,6 +23,9 @@ SCOPE_OF = {
     ("POST", "/elements/{element_id}/review"): "review",
 }
 TOKEN_WITH = {"submit": "sub-token", "review": "rev-token"}
+# GETs open under read_requires_token: probes, and the review page, which holds no data (a
+# navigation cannot send a token; its data calls are the guarded reads: test_review_page.py).
+OPEN_READS = ("/healthz", "/metrics", "/scenes/{scene_id}/review")
 TOKEN_WITHOUT = {"submit": "rev-token", "review": "sub-token"}
 
 
@@ -103,7 +106,7 @@ def test_reads_need_a_token_when_configured(db_url, tmp_path) -> None:  # type: 
         reads = [
             path
             for methods, path, is_api in _routes(svc.client.app)
-            if is_api and "GET" in methods and path not in ("/healthz", "/metrics")
+            if is_api and "GET" in methods and path not in OPEN_READS
         ]
         assert len(reads) >= 10
         for path in reads:
