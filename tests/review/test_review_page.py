@@ -45,7 +45,13 @@ def forty_elements(prefix: str) -> VectorMap:
     conf = rng.uniform(0.30, 0.95, N_ELEMENTS)
     return VectorMap(
         tuple(
-            MapElement(c, pts, score=float(s), element_id=f"{prefix}/{i}", attrs={"review_state": "pending"})
+            MapElement(
+                c,
+                pts,
+                score=float(s),
+                element_id=f"{prefix}/{i}",
+                attrs={"review_state": "pending"},
+            )
             for i, ((c, pts), s) in enumerate(zip(els, conf, strict=True))
         ),
         frame="map",
@@ -99,7 +105,9 @@ def test_review_page_is_html_with_a_strict_policy(svc, scene_id) -> None:  # typ
     assert r.headers["content-type"].startswith("text/html")
     assert '<script src="/static/review.js"' in r.text and "<iframe" in r.text
     csp = r.headers["content-security-policy"]
-    assert "default-src 'none'" in csp and "script-src 'self'" in csp and "connect-src 'self'" in csp
+    assert (
+        "default-src 'none'" in csp and "script-src 'self'" in csp and "connect-src 'self'" in csp
+    )
     assert "frame-src https://app.rerun.io;" in csp  # the default viewer's origin only
     assert "unsafe-inline" not in csp and "frame-ancestors 'none'" in csp
     for asset, ctype in (("review.js", "javascript"), ("review.css", "text/css")):
@@ -108,7 +116,10 @@ def test_review_page_is_html_with_a_strict_policy(svc, scene_id) -> None:  # typ
     # what the page reads: the recording's viewer link (iframe) and the queue
     v = svc.client.get(f"/scenes/{scene_id}/versions").json()["versions"][-1]
     assert v["viewer_url"].startswith("https://app.rerun.io/version/0.41.0/?url=")
-    assert svc.client.get(f"/scenes/{scene_id}/review-queue", params={"limit": 500}).json()["total"] == N_ELEMENTS
+    assert (
+        svc.client.get(f"/scenes/{scene_id}/review-queue", params={"limit": 500}).json()["total"]
+        == N_ELEMENTS
+    )
 
 
 def test_review_page_frames_the_configured_viewer(svc, scene_id, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
@@ -134,7 +145,9 @@ def test_with_token_reads_the_page_is_a_shell_and_its_data_needs_the_token(svc, 
         other = client.get("/scenes/999999/review")
         assert other.status_code == 200 and other.content == page.content
         assert client.get(f"/scenes/{scene_id}/review-queue").status_code == 401
-        ok = client.get(f"/scenes/{scene_id}/review-queue", headers={"Authorization": "Bearer read-token"})
+        ok = client.get(
+            f"/scenes/{scene_id}/review-queue", headers={"Authorization": "Bearer read-token"}
+        )
         assert ok.status_code == 200 and ok.json()["total"] == N_ELEMENTS
 
 
@@ -142,11 +155,15 @@ def _wait(browser: Browser, expression: str, *, timeout_s: float = 30.0) -> obje
     """Poll a page expression until it is truthy (false while the page is still loading)."""
     deadline = time.monotonic() + timeout_s
     while True:
-        value = browser.evaluate(f"(() => {{ try {{ return {expression}; }} catch (e) {{ return false; }} }})()")
+        value = browser.evaluate(
+            f"(() => {{ try {{ return {expression}; }} catch (e) {{ return false; }} }})()"
+        )
         if value:
             return value
         if time.monotonic() > deadline:
-            state = browser.evaluate("JSON.stringify({...document.body.dataset, status: document.getElementById('status').textContent})")
+            state = browser.evaluate(
+                "JSON.stringify({...document.body.dataset, status: document.getElementById('status').textContent})"
+            )
             raise AssertionError(f"page never had {expression} within {timeout_s:.0f} s: {state}")
         time.sleep(0.05)
 
@@ -163,7 +180,9 @@ def _key_for(step: int, element_id: int, skipped: set[int]) -> str:
 def test_a_reviewer_clears_a_40_element_queue_with_the_keys(svc, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     binary = chromium_path()
     if binary is None:
-        pytest.skip("Debian chromium is not installed (.ci/run installs it: apt-get install chromium)")
+        pytest.skip(
+            "Debian chromium is not installed (.ci/run installs it: apt-get install chromium)"
+        )
     scene = scene_with_forty(svc, "keys")
     hub = start_hub(port=free_port(), web_port=free_port(), log_path=tmp_path / "rerun.log")
     assert hub.viewer_url is not None
@@ -178,25 +197,45 @@ def test_a_reviewer_clears_a_40_element_queue_with_the_keys(svc, tmp_path: Path)
             browser = Browser(binary=binary, width=1400, height=900, log=tmp_path / "chromium.log")
             browser.navigate(f"{api}/scenes/{scene}/review")
             # the page asks for the token once, with the focus in its field
-            _wait(browser, "document.body.dataset.token === 'missing' && document.activeElement.id === 'token'")
+            _wait(
+                browser,
+                "document.body.dataset.token === 'missing' && document.activeElement.id === 'token'",
+            )
             # a token without the review scope: the decision is refused, nothing is written,
             # and the page asks again
             browser.type_text("read-token")
             browser.press("Enter")
-            _wait(browser, f"document.body.dataset.state === 'ready' && document.body.dataset.total === '{N_ELEMENTS}'")
+            _wait(
+                browser,
+                f"document.body.dataset.state === 'ready' && document.body.dataset.total === '{N_ELEMENTS}'",
+            )
             refused = int(browser.evaluate("document.body.dataset.current"))
             browser.press("a")
-            _wait(browser, "document.body.dataset.token === 'missing' && document.activeElement.id === 'token'")
-            assert "lacks the 'review' scope" in browser.evaluate("document.getElementById('token-error').textContent")
+            _wait(
+                browser,
+                "document.body.dataset.token === 'missing' && document.activeElement.id === 'token'",
+            )
+            assert "lacks the 'review' scope" in browser.evaluate(
+                "document.getElementById('token-error').textContent"
+            )
             assert svc.client.get(f"/elements/{refused}/history").json()["reviews"] == []
             browser.type_text("rev-token")
             browser.press("Enter")
-            _wait(browser, "document.body.dataset.token === 'set' && document.body.dataset.state === 'ready'")
-            assert browser.evaluate("sessionStorage.getItem('autolabel.review.token')") == "rev-token"
+            _wait(
+                browser,
+                "document.body.dataset.token === 'set' && document.body.dataset.state === 'ready'",
+            )
+            assert (
+                browser.evaluate("sessionStorage.getItem('autolabel.review.token')") == "rev-token"
+            )
             assert "rev-token" not in browser.location()
-            assert browser.evaluate("document.getElementById('viewer').src").startswith(hub.viewer_url)
+            assert browser.evaluate("document.getElementById('viewer').src").startswith(
+                hub.viewer_url
+            )
             first = int(browser.evaluate("document.body.dataset.current"))
-            assert browser.evaluate("document.querySelector('#queue li.current').dataset.element") == str(first)
+            assert browser.evaluate(
+                "document.querySelector('#queue li.current').dataset.element"
+            ) == str(first)
 
             decided: dict[int, str] = {}
             skipped: set[int] = set()
@@ -218,7 +257,10 @@ def test_a_reviewer_clears_a_40_element_queue_with_the_keys(svc, tmp_path: Path)
                     assert hist["reviews"] == [] and hist["element"]["review_status"] == "pending"
                 else:
                     decided[current] = {"a": "accept", "r": "reject"}[key]
-                    _wait(browser, f"document.body.dataset.decided === '{n_before + 1}' && document.body.dataset.decisionMs && document.body.dataset.state !== 'busy'")
+                    _wait(
+                        browser,
+                        f"document.body.dataset.decided === '{n_before + 1}' && document.body.dataset.decisionMs && document.body.dataset.state !== 'busy'",
+                    )
                     page_ms.append(int(browser.evaluate("document.body.dataset.decisionMs")))
                     browser.evaluate("delete document.body.dataset.decisionMs")
                     if len(decided) == N_ELEMENTS // 2:  # to look at: the list mid-review
@@ -226,7 +268,9 @@ def test_a_reviewer_clears_a_40_element_queue_with_the_keys(svc, tmp_path: Path)
             keys_s = time.monotonic() - t_keys
             assert browser.evaluate("document.body.dataset.state") == "done"
             assert len(decided) == N_ELEMENTS and len(skipped) >= 5, (len(decided), len(skipped))
-            assert "Queue cleared" in browser.evaluate("document.getElementById('current').textContent")
+            assert "Queue cleared" in browser.evaluate(
+                "document.getElementById('current').textContent"
+            )
 
             # through the API: the queue is empty, and each element has one decision by the reviewer
             assert svc.client.get(f"/scenes/{scene}/review-queue").json()["total"] == 0
@@ -234,15 +278,23 @@ def test_a_reviewer_clears_a_40_element_queue_with_the_keys(svc, tmp_path: Path)
             assert {e["id"] for e in els} == set(decided)
             for e in els:
                 reviews = svc.client.get(f"/elements/{e['id']}/history").json()["reviews"]
-                assert [(r["decision"], r["reviewer"]) for r in reviews] == [(decided[e["id"]], REVIEWER)]
-                assert e["review_status"] == {"accept": "accepted", "reject": "rejected"}[decided[e["id"]]]
+                assert [(r["decision"], r["reviewer"]) for r in reviews] == [
+                    (decided[e["id"]], REVIEWER)
+                ]
+                assert (
+                    e["review_status"]
+                    == {"accept": "accepted", "reject": "rejected"}[decided[e["id"]]]
+                )
 
             # the viewer reloads the reviewed recording after the last decision: the accepted
             # elements' green must show inside the viewer's frame
             _wait(browser, "Number(document.body.dataset.viewerLoads) >= 2", timeout_s=15)
-            x, y, w, h = (int(v) for v in browser.evaluate(
-                "(() => { const r = document.getElementById('viewer').getBoundingClientRect(); return [r.x, r.y, r.width, r.height]; })()"
-            ))
+            x, y, w, h = (
+                int(v)
+                for v in browser.evaluate(
+                    "(() => { const r = document.getElementById('viewer').getBoundingClientRect(); return [r.x, r.y, r.width, r.height]; })()"
+                )
+            )
             assert w > 600 and h > 600, (w, h)
             shot = tmp_path / "review.png"
             t0 = time.monotonic()
@@ -273,7 +325,9 @@ def test_a_reviewer_clears_a_40_element_queue_with_the_keys(svc, tmp_path: Path)
 def test_with_token_reads_the_page_reads_with_the_token(svc, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     binary = chromium_path()
     if binary is None:
-        pytest.skip("Debian chromium is not installed (.ci/run installs it: apt-get install chromium)")
+        pytest.skip(
+            "Debian chromium is not installed (.ci/run installs it: apt-get install chromium)"
+        )
     scene = scene_with_forty(svc, "closed", recording=False)
     settings = svc.settings.model_copy(
         # nothing listens there: the page must not frame a viewer for a version without a recording
@@ -284,16 +338,27 @@ def test_with_token_reads_the_page_reads_with_the_token(svc, tmp_path: Path) -> 
         with live_api(settings, svc.url) as api:
             browser = Browser(binary=binary, log=tmp_path / "chromium.log")
             browser.navigate(f"{api}/scenes/{scene}/review")
-            _wait(browser, "document.getElementById('token-error').textContent.includes('Reads need a token')")
+            _wait(
+                browser,
+                "document.getElementById('token-error').textContent.includes('Reads need a token')",
+            )
             assert browser.evaluate("document.body.dataset.total") is None  # nothing was read
             browser.type_text("rev-token")
             browser.press("Enter")
-            _wait(browser, f"document.body.dataset.state === 'ready' && document.body.dataset.total === '{N_ELEMENTS}'")
+            _wait(
+                browser,
+                f"document.body.dataset.state === 'ready' && document.body.dataset.total === '{N_ELEMENTS}'",
+            )
             assert browser.evaluate("document.getElementById('viewer').hidden") is True
-            assert "has no Rerun recording" in browser.evaluate("document.getElementById('viewer-empty').textContent")
+            assert "has no Rerun recording" in browser.evaluate(
+                "document.getElementById('viewer-empty').textContent"
+            )
             current = int(browser.evaluate("document.body.dataset.current"))
             browser.press("r")
-            _wait(browser, f"document.body.dataset.decided === '1' && document.body.dataset.total === '{N_ELEMENTS - 1}'")
+            _wait(
+                browser,
+                f"document.body.dataset.decided === '1' && document.body.dataset.total === '{N_ELEMENTS - 1}'",
+            )
             reviews = svc.client.get(f"/elements/{current}/history").json()["reviews"]
             assert [(r["decision"], r["reviewer"]) for r in reviews] == [("reject", REVIEWER)]
             (tmp_path / "review-no-recording.png").write_bytes(browser.screenshot_png())
