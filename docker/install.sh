@@ -17,7 +17,8 @@
 #   WHEELHOUSE     worker: folder holding torch-TORCH_VERSION's wheel, relative to SRC or absolute
 #   TORCH_VERSION  worker: pyproject's torch pin (required)
 #   TORCH_INDEX_URL  worker: an index to take torch from instead of WHEELHOUSE
-#   SRC (the repo root), PYTHON (python3), DRY_RUN=1 (print the pip commands, check nothing)
+#   SRC (the repo root), PYTHON (python3), DRY_RUN=1 (print the pip commands, and the worker's
+#   requirements as comments; check no file)
 # A CA bundle or wheelhouse that is named but missing stops it at once, naming the argument.
 set -eu
 role=${1:-}
@@ -74,9 +75,11 @@ worker)
     fi
     # pyproject's dependency list, as pip reads it (tomllib: Python >= 3.11)
     deps=$($PYTHON -c 'import sys, tomllib; print("\n".join(tomllib.load(open(sys.argv[1], "rb"))["project"]["dependencies"]))' "$SRC/pyproject.toml")
-    printf '%s\n' "$deps" >/tmp/autolabel-requirements.txt
-    run $PIP -r /tmp/autolabel-requirements.txt
-    rm -f /tmp/autolabel-requirements.txt
+    reqs=$(mktemp)
+    printf '%s\n' "$deps" >"$reqs"
+    run $PIP -r "$reqs"
+    [ "${DRY_RUN:-0}" != 1 ] || sed 's/^/# /' "$reqs"
+    rm -f "$reqs"
     run $PYTHON -m pip check
     ;;
 package)

@@ -111,8 +111,19 @@ def build_images(env: dict[str, str], compose: Compose) -> None:
     legacy = dict(env, DOCKER_BUILDKIT="0")  # one builder and one layer cache with compose 1.29
     started = time.monotonic()
     run(
-        [*nice, "docker", "build", "-q", "-f", "docker/Dockerfile.db",
-         "--build-arg", f"BASE_IMAGE={BASE_TAG}", "-t", DB_TAG, "."],
+        [
+            *nice,
+            "docker",
+            "build",
+            "-q",
+            "-f",
+            "docker/Dockerfile.db",
+            "--build-arg",
+            f"BASE_IMAGE={BASE_TAG}",
+            "-t",
+            DB_TAG,
+            ".",
+        ],
         env=legacy,
     )
     say(f"database image {DB_TAG} built ({time.monotonic() - started:.0f} s)")
@@ -196,8 +207,23 @@ class Stack:
 
     def sql(self, query: str) -> list[list[str]]:
         (db,) = self.compose.ids("db")
-        text = out(["docker", "exec", db, "psql", "-U", "autolabel", "-d", "autolabel",
-                    "-At", "-F", "\t", "-c", query])
+        text = out(
+            [
+                "docker",
+                "exec",
+                db,
+                "psql",
+                "-U",
+                "autolabel",
+                "-d",
+                "autolabel",
+                "-At",
+                "-F",
+                "\t",
+                "-c",
+                query,
+            ]
+        )
         return [line.split("\t") for line in text.splitlines() if line]
 
     # HTTP
@@ -205,8 +231,10 @@ class Stack:
     def submit(self, path: Path) -> tuple[int, int]:
         with path.open("rb") as f:
             r = self.http.post(
-                "/scenes", files={"file": (path.name, f, "application/octet-stream")},
-                data={"name": path.stem}, headers=self.auth,
+                "/scenes",
+                files={"file": (path.name, f, "application/octet-stream")},
+                data={"name": path.stem},
+                headers=self.auth,
             )
         if r.status_code != 202:
             raise StackError(f"POST /scenes {path.name}: {r.status_code} {r.text[:500]}")
@@ -219,7 +247,10 @@ class Stack:
         return r.json()  # type: ignore[no-any-return]
 
     def wait_jobs(
-        self, job_ids: Sequence[int], *, until: Sequence[str] = ("succeeded", "failed", "cancelled"),
+        self,
+        job_ids: Sequence[int],
+        *,
+        until: Sequence[str] = ("succeeded", "failed", "cancelled"),
         timeout_s: float = 240,
     ) -> list[dict]:  # type: ignore[type-arg]
         deadline = time.monotonic() + timeout_s
@@ -250,7 +281,9 @@ class Stack:
         Returns the feature count."""
         versions = self.http.get(f"/scenes/{scene_id}/versions").json()["versions"]
         if [v["job_id"] for v in versions] != [job_id]:
-            raise StackError(f"scene {scene_id}: versions {[(v['number'], v['job_id']) for v in versions]}, want one by job {job_id}")
+            raise StackError(
+                f"scene {scene_id}: versions {[(v['number'], v['job_id']) for v in versions]}, want one by job {job_id}"
+            )
         gj = self.http.get(f"/scenes/{scene_id}/map.geojson")
         if gj.status_code != 200:
             raise StackError(f"scene {scene_id} map.geojson: {gj.status_code} {gj.text[:300]}")
@@ -263,7 +296,9 @@ class Stack:
             if geom["type"] not in ("LineString", "Polygon", "MultiLineString", "MultiPolygon"):
                 raise StackError(f"scene {scene_id}: unexpected geometry {geom['type']}")
             flat = json.dumps(geom["coordinates"])
-            nums = [float(x) for x in flat.replace("[", " ").replace("]", " ").replace(",", " ").split()]
+            nums = [
+                float(x) for x in flat.replace("[", " ").replace("]", " ").replace(",", " ").split()
+            ]
             lons, lats = nums[0::2], nums[1::2]
             if not (all(-180 <= x <= 180 for x in lons) and all(-90 <= y <= 90 for y in lats)):
                 raise StackError(f"scene {scene_id}: coordinates outside WGS84")
@@ -307,10 +342,14 @@ def step_label(stack: Stack, scenes: list[Path]) -> list[int]:
     jobs = stack.wait_jobs([j for _, j in subs])
     failed = [j for j in jobs if j["status"] != "succeeded"]
     if failed:
-        raise StackError(f"step 1: jobs failed: {[(j['id'], j['status'], j['error']) for j in failed]}")
+        raise StackError(
+            f"step 1: jobs failed: {[(j['id'], j['status'], j['error']) for j in failed]}"
+        )
     counts = [stack.check_labeled(s, j) for s, j in subs]
     workers = sorted({j["worker"] for j in jobs})
-    say(f"step 1 ok: {len(subs)} scenes labeled, features {counts}, recordings served; workers {workers}")
+    say(
+        f"step 1 ok: {len(subs)} scenes labeled, features {counts}, recordings served; workers {workers}"
+    )
     return [j for _, j in subs]
 
 
@@ -326,7 +365,9 @@ def step_kill_worker(stack: Stack, scene: Path) -> int:
     if done["status"] != "succeeded" or done["attempts"] < 2 or done["worker"] == j["worker"]:
         raise StackError(f"step 2: job {job_id} after the kill: {done}")
     stack.check_labeled(scene_id, job_id)
-    say(f"step 2 ok: job {job_id} finished on {done['worker']} (attempt {done['attempts']}), one version")
+    say(
+        f"step 2 ok: job {job_id} finished on {done['worker']} (attempt {done['attempts']}), one version"
+    )
     run(["docker", "rm", "-f", victim], capture=True)
     return job_id
 
@@ -358,11 +399,23 @@ def step_stop_and_resume(stack: Stack, scenes: list[Path], workers: int) -> list
         st = inspect(cid)["State"]
         # 137 = SIGKILLed when the grace period ran out
         if st["ExitCode"] == 137 or took[cid] >= grace[svc]:
-            raise StackError(f"step 3: {svc} {cid[:12]} did not stop by itself: exit {st['ExitCode']} after {took[cid]:.1f} s (grace {grace[svc]:.0f} s)")
-    states = {r[0]: r[1] for r in stack.sql(
-        f"SELECT id, status FROM jobs WHERE id IN ({','.join(map(str, job_ids))})")}
-    say("step 3: stopped " + ", ".join(f"{svc} in {took[c]:.1f} s (exit {inspect(c)['State']['ExitCode']})" for svc, c in targets)
-        + f"; jobs {states}")
+            raise StackError(
+                f"step 3: {svc} {cid[:12]} did not stop by itself: exit {st['ExitCode']} after {took[cid]:.1f} s (grace {grace[svc]:.0f} s)"
+            )
+    states = {
+        r[0]: r[1]
+        for r in stack.sql(
+            f"SELECT id, status FROM jobs WHERE id IN ({','.join(map(str, job_ids))})"
+        )
+    }
+    say(
+        "step 3: stopped "
+        + ", ".join(
+            f"{svc} in {took[c]:.1f} s (exit {inspect(c)['State']['ExitCode']})"
+            for svc, c in targets
+        )
+        + f"; jobs {states}"
+    )
     if any(s not in ("succeeded", "queued") for s in states.values()):
         raise StackError(f"step 3: after the stop a job is neither finished nor queued: {states}")
     stack.up(["api"])
@@ -371,17 +424,24 @@ def step_stop_and_resume(stack: Stack, scenes: list[Path], workers: int) -> list
     ledger_check(stack, job_ids, "step 3")
     jobs = [stack.job(j) for j in job_ids]
     if any(j["attempts"] != 1 for j in jobs):
-        raise StackError(f"step 3: a job was interrupted, not finished: {[(j['id'], j['attempts']) for j in jobs]}")
+        raise StackError(
+            f"step 3: a job was interrupted, not finished: {[(j['id'], j['attempts']) for j in jobs]}"
+        )
     for s, j in subs:
         stack.check_labeled(s, j)
-    say(f"step 3 ok: {len(job_ids)} jobs each labeled once after `up` ({sum(v == 'queued' for v in states.values())} had waited in the queue)")
+    say(
+        f"step 3 ok: {len(job_ids)} jobs each labeled once after `up` ({sum(v == 'queued' for v in states.values())} had waited in the queue)"
+    )
     stack.wait_healthy(["worker"])
     return job_ids
 
 
 def step_scale(stack: Stack, scenes: list[Path]) -> list[int]:
-    keep = {svc: (cid, inspect(cid)["State"]["StartedAt"]) for svc in ("db", "api")
-            for cid in stack.compose.ids(svc)}
+    keep = {
+        svc: (cid, inspect(cid)["State"]["StartedAt"])
+        for svc in ("db", "api")
+        for cid in stack.compose.ids(svc)
+    }
     before = len(stack.compose.ids("worker"))
     stack.up(["worker"], workers=3)
     stack.wait_healthy(["worker"])
@@ -393,10 +453,14 @@ def step_scale(stack: Stack, scenes: list[Path]) -> list[int]:
         now = stack.compose.ids(svc)
         if now != [cid] or inspect(cid)["State"]["StartedAt"] != started:
             raise StackError(f"step 4: scaling restarted {svc}")
-    live = stack.sql("SELECT count(*) FROM procrastinate_workers WHERE last_heartbeat > now() - interval '30 seconds'")
+    live = stack.sql(
+        "SELECT count(*) FROM procrastinate_workers WHERE last_heartbeat > now() - interval '30 seconds'"
+    )
     if len(ids) != 3 or len(by) != 3 or len(jobs) != len(by):
         raise StackError(f"step 4: {len(ids)} worker containers, jobs ran on {sorted(by)}")
-    say(f"step 4 ok: workers {before} -> {len(ids)} (live registrations {live[0][0]}); 3 jobs on 3 workers; API and database not restarted")
+    say(
+        f"step 4 ok: workers {before} -> {len(ids)} (live registrations {live[0][0]}); 3 jobs on 3 workers; API and database not restarted"
+    )
     return [j for _, j in subs]
 
 
@@ -418,7 +482,9 @@ def step_db_restart(stack: Stack, scene: Path) -> int:
             raise StackError("step 5: the API restarted with the database")
     if stack.http.get("/healthz").status_code != 200:
         raise StackError("step 5: the API does not answer after the database restart")
-    say(f"step 5 ok: job {job_id} retried (attempt {done['attempts']}), one version; the API kept serving")
+    say(
+        f"step 5 ok: job {job_id} retried (attempt {done['attempts']}), one version; the API kept serving"
+    )
     return job_id
 
 
@@ -426,7 +492,10 @@ def step_hygiene(stack: Stack, secret_values: Sequence[str]) -> None:
     compose = stack.compose
     (api,) = compose.ids("api")
     probe = "import importlib.util as u, sys; sys.exit(u.find_spec('torch') is not None)"
-    if run(["docker", "exec", api, "python", "-c", probe], check=False, capture=True).returncode != 0:
+    if (
+        run(["docker", "exec", api, "python", "-c", probe], check=False, capture=True).returncode
+        != 0
+    ):
         raise StackError("step 6: torch is importable in the API container")
     containers = [c for svc in ("db", "api", "worker", "rerun") for c in compose.ids(svc)]
     images = set()
@@ -438,7 +507,9 @@ def step_hygiene(stack: Stack, secret_values: Sequence[str]) -> None:
         uids = next(line.split()[1:] for line in status.splitlines() if line.startswith("Uid:"))
         if not user or user in ("root", "0") or "0" in uids:
             raise StackError(f"step 6: {info['Name']} runs as root (User={user!r}, uids {uids})")
-        if run(["docker", "exec", cid, "test", "!", "-e", "/src/docker/build-inputs"], check=False).returncode:
+        if run(
+            ["docker", "exec", cid, "test", "!", "-e", "/src/docker/build-inputs"], check=False
+        ).returncode:
             raise StackError(f"step 6: {info['Name']} carries the build inputs")
     texts = [out(["docker", "inspect", *containers])]
     for image in sorted(images):
@@ -446,9 +517,13 @@ def step_hygiene(stack: Stack, secret_values: Sequence[str]) -> None:
         texts.append(out(["docker", "history", "--no-trunc", "--format", "{{.CreatedBy}}", image]))
     found = [i for i, v in enumerate(secret_values) if any(v in t for t in texts)]
     if found:
-        raise StackError(f"step 6: {len(found)} secret value(s) appear in docker inspect or image history")
-    say(f"step 6 ok: no torch in the API; {len(containers)} containers run as non-root users; "
-        f"no secret in `docker inspect` of them or the history of {len(images)} images")
+        raise StackError(
+            f"step 6: {len(found)} secret value(s) appear in docker inspect or image history"
+        )
+    say(
+        f"step 6 ok: no torch in the API; {len(containers)} containers run as non-root users; "
+        f"no secret in `docker inspect` of them or the history of {len(images)} images"
+    )
 
 
 def throughput(stack: Stack, scenes: list[Path], n: int) -> dict[str, float]:
@@ -470,15 +545,32 @@ def throughput(stack: Stack, scenes: list[Path], n: int) -> dict[str, float]:
         t1 = max(datetime.fromisoformat(j["finished_at"]) for j in jobs)
         span = (t1 - t0).total_seconds()
         res[f"stack_{workers}"] = n * 60 / span
-        say(f"throughput: {workers} worker(s): {n} scenes in {span:.1f} s = {res[f'stack_{workers}']:.1f} scenes/min")
+        say(
+            f"throughput: {workers} worker(s): {n} scenes in {span:.1f} s = {res[f'stack_{workers}']:.1f} scenes/min"
+        )
     with tempfile.TemporaryDirectory(prefix="autolabel-label-") as tmp:
         t = time.monotonic()
         for i, p in enumerate(picks):
-            run([sys.executable, "-m", "autolabel.cli", "label", str(p), "--oracle", "--quiet",
-                 "-o", f"{tmp}/{i}"], capture=True, env=dict(os.environ, PYTHONPATH=str(REPO)))
+            run(
+                [
+                    sys.executable,
+                    "-m",
+                    "autolabel.cli",
+                    "label",
+                    str(p),
+                    "--oracle",
+                    "--quiet",
+                    "-o",
+                    f"{tmp}/{i}",
+                ],
+                capture=True,
+                env=dict(os.environ, PYTHONPATH=str(REPO)),
+            )
         span = time.monotonic() - t
     res["host_label"] = n * 60 / span
-    say(f"throughput: `autolabel label --oracle` on the host: {n} scenes in {span:.1f} s = {res['host_label']:.1f} scenes/min")
+    say(
+        f"throughput: `autolabel label --oracle` on the host: {n} scenes in {span:.1f} s = {res['host_label']:.1f} scenes/min"
+    )
     return res
 
 
@@ -502,7 +594,15 @@ def cleanup_on_exit(compose: Compose, workdir: Path) -> Iterator[None]:
         say("removing the stack's containers, volumes and networks")
         with contextlib.suppress(Exception):
             compose.run("down", "-v", "--remove-orphans", "-t", "10", capture=True, timeout=180)
-        left = out(["docker", "ps", "-aq", "--filter", f"label=com.docker.compose.project={compose.project}"])
+        left = out(
+            [
+                "docker",
+                "ps",
+                "-aq",
+                "--filter",
+                f"label=com.docker.compose.project={compose.project}",
+            ]
+        )
         if left:
             run(["docker", "rm", "-f", "-v", *left.split()], check=False, capture=True)
         shutil.rmtree(workdir, ignore_errors=True)
@@ -511,9 +611,16 @@ def cleanup_on_exit(compose: Compose, workdir: Path) -> Iterator[None]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--project", default="autolabel-deploytest", help="compose project name")
-    ap.add_argument("--db-image", default=DB_TAG, help=f"database image (default {DB_TAG}, built here)")
-    ap.add_argument("--throughput", type=int, default=0, metavar="N",
-                    help="also time N scenes through 2 and 1 workers and `autolabel label`")
+    ap.add_argument(
+        "--db-image", default=DB_TAG, help=f"database image (default {DB_TAG}, built here)"
+    )
+    ap.add_argument(
+        "--throughput",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also time N scenes through 2 and 1 workers and `autolabel label`",
+    )
     ap.add_argument("--no-build", action="store_true", help="use the images as they are")
     args = ap.parse_args(argv)
 
@@ -553,11 +660,31 @@ def main(argv: list[str] | None = None) -> int:
         if not args.no_build:
             build_images(env, compose)
         scenes_dir = workdir / "scenes"
-        run([sys.executable, "-m", "autolabel.cli", "simulate", "--map", "procedural",
-             "--scenes", "3", "--seconds", "2", "--lidar", "vlp32", "--quiet", "-o", str(scenes_dir)],
-            capture=True, env=dict(os.environ, PYTHONPATH=str(REPO)))
+        run(
+            [
+                sys.executable,
+                "-m",
+                "autolabel.cli",
+                "simulate",
+                "--map",
+                "procedural",
+                "--scenes",
+                "3",
+                "--seconds",
+                "2",
+                "--lidar",
+                "vlp32",
+                "--quiet",
+                "-o",
+                str(scenes_dir),
+            ],
+            capture=True,
+            env=dict(os.environ, PYTHONPATH=str(REPO)),
+        )
         scenes = sorted(scenes_dir.glob("*.mcap"))
-        say(f"{len(scenes)} scenes simulated ({sum(p.stat().st_size for p in scenes) / 1e6:.1f} MB)")
+        say(
+            f"{len(scenes)} scenes simulated ({sum(p.stat().st_size for p in scenes) / 1e6:.1f} MB)"
+        )
 
         stack = Stack(compose, f"http://127.0.0.1:{api_port}", token, password)
         started = time.monotonic()
@@ -567,7 +694,9 @@ def main(argv: list[str] | None = None) -> int:
         stack.wait_healthy(["api"])
         stack.up(["worker", "rerun"], workers=2)
         stack.wait_healthy(["worker", "rerun"])
-        say(f"stack healthy in {time.monotonic() - started:.0f} s (db, api, 2 workers, rerun) on 127.0.0.1:{api_port}")
+        say(
+            f"stack healthy in {time.monotonic() - started:.0f} s (db, api, 2 workers, rerun) on 127.0.0.1:{api_port}"
+        )
 
         step_label(stack, scenes)
         rates = throughput(stack, scenes, args.throughput) if args.throughput else {}

@@ -1,7 +1,9 @@
 """The container deployment, checked without a Docker engine: the compose file parses and is
 consistent with Settings, every path the Dockerfiles COPY exists, their install step is
-docker/install.sh (run here with DRY_RUN=1), and the server image's package list both matches
-pyproject and suffices: the API imports with every other pyproject dependency blocked."""
+docker/install.sh (run here with DRY_RUN=1, and for real where it must stop before pip), the
+entrypoint turns secret files into the variables, and the server image's package list both
+matches pyproject and suffices: the API imports with every other pyproject dependency blocked.
+The images built and the stack run: tests/deploy/stack.py (`make deploy-test`)."""
 
 from __future__ import annotations
 
@@ -10,6 +12,7 @@ import json
 import os
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -25,6 +28,8 @@ REPO = Path(__file__).resolve().parents[2]
 DOCKER = REPO / "docker"
 COMPOSE = DOCKER / "compose.yaml"
 WORKER_ONLY_MODULES = ("torch", "numba", "cv2", "scipy", "skimage")
+# what docker/entrypoint.sh reads from NAME_FILE into NAME
+ENTRYPOINT_FILE_VARS = ("PGPASSWORD", "AUTOLABEL_TOKENS")
 
 
 def _pyproject_deps() -> dict[str, Requirement]:
@@ -68,10 +73,22 @@ def _settings_env_names() -> set[str]:
 # --- compose -------------------------------------------------------------------------------
 
 
+def _default(value: str) -> str:
+    """A compose value with its ${VAR:-default} / ${VAR-default} substitutions defaulted."""
+    return re.sub(r"\$\{[A-Z_]+:?-([^}]*)\}", r"\1", value)
+
+
 def test_compose_services_and_healthchecks() -> None:
     c = _compose()
+    # Debian's docker-compose 1.29 rejects a top-level `name` (the project comes from -p)
+    assert set(c) == {"x-autolabel-env", "x-build-args", "services", "volumes", "secrets"}
     assert set(c["services"]) == {"db", "api", "worker", "rerun"}
-    assert c["services"]["db"]["image"].startswith("postgis/postgis:")
+    # the database image is a setting: the upstream PostGIS image unless told otherwise
+    db_image = c["services"]["db"]["image"]
+    assert db_image.startswith("${AUTOLABEL_DB_IMAGE:-") and _default(db_image).startswith(
+        "postgis/postgis:"
+    )
+    assert c["services"]["db"]["stop_signal"] == "SIGINT"  # PostgreSQL's fast shutdown
     for name, svc in c["services"].items():
         assert "healthcheck" in svc and svc["healthcheck"]["test"], name
     worker = c["services"]["worker"]
@@ -88,9 +105,13 @@ def test_compose_environment_names_are_settings_fields() -> None:
     for name, svc in c["services"].items():
         for key in svc.get("environment", {}) or {}:
             if key.startswith("AUTOLABEL_"):
-                assert key in fields, f"{name}: {key} is no Settings field"
-                seen.add(key)
-    # the deployment sets what a deployment must
+                # NAME_FILE: the entrypoint reads the file into NAME (a Settings field)
+                setting = key.removesuffix("_FILE")
+                assert setting in fields, f"{name}: {key} is no Settings field"
+                if key != setting:
+                    assert setting in ENTRYPOINT_FILE_VARS, f"{name}: the entrypoint ignores {key}"
+                seen.add(setting)
+    # the deployment sets what a deployment must (the tokens through a secret file)
     assert {
         "AUTOLABEL_DATABASE_URL",
         "AUTOLABEL_DATA_DIR",
@@ -104,7 +125,9 @@ def test_compose_environment_names_are_settings_fields() -> None:
     for svc in ("api", "worker"):
         assert "data:/data" in c["services"][svc]["volumes"]
     # the values parse as Settings would read them (defaults substituted)
-    env = {k: re.sub(r"\$\{[A-Z_]+:-([^}]*)\}", r"\1", str(v)) for k, v in worker.items()}
+    # workers need no API tokens
+    assert not any(k.startswith("AUTOLABEL_TOKENS") for k in worker)
+    env = {k: _default(str(v)) for k, v in worker.items()}
     env["AUTOLABEL_TOKENS"] = json.dumps({"t": ["submit"]})
     # as the container reads them: from the environment
     code = "from server.settings import Settings; s = Settings(); print(s.device, s.batch_size, s.worker_processes, s.data_dir, s.tokens)"
@@ -126,15 +149,19 @@ def test_compose_has_no_secret_values() -> None:
         assert "@" not in url or ":" not in url.split("@")[0].removeprefix("postgresql://"), url
         for secret in svc.get("secrets", []):
             assert secret in c["secrets"], f"{name}: secret {secret} undefined"
-    # the secret is a file outside version control
-    path = c["secrets"]["db_password"]["file"]
-    default = re.sub(r"\$\{[A-Z_]+:-([^}]*)\}", r"\1", path)
+    # the secrets are files outside version control and outside every build context
+    assert set(c["secrets"]) == {"db_password", "api_tokens"}
+    assert set(c["services"]["api"]["secrets"]) == {"db_password", "api_tokens"}
     tracked = subprocess.run(
         ["git", "ls-files", "docker"], cwd=REPO, capture_output=True, text=True
     ).stdout.split()
-    assert not any("secret" in t and t.endswith("password") for t in tracked), tracked
-    ignored = subprocess.run(["git", "check-ignore", "-q", str(DOCKER / default)], cwd=REPO)
-    assert ignored.returncode == 0, f"{default} is not git-ignored"
+    assert not any(t.startswith("docker/secrets/") for t in tracked), tracked
+    dockerignore = (REPO / ".dockerignore").read_text().split()
+    for secret in c["secrets"].values():
+        default = _default(secret["file"])
+        ignored = subprocess.run(["git", "check-ignore", "-q", str(DOCKER / default)], cwd=REPO)
+        assert ignored.returncode == 0, f"{default} is not git-ignored"
+        assert str((DOCKER / default).parent.relative_to(REPO)) in dockerignore
 
 
 def test_compose_paths_and_ports() -> None:
@@ -146,6 +173,10 @@ def test_compose_paths_and_ports() -> None:
         assert (context / build["dockerfile"]).is_file(), name
     api = c["services"]["api"]
     container_ports = {p.rsplit(":", 1)[1] for p in api["ports"]}
+    # published on loopback unless the deployment opens it
+    for svc in ("api", "rerun"):
+        for p in c["services"][svc]["ports"]:
+            assert _default(p).startswith("127.0.0.1:"), p
     cmd = dict(_dockerfile(DOCKER / "Dockerfile.server"))["CMD"]
     argv = json.loads(cmd)
     assert argv[:2] == ["autolabel", "serve"] and argv[argv.index("--workers") + 1] == "0"
@@ -175,6 +206,17 @@ def test_compose_paths_and_ports() -> None:
 # --- Dockerfiles ---------------------------------------------------------------------------
 
 
+def _stages(steps: list[tuple[str, str]]) -> list[list[tuple[str, str]]]:
+    """The Dockerfile's stages, each from its FROM on (the ARGs before the first FROM dropped)."""
+    stages: list[list[tuple[str, str]]] = []
+    for ins, args in steps:
+        if ins == "FROM":
+            stages.append([])
+        if stages:
+            stages[-1].append((ins, args))
+    return stages
+
+
 @pytest.mark.parametrize(
     "name,role", [("Dockerfile.server", "server"), ("Dockerfile.worker", "worker")]
 )
@@ -184,6 +226,8 @@ def test_dockerfile_copies_existing_paths_and_runs_as_non_root(name: str, role: 
     for ins, args in steps:
         if ins == "COPY":
             *srcs, _dest = shlex.split(args)
+            if srcs[0].startswith("--from="):
+                continue  # from an earlier stage, not the build context
             for src in srcs:
                 assert not src.startswith("--"), f"{name}: COPY flags are not used here: {args}"
                 assert (REPO / src).exists(), f"{name}: COPY {src} does not exist"
@@ -198,13 +242,41 @@ def test_dockerfile_copies_existing_paths_and_runs_as_non_root(name: str, role: 
     for pattern in include:
         assert pattern.rstrip("*") in copied, f"{name} misses package {pattern}"
     assert "pyproject.toml" in copied
-    users = [args for ins, args in steps if ins == "USER"]
+    runtime, build, final = _stages(steps)
+    assert runtime[0][1].endswith("AS runtime") and build[0][1] == "runtime AS build"
+    assert final[0][1] == "runtime"  # the runtime stage + what the build stage installed
+    # the build inputs and their arguments stay in the build stage: not in the final image's
+    # layers, nor in its history
+    assert "docker/build-inputs" in copied
+    for ins, args in runtime + final:
+        assert "build-inputs" not in args and "PIP_" not in args, f"{name}: {ins} {args}"
+        assert ins != "ARG", f"{name}: ARG {args} outside the build stage"
+    assert [a for i, a in final if i == "COPY" and a.startswith("--from=")] == [
+        "--from=build /opt/autolabel /opt/autolabel"
+    ]
+    users = [args for ins, args in final if ins == "USER"]
     assert users and users[-1] not in ("root", "0"), name
-    last_user = max(i for i, (ins, _) in enumerate(steps) if ins == "USER")
-    assert last_user < [i for i, (ins, _) in enumerate(steps) if ins == "CMD"][0]
-    assert any(ins == "HEALTHCHECK" for ins, _ in steps)
-    runs = " ".join(args for ins, args in steps if ins == "RUN")
-    assert f"docker/install.sh {role}" in runs  # the one install step, the tested script
+    last_user = max(i for i, (ins, _) in enumerate(final) if ins == "USER")
+    assert last_user < [i for i, (ins, _) in enumerate(final) if ins == "CMD"][0]
+    assert any(ins == "HEALTHCHECK" for ins, _ in final)
+    runs = " ".join(args for ins, args in build if ins == "RUN")
+    # the one install step, the tested script: dependencies, then the package
+    assert f"docker/install.sh {role}" in runs and "docker/install.sh package" in runs
+    # both images share the runtime stage's layers
+    other = "Dockerfile.worker" if role == "server" else "Dockerfile.server"
+    assert _stages(_dockerfile(DOCKER / other))[0] == runtime
+
+
+def test_db_dockerfile_runs_postgres_as_its_user() -> None:
+    steps = _dockerfile(DOCKER / "Dockerfile.db")
+    for ins, args in steps:
+        if ins == "COPY":
+            assert (REPO / shlex.split(args)[0]).exists(), args
+    assert [a for i, a in steps if i == "USER"] == ["postgres"]
+    assert ("STOPSIGNAL", "SIGINT") in steps
+    assert ("VOLUME", "/var/lib/postgresql/data") in steps  # where the compose volume mounts
+    install = " ".join(a for i, a in steps if i == "RUN")
+    assert "postgresql-${PG_MAJOR}-postgis-3" in install and "create_main_cluster = false" in install
 
 
 def test_worker_image_torch_pin_matches_pyproject() -> None:
@@ -218,48 +290,118 @@ def test_worker_image_torch_pin_matches_pyproject() -> None:
 # --- install script and package lists --------------------------------------------------------
 
 
-def _dry_run(role: str, **env: str) -> list[list[str]]:
-    r = subprocess.run(
+def _install(role: str, *, dry: bool = True, **env: str) -> subprocess.CompletedProcess[str]:
+    base = {k: v for k, v in os.environ.items() if not k.startswith("PIP_")}
+    return subprocess.run(
         ["sh", str(DOCKER / "install.sh"), role],
-        env=dict(os.environ, DRY_RUN="1", SRC="/src", **env),
+        env=dict(base, DRY_RUN="1" if dry else "0", SRC=str(REPO), PYTHON=sys.executable, **env),
+        capture_output=True,
+        text=True,
+    )
+
+
+def _dry_run(role: str, **env: str) -> list[list[str]]:
+    r = _install(role, **env)
+    assert r.returncode == 0, r.stderr
+    return [shlex.split(line) for line in r.stdout.splitlines() if not line.startswith("#")]
+
+
+def test_install_script_server_installs_no_torch() -> None:
+    cmds = _dry_run("server", PIP_CERT="docker/build-inputs/ca-certificates.crt")
+    assert len(cmds) == 1
+    assert cmds[0][:4] == [sys.executable, "-m", "pip", "install"] and cmds[0][-2:] == [
+        "-r",
+        f"{REPO}/docker/requirements-server.txt",
+    ]
+    assert not any("torch" in w for c in cmds for w in c)
+    (package,) = _dry_run("package")
+    assert package[-2:] == ["--no-deps", str(REPO)]
+
+
+def test_install_script_worker_takes_torch_from_the_wheelhouse_or_the_index_first() -> None:
+    pin = str(next(iter(_pyproject_deps()["torch"].specifier)))
+    version = pin.lstrip("=")
+    # CPU: the wheel alone from the wheelhouse (no index, no dependencies), then pyproject's list
+    r = _install("worker", TORCH_VERSION=version, WHEELHOUSE="docker/build-inputs/wheels")
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    cmds = [shlex.split(ln) for ln in lines if not ln.startswith("#")]
+    assert len(cmds) == 3
+    wheel = cmds[0]
+    assert {"--no-index", "--no-deps"} <= set(wheel) and wheel[-1] == f"torch{pin}"
+    assert wheel[wheel.index("--find-links") + 1] == f"{REPO}/docker/build-inputs/wheels"
+    assert cmds[1][-2] == "-r" and cmds[2][-2:] == ["pip", "check"]
+    listed = [ln[2:] for ln in lines if ln.startswith("# ")]
+    assert {str(r) for r in map(Requirement, listed)} == {str(r) for r in _pyproject_deps().values()}
+    # GPU: torch from the given index, the wheelhouse unused
+    cmds = _dry_run(
+        "worker", TORCH_VERSION=version, TORCH_INDEX_URL="https://example.invalid/cu128"
+    )
+    assert cmds[0][-3:] == ["--index-url", "https://example.invalid/cu128", f"torch{pin}"]
+    assert not any("build-inputs" in w for c in cmds for w in c)
+    r = _install("worker")
+    assert r.returncode != 0 and "TORCH_VERSION" in r.stderr
+    assert _install("bogus").returncode == 2
+
+
+def test_install_script_stops_at_once_naming_a_missing_build_input(tmp_path: Path) -> None:
+    """For real (no dry run): a CA bundle or wheelhouse named but absent stops the build before
+    pip runs, and the message names the build argument."""
+    r = _install("server", dry=False, PIP_CERT="docker/build-inputs/no-such-ca.crt")
+    assert r.returncode == 2 and "build argument PIP_CERT" in r.stderr, r.stderr
+    assert "no-such-ca.crt" in r.stderr and r.stdout == ""
+    cert = tmp_path / "ca.crt"
+    cert.write_text("-----BEGIN CERTIFICATE-----\n")
+    empty = tmp_path / "wheels"
+    empty.mkdir()
+    for wheelhouse in (str(empty), ""):
+        r = _install(
+            "worker", dry=False, PIP_CERT=str(cert), TORCH_VERSION="2.13.0", WHEELHOUSE=wheelhouse
+        )
+        assert r.returncode == 2 and "build argument WHEELHOUSE" in r.stderr, r.stderr
+    r = _install("worker", dry=False, PIP_CERT="", TORCH_VERSION="2.13.0", WHEELHOUSE=str(empty))
+    assert r.returncode == 2 and "WHEELHOUSE" in r.stderr  # an empty PIP_CERT is allowed
+
+
+def test_entrypoint_reads_secret_files_into_the_environment(tmp_path: Path) -> None:
+    (tmp_path / "pw").write_text("s3cret-pw\n")
+    (tmp_path / "tokens").write_text('{"tok": ["submit"]}\n')
+    env = dict(
+        os.environ,
+        PGPASSWORD_FILE=str(tmp_path / "pw"),
+        AUTOLABEL_TOKENS_FILE=str(tmp_path / "tokens"),
+    )
+    code = "import os, json; print(json.dumps([os.environ['PGPASSWORD'], os.environ['AUTOLABEL_TOKENS']]))"
+    r = subprocess.run(
+        ["sh", str(DOCKER / "entrypoint.sh"), sys.executable, "-c", code],
+        env=env,
         capture_output=True,
         text=True,
     )
     assert r.returncode == 0, r.stderr
-    return [shlex.split(line) for line in r.stdout.splitlines()]
-
-
-def test_install_script_server_installs_no_torch() -> None:
-    cmds = _dry_run("server")
-    assert len(cmds) == 2
-    first, second = cmds
-    assert first[:4] == ["python", "-m", "pip", "install"] and first[-2:] == [
-        "-r",
-        "/src/docker/requirements-server.txt",
-    ]
-    assert second[-2:] == ["--no-deps", "/src"]
-    assert not any("torch" in w for c in cmds for w in c)
-
-
-def test_install_script_worker_takes_torch_from_the_index_first() -> None:
-    pin = str(next(iter(_pyproject_deps()["torch"].specifier)))
-    cmds = _dry_run(
-        "worker", TORCH_VERSION=pin.lstrip("="), TORCH_INDEX_URL="https://example.invalid/cu128"
-    )
-    assert len(cmds) == 2
-    assert cmds[0][-3:] == ["--index-url", "https://example.invalid/cu128", f"torch{pin}"]
-    assert cmds[1][-1] == "/src" and "--no-deps" not in cmds[1]  # pyproject's own list
+    assert json.loads(r.stdout) == ["s3cret-pw", '{"tok": ["submit"]}']
+    env["AUTOLABEL_TOKENS_FILE"] = str(tmp_path / "missing")
     r = subprocess.run(
-        ["sh", str(DOCKER / "install.sh"), "worker"],
-        env=dict(os.environ, DRY_RUN="1"),
-        capture_output=True,
-        text=True,
+        ["sh", str(DOCKER / "entrypoint.sh"), "true"], env=env, capture_output=True, text=True
     )
-    assert r.returncode != 0 and "TORCH_VERSION" in r.stderr
-    assert (
-        subprocess.run(["sh", str(DOCKER / "install.sh"), "bogus"], capture_output=True).returncode
-        == 2
-    )
+    assert r.returncode == 2 and "AUTOLABEL_TOKENS_FILE" in r.stderr
+
+
+@pytest.mark.skipif(shutil.which("docker-compose") is None, reason="docker-compose 1.29 not installed")
+def test_compose_file_is_read_by_docker_compose_1_29(tmp_path: Path) -> None:
+    (tmp_path / "pw").write_text("x")
+    (tmp_path / "tokens").write_text("{}")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("AUTOLABEL_", "PIP_"))}
+    env.update(AUTOLABEL_DB_PASSWORD_FILE=str(tmp_path / "pw"), AUTOLABEL_API_TOKENS_FILE=str(tmp_path / "tokens"))
+    for files in (["compose.yaml"], ["compose.yaml", "compose.gpu.yaml"]):
+        argv = ["docker-compose", "-p", "autolabel"]
+        for f in files:
+            argv += ["-f", str(DOCKER / f)]
+        r = subprocess.run([*argv, "config"], env=env, capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        resolved = yaml.safe_load(r.stdout)
+        assert resolved["services"]["worker"]["build"]["args"]["WHEELHOUSE"] == "docker/build-inputs/wheels"
+        assert resolved["services"]["api"]["ports"][0].startswith("127.0.0.1:8000:8000")
 
 
 def test_server_requirements_are_pyproject_entries_without_worker_packages() -> None:
