@@ -1,9 +1,11 @@
 # The two commands of the README: `make demo` (the main job) and `make test` (the suite).
+# `make deploy-test`: the compose deployment built and run in Docker (docs/DEPLOY.md; needs a
+# running Docker engine and docker-compose; not part of `make test`).
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench clean deploy-test
 
 $(BIN)/autolabel: pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -18,6 +20,9 @@ demo: $(BIN)/autolabel
 
 test: $(BIN)/autolabel
 	$(BIN)/python -m pytest -q
+
+deploy-test: $(BIN)/autolabel
+	$(BIN)/python tests/deploy/stack.py $(DEPLOY_TEST_ARGS)
 
 lint: $(BIN)/autolabel
 	$(BIN)/ruff check .
