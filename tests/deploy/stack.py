@@ -9,7 +9,7 @@ healthcheck, then over HTTP on 127.0.0.1:
   3. `docker stop`s the API and the workers mid-job: each exits by itself within its stop grace
      period, the running jobs finish, the queued ones wait; `up` again labels them;
   4. scales the workers 1 -> 3 without restarting the API or the database;
-  5. restarts the database mid-job: the job is retried and labeled once;
+  5. stops and starts the database mid-job: the job is retried and labeled once;
   6. the API image has no torch, every container runs as a non-root user, no secret is in
      `docker inspect` or an image's history, no build input is in a final image.
 Across steps 2, 3 and 5 no job may be lost or labeled twice. Whatever happens, it removes what
@@ -469,9 +469,12 @@ def step_db_restart(stack: Stack, scene: Path) -> int:
     api_started = {c: inspect(c)["State"]["StartedAt"] for c in stack.compose.ids("api")}
     scene_id, job_id = stack.submit(scene)
     stack.wait_running(job_id, min_progress=0.05)
+    # down for a few progress steps (a restart alone can be quicker than the job's next write)
     t = time.monotonic()
-    run(["docker", "restart", "-t", "30", db], capture=True)
-    say(f"step 5: database restarted mid-job in {time.monotonic() - t:.1f} s")
+    run(["docker", "stop", "-t", "30", db], capture=True)
+    time.sleep(3 * SLOW_DOWN_S)
+    run(["docker", "start", db], capture=True)
+    say(f"step 5: database stopped and started again mid-job ({time.monotonic() - t:.1f} s down)")
     stack.wait_healthy(["db"])
     (done,) = stack.wait_jobs([job_id], timeout_s=240)
     if done["status"] != "succeeded" or done["attempts"] < 2:

@@ -230,8 +230,11 @@ def test_dockerfile_copies_existing_paths_and_runs_as_non_root(name: str, role: 
                 continue  # from an earlier stage, not the build context
             for src in srcs:
                 assert not src.startswith("--"), f"{name}: COPY flags are not used here: {args}"
+                if "*" in src or "[" in src:
+                    continue  # a pattern may match nothing: the plain sources beside it must exist
                 assert (REPO / src).exists(), f"{name}: COPY {src} does not exist"
                 copied.append(src)
+            assert any("*" not in src for src in srcs), f"{name}: COPY {args} may copy nothing"
         assert ins != "ADD", f"{name}: use COPY"
         if ins in ("ENV", "ARG"):
             assert not re.search(r"PASSWORD|TOKEN|SECRET", args.split("=")[0]), f"{name}: {args}"
@@ -247,13 +250,17 @@ def test_dockerfile_copies_existing_paths_and_runs_as_non_root(name: str, role: 
     assert final[0][1] == "runtime"  # the runtime stage + what the build stage installed
     # the build inputs and their arguments stay in the build stage: not in the final image's
     # layers, nor in its history
-    assert "docker/build-inputs" in copied
+    assert "docker/build-inputs/README.md" in copied or "docker/build-inputs" in copied
     for ins, args in runtime + final:
         assert "build-inputs" not in args and "PIP_" not in args, f"{name}: {ins} {args}"
         assert ins != "ARG", f"{name}: ARG {args} outside the build stage"
-    assert [a for i, a in final if i == "COPY" and a.startswith("--from=")] == [
-        "--from=build /opt/autolabel /opt/autolabel"
-    ]
+    copies = [a for i, a in final if i == "COPY" and a.startswith("--from=")]
+    assert copies[0] == "--from=build /opt/autolabel /opt/autolabel"
+    if role == "worker":  # numba's kernels, compiled in the build stage
+        assert copies[1:] == ["--from=build --chown=10001:10001 /opt/numba-cache /opt/numba-cache"]
+        assert ("ENV", "NUMBA_CACHE_DIR=/opt/numba-cache") in final
+    else:
+        assert copies[1:] == []
     users = [args for ins, args in final if ins == "USER"]
     assert users and users[-1] not in ("root", "0"), name
     last_user = max(i for i, (ins, _) in enumerate(final) if ins == "USER")
