@@ -485,3 +485,16 @@ print(json.dumps(sorted({{m.split(".")[0] for m in sys.modules}})))
     have = _closure(server)
     assert used <= have, f"the API imports {sorted(used - have)} but the server image lacks them"
     assert "torch" not in imported
+
+
+def test_deploy_test_script_parses_its_options() -> None:
+    """tests/deploy/stack.py (`make deploy-test`) needs Docker to run; here: it imports and
+    reads its options, and the Makefile target calls it."""
+    r = subprocess.run(
+        [sys.executable, str(REPO / "tests/deploy/stack.py"), "--help"],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "--throughput" in r.stdout and "--db-image" in r.stdout
+    assert "tests/deploy/stack.py" in (REPO / "Makefile").read_text()
