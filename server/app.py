@@ -22,8 +22,8 @@ from server.db.engine import build_engine, build_sessionmaker
 from server.errors import install_error_handlers
 from server.geojson_cache import GeojsonCache
 from server.map_listener import MapChangeListener
+from server.queue import build_queue
 from server.settings import Settings
-from workers.queue import build_queue
 
 log = logging.getLogger(__name__)
 

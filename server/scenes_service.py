@@ -13,7 +13,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from schemas.common import Origin
 from server.db.models import ACTIVE_JOB_STATUSES, FINAL_JOB_STATUSES, Job, JobStatus, Scene
 from server.errors import Conflict, NotFound
-from workers.queue import LABEL_TASK, scene_lock
+from server.queue import LABEL_TASK, scene_lock
 
 log = logging.getLogger(__name__)
 

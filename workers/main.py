@@ -16,9 +16,9 @@ import psycopg
 from procrastinate.exceptions import ConnectorException
 
 from server.db.engine import build_engine, build_sessionmaker
+from server.queue import LABEL_QUEUE, MAINTENANCE_QUEUE, build_queue
 from server.settings import Settings
 from workers import labeling
-from workers.queue import LABEL_QUEUE, MAINTENANCE_QUEUE, build_queue
 from workers.runner import JobRunner
 
 log = logging.getLogger(__name__)

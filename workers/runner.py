@@ -23,8 +23,8 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.db.models import Job, JobStatus, LabelVersion, Scene
+from server.queue import JobCancelled, JobFailed, TransientJobError
 from workers import labeling
-from workers.errors import JobCancelled, JobFailed, TransientJobError
 from workers.results import write_version
 
 log = logging.getLogger(__name__)

@@ -16,8 +16,7 @@ import uvicorn
 from procrastinate import jobs as pjobs
 
 from server.app import create_app
-from workers.errors import JobFailed, TransientJobError
-from workers.queue import build_queue
+from server.queue import JobFailed, TransientJobError, build_queue
 from workers.runner import classify
 
 fx = sys.modules["autolabel_service_fixtures"]

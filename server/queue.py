@@ -1,4 +1,8 @@
-"""The Procrastinate app: the per-scene labeling task and the stalled-job recovery task.
+"""The Procrastinate app: the per-scene labeling task, the stalled-job recovery task, and the
+exceptions a task's runner raises at the job boundary.
+
+The queue's shape lives with the server, which defers and cancels its jobs; the workers run
+them (`workers/main.py` passes the runner in the job context), so imports go workers -> server.
 
 One PostgreSQL holds both our tables and the queue. Per scene, `queueing_lock` keeps at most one
 queued job and `lock` keeps two workers from labeling it at once. A worker killed with SIGKILL
@@ -16,9 +20,21 @@ import procrastinate
 from procrastinate.exceptions import JobAborted
 
 from server.settings import Settings
-from workers.errors import JobCancelled, JobFailed, TransientJobError
 
 log = logging.getLogger(__name__)
+
+
+class JobFailed(Exception):
+    """The job failed for good (bad input or a bug); its row says why. Not retried."""
+
+
+class TransientJobError(Exception):
+    """A failure that may pass (I/O, database); the queue retries it with backoff."""
+
+
+class JobCancelled(Exception):
+    """The job was cancelled while it ran."""
+
 
 LABEL_QUEUE = "label"
 MAINTENANCE_QUEUE = "maintenance"
