@@ -157,7 +157,7 @@ def main() -> int:
 
     sp = start_serve(
         work / "data",
-        args=["--workers", str(args.workers), "--token", f"{TOKEN}=submit,review"],
+        args=["--workers", str(args.workers), "--oracle", "--token", f"{TOKEN}=submit,review"],
         env=service_env(keep_settings=False),
         stdout=subprocess.DEVNULL,
         stderr=open(work / "serve.log", "wb"),  # noqa: SIM115

@@ -249,6 +249,7 @@ def main() -> int:
         args=[
             "--workers",
             "1",
+            "--oracle",
             *(["--api-workers", str(args.api_workers)] if args.api_workers > 1 else []),
             "--token",
             f"{TOKEN}=submit,review",

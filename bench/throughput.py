@@ -117,6 +117,7 @@ def throughput(
         AUTOLABEL_DATA_DIR=str(data),
         AUTOLABEL_TOKENS=json.dumps(settings.tokens),
         AUTOLABEL_WORKER_HEARTBEAT_S="1",
+        AUTOLABEL_ORACLE="true",
         PYTHONUNBUFFERED="1",
     )
     procs = [
@@ -207,6 +208,7 @@ class TimedSessions:
 
 def split(pg: EmbeddedPostgres, pg_pid: int, logs: list[Path], work: Path) -> dict[str, Any]:
     from server.db.engine import build_engine, build_sessionmaker
+    from workers.labeling import Models
     from workers.runner import JobRunner
 
     url = ensure_database(pg.url, f"bench_split_{os.getpid()}")
@@ -221,7 +223,7 @@ def split(pg: EmbeddedPostgres, pg_pid: int, logs: list[Path], work: Path) -> di
     runner = JobRunner(
         sessions=sessions,
         artifact_dir=settings.artifact_dir,
-        model=None,
+        models=Models(oracle=True, checkpoint=None),
         worker_name="split",
         max_attempts=1,
     )  # type: ignore[arg-type]

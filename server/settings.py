@@ -36,8 +36,12 @@ class Settings(BaseSettings):
     db_lock_timeout_s: float = Field(default=30.0, gt=0)
     # cron with seconds (croniter's 6th field) for the stalled-job recovery periodic task.
     recovery_cron: str = "* * * * * */5"
-    # Labeling: a checkpoint for the model, or None for oracle labels from the log's GT map.
+    # Labeling: a checkpoint for every log; None: the shipped model of each log's input setting
+    # (autolabel/model/shipped.py, what `autolabel label` picks).
     checkpoint: Path | None = None
+    # Oracle labels from the log's GT map instead of a model (tests, demos of the pipeline):
+    # labels the model did not earn, so never the default.
+    oracle: bool = False
     # API processes (`autolabel serve --api-workers`), each with its own pool and GeoJSON cache.
     api_workers: int = Field(default=1, ge=1)
     # Pooled database connections per API process (one per threadpool thread: anyio's 40).

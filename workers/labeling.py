@@ -1,13 +1,16 @@
 """The ONE place the job runner calls the labeling library: `autolabel.pipeline.label_scene`.
 
-Without a checkpoint the worker labels in oracle mode (`LabelConfig(oracle=True)`: the log's GT
-map rasterized, vectorized and fused like predictions), which is what the service tests run.
-The runner only sees a `LabelOutcome`, so a change of the pipeline's result touches this file.
+What labels (`Models`): a given checkpoint, else the shipped model of the setting each log feeds
+(the selection `autolabel label` makes, autolabel/model/shipped.py), or, asked for explicitly,
+oracle labels (`LabelConfig(oracle=True)`: the log's GT map rasterized, vectorized and fused like
+predictions), which is what the service tests run. The runner only sees a `LabelOutcome`, so a
+change of the pipeline's result touches this file.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -15,6 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from autolabel.elements import GeoOrigin, VectorMap
+
+log = logging.getLogger(__name__)
 
 Progress = Callable[[float, str], None]
 
@@ -32,6 +37,50 @@ class LabelOutcome:
     config: dict[str, Any] = field(default_factory=dict)
     # (min_x, min_y, max_x, max_y) map-frame metres that the drive observed.
     extent_m: tuple[float, float, float, float] | None = None
+
+
+class Models:
+    """The models of one worker process, each loaded once: `checkpoint` for every log, or with
+    none the shipped model of each log's setting (LiDAR, camera; loaded at its first log), or
+    nothing with `oracle`."""
+
+    def __init__(
+        self, *, oracle: bool, checkpoint: Path | None, device: str = "auto", index: int = 0
+    ) -> None:
+        if oracle and checkpoint is not None:
+            raise ValueError("oracle labels and a checkpoint exclude each other: pick one")
+        self.oracle = oracle
+        self.checkpoint = checkpoint
+        self.device = device
+        self.index = index
+        self._loaded: dict[Path, Any] = {}
+        if checkpoint is not None:
+            self._load(checkpoint)
+
+    def describe(self) -> str:
+        if self.oracle:
+            return "oracle labels from the log's GT map"
+        if self.checkpoint is not None:
+            return f"checkpoint {self.checkpoint}"
+        return "the shipped model of each log's input setting (autolabel/model/shipped.py)"
+
+    def for_log(self, log_path: Path) -> Any | None:
+        """The model that labels `log_path` (None: oracle). A log that feeds no shipped model
+        raises ValueError / FileNotFoundError: bad input for the runner."""
+        if self.oracle:
+            return None
+        if self.checkpoint is not None:
+            return self._loaded[self.checkpoint]
+        from autolabel.model.shipped import shipped_model_for
+
+        return self._load(shipped_model_for(log_path))
+
+    def _load(self, path: Path) -> Any:
+        if path not in self._loaded:
+            model = load_model(path, device=self.device, index=self.index)
+            log.info("model %s loaded on %s", path.name, next(model.model.parameters()).device)
+            self._loaded[path] = model
+        return self._loaded[path]
 
 
 def load_model(checkpoint: Path | None, *, device: str = "auto", index: int = 0) -> Any | None:

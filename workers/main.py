@@ -33,13 +33,16 @@ def build_worker(
 ) -> tuple[procrastinate.App, dict[str, Any], Any]:
     """(queue app, run_worker kwargs, engine) for one worker; the model is loaded here, once."""
     engine = build_engine(database_url, pool_size=2, lock_timeout_s=settings.db_lock_timeout_s)
-    model = labeling.load_model(
-        settings.checkpoint, device=settings.device, index=settings.worker_index
+    models = labeling.Models(
+        oracle=settings.oracle,
+        checkpoint=settings.checkpoint,
+        device=settings.device,
+        index=settings.worker_index,
     )
     runner = JobRunner(
         sessions=build_sessionmaker(engine),
         artifact_dir=settings.artifact_dir,
-        model=model,
+        models=models,
         worker_name=name,
         max_attempts=settings.job_max_attempts,
         slow_down_s=settings.slow_down_s,
@@ -58,12 +61,7 @@ def build_worker(
         "abort_job_polling_interval": 0.5,
         "install_signal_handlers": install_signal_handlers,
     }
-    log.info(
-        "worker %s ready (model: %s%s)",
-        name,
-        "oracle" if model is None else settings.checkpoint,
-        "" if model is None else f" on {next(model.model.parameters()).device}",
-    )
+    log.info("worker %s ready: %s", name, models.describe())
     return build_queue(database_url, settings=settings), kwargs, engine
 
 

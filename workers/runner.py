@@ -15,7 +15,6 @@ import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import psycopg
 import sqlalchemy.exc
@@ -66,7 +65,7 @@ class JobRunner:
         *,
         sessions: sessionmaker[Session],
         artifact_dir: Path,
-        model: Any | None,
+        models: labeling.Models,
         worker_name: str,
         max_attempts: int,
         slow_down_s: float = 0.0,
@@ -75,7 +74,7 @@ class JobRunner:
     ) -> None:
         self.sessions = sessions
         self.artifact_dir = Path(artifact_dir)
-        self.model = model
+        self.models = models
         self.worker_name = worker_name
         self.max_attempts = max_attempts
         self.slow_down_s = slow_down_s
@@ -124,7 +123,7 @@ class JobRunner:
         try:
             outcome = labeling.label_log(
                 log_path,
-                model=self.model,
+                model=self.models.for_log(log_path),
                 out_dir=out_dir,
                 progress=progress,
                 batch_size=self.batch_size,

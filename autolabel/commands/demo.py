@@ -30,12 +30,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def demo_serve_args(token: str, model: str | Path | None) -> list[str]:
-    """`autolabel serve` arguments of the demo's service. The token goes in as --token=VALUE:
-    a random url-safe token starts with "-" one time in 64, and as a separate argument argparse
-    would take it for an option."""
+    """`autolabel serve` arguments of the demo's service (model None: oracle labels). The token
+    goes in as --token=VALUE: a random url-safe token starts with "-" one time in 64, and as a
+    separate argument argparse would take it for an option."""
     out = ["--workers", "1", f"--token={token}=submit,review,admin"]
-    if model is not None:
-        out += ["--checkpoint", str(Path(model).resolve())]
+    out += ["--oracle"] if model is None else ["--checkpoint", str(Path(model).resolve())]
     return out
 
 

@@ -61,21 +61,10 @@ def resolve_model(path: Path | None, scene: Path, requested: str = "auto"):
 
 def _shipped_for(scene: Path, requested: str) -> Path:
     from autolabel.io.errors import SceneLogError
-    from autolabel.io.mcap_reader import SceneLogReader
-    from autolabel.model.shipped import shipped_model_path
-    from autolabel.model_input import choose_input
+    from autolabel.model.shipped import shipped_model_for
 
     try:
-        with SceneLogReader(scene, require_lidar=False) as reader:
-            has_lidar, has_cameras = reader.has_lidar, bool(reader.image_topics)
-        kind = choose_input(
-            requested,
-            model_kind=None,
-            has_lidar=has_lidar,
-            has_cameras=has_cameras,
-            where=str(scene),
-        )
-        return shipped_model_path(kind)
+        return shipped_model_for(scene, requested)
     except (SceneLogError, ValueError, FileNotFoundError) as exc:
         raise UserError(str(exc)) from exc
 

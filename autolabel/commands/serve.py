@@ -45,7 +45,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="TOKEN=SCOPE[,SCOPE]",
         help="a bearer token and its scopes (submit, review, admin); repeatable",
     )
-    parser.add_argument("--checkpoint", type=Path, help="model checkpoint (default: oracle labels)")
+    model = parser.add_mutually_exclusive_group()
+    model.add_argument(
+        "--checkpoint",
+        type=Path,
+        help="model checkpoint for every log (default: AUTOLABEL_CHECKPOINT, else the shipped "
+        "model of the input setting each log feeds, as `autolabel label` picks it)",
+    )
+    model.add_argument(
+        "--oracle",
+        action="store_true",
+        help="label from each log's own GT map instead of a model (pipeline checks; a log "
+        "without a map fails)",
+    )
     parser.add_argument(
         "--allowed-root",
         action="append",
@@ -121,6 +133,8 @@ def run(args: argparse.Namespace) -> int:
         overrides["tokens"] = _parse_tokens(args.token)
     if args.checkpoint is not None:
         overrides["checkpoint"] = args.checkpoint.resolve()
+    if args.oracle:
+        overrides["oracle"] = True
     if args.allowed_root:
         overrides["allowed_roots"] = [p.resolve() for p in args.allowed_root]
     if args.api_workers is not None:
@@ -193,6 +207,7 @@ def _serve(args: argparse.Namespace, settings: Settings) -> int:
         )
         if settings.checkpoint is not None:
             env["AUTOLABEL_CHECKPOINT"] = str(settings.checkpoint)
+        env["AUTOLABEL_ORACLE"] = "true" if settings.oracle else "false"
         if settings.rerun_grpc_url is not None:
             env["AUTOLABEL_RERUN_GRPC_URL"] = settings.rerun_grpc_url
         procs = [

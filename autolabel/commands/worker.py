@@ -27,10 +27,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--name", help="worker name shown in job rows (default host:pid; with --processes, NAME-i)"
     )
-    parser.add_argument(
+    model = parser.add_mutually_exclusive_group()
+    model.add_argument(
         "--checkpoint",
         type=Path,
-        help="model checkpoint (default: oracle labels from the log's GT)",
+        help="model checkpoint for every log (default: AUTOLABEL_CHECKPOINT, else the shipped "
+        "model of the input setting each log feeds, as `autolabel label` picks it)",
+    )
+    model.add_argument(
+        "--oracle",
+        action="store_true",
+        help="label from each log's own GT map instead of a model (default: AUTOLABEL_ORACLE)",
     )
     parser.add_argument(
         "--device",
@@ -100,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
             "device": args.device,
             "batch_size": args.batch_size,
             "worker_processes": args.processes,
+            "oracle": True if args.oracle else None,
         }.items()
         if v is not None
     }
@@ -120,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
             "AUTOLABEL_DATA_DIR": str(settings.data_dir),
             "AUTOLABEL_DEVICE": settings.device,
             "AUTOLABEL_BATCH_SIZE": str(settings.batch_size),
+            "AUTOLABEL_ORACLE": "true" if settings.oracle else "false",
         }
         if settings.checkpoint is not None:
             env["AUTOLABEL_CHECKPOINT"] = str(settings.checkpoint)

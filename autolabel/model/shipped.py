@@ -23,6 +23,22 @@ DEFAULT_MODEL = SHIPPED["lidar"]
 # first (a log with sweeps and cameras gets the LiDAR model unless --input says otherwise).
 
 
+def shipped_model_for(scene: Path, requested: str = "auto") -> Path:
+    """The shipped checkpoint that labels `scene`: the setting its sensors (and `requested`)
+    pick, LiDAR first. SceneLogError (a ValueError) for an unreadable log, ValueError when it
+    feeds no setting, FileNotFoundError when this install lacks that model. `autolabel label`
+    and the service's workers both choose through here."""
+    from autolabel.io.mcap_reader import SceneLogReader
+    from autolabel.model_input import choose_input
+
+    with SceneLogReader(scene, require_lidar=False) as reader:
+        has_lidar, has_cameras = reader.has_lidar, bool(reader.image_topics)
+    kind = choose_input(
+        requested, model_kind=None, has_lidar=has_lidar, has_cameras=has_cameras, where=str(scene)
+    )
+    return shipped_model_path(kind)
+
+
 def shipped_model_path(kind: InputKind) -> Path:
     """The shipped checkpoint of `kind`; FileNotFoundError when this install has none."""
     path = SHIPPED[kind]

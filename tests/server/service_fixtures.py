@@ -144,6 +144,8 @@ def build_test_settings(data_dir: Path, **overrides: Any) -> Settings:
         "worker_heartbeat_s": 0.5,
         "stalled_after_s": 2.0,
         "recovery_cron": "* * * * * *",
+        # the service tests check the pipeline's plumbing on GT-derived labels
+        "oracle": True,
     }
     base.update(overrides)
     return Settings(**base)
@@ -188,6 +190,7 @@ def worker_process(settings: Settings, url: str, name: str) -> subprocess.Popen[
         AUTOLABEL_RECOVERY_CRON=settings.recovery_cron,
         AUTOLABEL_SLOW_DOWN_S=str(settings.slow_down_s),
         AUTOLABEL_RETRY_WAIT_S=str(settings.retry_wait_s),
+        AUTOLABEL_ORACLE=str(settings.oracle).lower(),
         PYTHONUNBUFFERED="1",
     )
     return subprocess.Popen(

@@ -31,7 +31,7 @@ def test_serve_submit_wait_and_ctrl_c(tmp_path) -> None:  # type: ignore[no-unty
     env = {k: v for k, v in os.environ.items() if not k.startswith("AUTOLABEL_")}
     serve = subprocess.Popen(
         [AUTOLABEL, "serve", "--data-dir", str(data), "--port", str(port),
-         "--workers", "1", "--token", "tok=submit,review"],
+         "--workers", "1", "--oracle", "--token", "tok=submit,review"],
         env=env, cwd=fx.REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
     )
     try:
