@@ -78,6 +78,7 @@ class Models:
     def _load(self, path: Path) -> Any:
         if path not in self._loaded:
             model = load_model(path, device=self.device, index=self.index)
+            assert model is not None
             log.info("model %s loaded on %s", path.name, next(model.model.parameters()).device)
             self._loaded[path] = model
         return self._loaded[path]
