@@ -7,8 +7,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import keyword
-import logging
 import sys
+
+from autolabel.console import configure_logging
 
 # name -> one-line help. The module autolabel.commands.<name> implements it (a Python keyword
 # such as `import` gets a trailing underscore: autolabel/commands/import_.py).
@@ -29,7 +30,12 @@ COMMANDS: dict[str, str] = {
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="autolabel", description=__doc__.split("\n")[0])
-    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.add_argument(
+        "-v",
+        "--verbose",
+        action="store_true",
+        help="debug logging, libraries' routine lines included (autolabel/console.py)",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     for name, help_text in COMMANDS.items():
         mod_name = name.replace("-", "_") + ("_" if keyword.iskeyword(name) else "")
@@ -46,10 +52,7 @@ class UserError(Exception):
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(
-        level=logging.DEBUG if args.verbose else logging.INFO,
-        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
-    )
+    configure_logging(verbose=args.verbose)
     try:
         return int(args._module.run(args) or 0)
     except (UserError, ValueError, FileNotFoundError) as exc:

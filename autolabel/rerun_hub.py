@@ -16,12 +16,12 @@ import os
 import signal
 import socket
 import subprocess
-import sys
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import quote
+
+from autolabel.child_process import die_with_parent
 
 log = logging.getLogger(__name__)
 
@@ -37,21 +37,6 @@ def rerun_binary() -> Path:
     if not path.is_file():
         raise FileNotFoundError(f"no rerun binary at {path}: is rerun-sdk installed?")
     return path
-
-
-def _die_with_parent() -> Callable[[], None] | None:
-    """A preexec_fn making the child get SIGKILL when its parent dies (Linux; else None). libc
-    is looked up here, in the parent: the child of a threaded parent must not dlopen."""
-    if not sys.platform.startswith("linux"):
-        return None
-    import ctypes
-
-    prctl = ctypes.CDLL(None, use_errno=True).prctl
-
-    def preexec() -> None:
-        prctl(1, int(signal.SIGKILL))  # 1 = PR_SET_PDEATHSIG
-
-    return preexec
 
 
 def _check_free(bind: str, port: int) -> None:
@@ -146,7 +131,7 @@ def start_hub(
         _check_free(bind, web_port)
     out = open(log_path, "ab") if log_path is not None else subprocess.DEVNULL  # noqa: SIM115
     process = subprocess.Popen(
-        cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=out, preexec_fn=_die_with_parent()
+        cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=out, preexec_fn=die_with_parent()
     )
     if log_path is not None:
         out.close()  # type: ignore[union-attr]

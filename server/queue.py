@@ -8,7 +8,10 @@ One PostgreSQL holds both our tables and the queue. Per scene, `queueing_lock` k
 queued job and `lock` keeps two workers from labeling it at once. A worker killed with SIGKILL
 stops heartbeating; the periodic `recover_stalled_jobs` task (run by any live worker) sends its
 `doing` job back to `todo`, and the re-run finds either no version (labels again) or the
-committed one (labels.job_id is unique), so exactly one version results.
+committed one (labels.job_id is unique), so exactly one version results. A job cancelled while
+its worker was dead is failed by Procrastinate's retry (it has an abort request); the same task
+then settles our row (`SETTLE_CANCELLING_SQL`). The hourly `prune_finished_jobs` keeps the
+queue table bounded (settings `QUEUE_KEEP_*_HOURS`).
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from typing import Any
 
 import procrastinate
 from procrastinate.exceptions import JobAborted
+from procrastinate.manager import JobManager
 
 from server.settings import Settings
 
@@ -39,6 +43,22 @@ class JobCancelled(Exception):
 LABEL_QUEUE = "label"
 MAINTENANCE_QUEUE = "maintenance"
 LABEL_TASK = "label_scene"
+
+
+# Our `cancelling` rows whose queue job has ended (or is gone): nothing will run them again, so
+# the cancel is done. Run by the recovery task and before a relabel (server/scenes_service.py).
+SETTLE_CANCELLING_SQL = """
+UPDATE jobs
+   SET status = 'cancelled', stage = 'cancelled (its worker had stopped)', finished_at = now()
+ WHERE status = 'cancelling'
+   AND NOT EXISTS (
+       SELECT 1 FROM procrastinate_jobs q
+        WHERE q.id = jobs.queue_job_id AND q.status IN ('todo', 'doing'))
+RETURNING id
+"""
+
+# The hourly queue-table pruning (minute 17: off the hour, when other cron work runs).
+PRUNE_CRON = "17 * * * *"
 
 
 def scene_lock(scene_id: int) -> str:
@@ -89,8 +109,41 @@ def build_queue(conninfo: str, *, settings: Settings, sync: bool = False) -> pro
         )
         stalled = list(stalled)
         for job in stalled:
-            log.warning("job %s (lock %s) stalled: its worker stopped heartbeating; requeued", job.id, job.lock)
+            log.warning(
+                "job %s (queue job %s) stalled: its worker stopped heartbeating; handed back",
+                job.task_kwargs.get("job_id"),
+                job.id,
+            )
             await manager.retry_job(job)
+        settled = await context.app.connector.execute_query_all_async(SETTLE_CANCELLING_SQL)
+        for row in settled:
+            log.info("job %s cancelled (its worker had stopped)", row["id"])
         return len(stalled)
 
+    @app.periodic(cron=PRUNE_CRON, periodic_id="prune_finished_jobs")
+    @app.task(
+        name="prune_finished_jobs",
+        queue=MAINTENANCE_QUEUE,
+        queueing_lock="prune_finished_jobs",
+        pass_context=True,
+    )
+    async def prune_finished_jobs(context: procrastinate.JobContext, timestamp: int) -> None:
+        await prune_queue(context.app.job_manager, settings)
+
     return app
+
+
+async def prune_queue(manager: JobManager, settings: Settings) -> None:
+    """Delete finished queue rows (and their events) older than the settings keep them: what
+    Procrastinate's builtin `remove_old_jobs` does, per queue and for every final status."""
+    for queue, hours in (
+        (LABEL_QUEUE, settings.queue_keep_label_hours),
+        (MAINTENANCE_QUEUE, settings.queue_keep_maintenance_hours),
+    ):
+        await manager.delete_old_jobs(
+            nb_hours=hours,
+            queue=queue,
+            include_failed=True,
+            include_cancelled=True,
+            include_aborted=True,
+        )

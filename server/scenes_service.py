@@ -7,13 +7,13 @@ from pathlib import Path
 
 import procrastinate
 from procrastinate.exceptions import AlreadyEnqueued
-from sqlalchemy import func, select
+from sqlalchemy import func, select, text
 from sqlalchemy.orm import Session, sessionmaker
 
 from schemas.common import Origin
 from server.db.models import ACTIVE_JOB_STATUSES, FINAL_JOB_STATUSES, Job, JobStatus, Scene
 from server.errors import Conflict, NotFound
-from server.queue import LABEL_TASK, scene_lock
+from server.queue import LABEL_TASK, SETTLE_CANCELLING_SQL, scene_lock
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +57,8 @@ def enqueue_label_job(
         scene = s.get(Scene, scene_id, with_for_update=True)
         if scene is None:
             raise NotFound(f"scene {scene_id} not found")
+        # a cancel whose worker had died is done once its queue job has ended
+        s.execute(text(SETTLE_CANCELLING_SQL))
         active = s.scalar(
             select(Job).where(Job.scene_id == scene_id, Job.status.in_(ACTIVE_JOB_STATUSES))
         )
@@ -111,6 +113,9 @@ def cancel_job(sessions: sessionmaker[Session], queue: procrastinate.App, *, job
                 manager.cancel_job_by_id(job.queue_job_id, abort=True)
             job.status = JobStatus.cancelling
             job.stage = "cancel requested"
+            s.flush()
+            # its queue job may have ended already (its worker died): then nothing runs it again
+            s.execute(text(SETTLE_CANCELLING_SQL))
         s.flush()
         s.refresh(job)  # server-side timestamps, so the row reads back after the commit
         return job

@@ -36,6 +36,14 @@ class Settings(BaseSettings):
     db_lock_timeout_s: float = Field(default=30.0, gt=0)
     # cron with seconds (croniter's 6th field) for the stalled-job recovery periodic task.
     recovery_cron: str = "* * * * * */5"
+    # Finished queue rows are deleted once this old (hourly task, server/queue.py): the
+    # recovery task alone adds 17,280 rows a day at its 5 s cron. Labeling rows are kept
+    # longer than maintenance rows: they say when and how often a job ran.
+    queue_keep_label_hours: int = Field(default=24 * 14, ge=1)
+    queue_keep_maintenance_hours: int = Field(default=1, ge=1)
+    # Worker processes the service should have live (`serve --workers N` sets it): /healthz and
+    # /metrics say `degraded` while fewer heartbeat. 0: not checked (external workers).
+    expected_workers: int = Field(default=0, ge=0)
     # Labeling: a checkpoint for every log; None: the shipped model of each log's input setting
     # (autolabel/model/shipped.py, what `autolabel label` picks).
     checkpoint: Path | None = None

@@ -13,10 +13,16 @@ from typing import Any
 
 import procrastinate
 import psycopg
-from procrastinate.exceptions import ConnectorException
+from procrastinate.exceptions import ConnectorException, JobAborted
 
 from server.db.engine import build_engine, build_sessionmaker
-from server.queue import LABEL_QUEUE, MAINTENANCE_QUEUE, build_queue
+from server.queue import (
+    LABEL_QUEUE,
+    MAINTENANCE_QUEUE,
+    JobFailed,
+    TransientJobError,
+    build_queue,
+)
 from server.settings import Settings
 from workers import labeling
 from workers.runner import JobRunner
@@ -49,6 +55,9 @@ def build_worker(
         batch_size=settings.batch_size,
         rerun_grpc_url=settings.rerun_grpc_url,
     )
+    procrastinate_log = logging.getLogger("procrastinate.worker")
+    if not any(isinstance(f, _HandledJobErrors) for f in procrastinate_log.filters):
+        procrastinate_log.addFilter(_HandledJobErrors())
     kwargs: dict[str, Any] = {
         "queues": [LABEL_QUEUE, MAINTENANCE_QUEUE],
         "name": name,
@@ -66,6 +75,36 @@ def build_worker(
 
 
 RECONNECT_MAX_WAIT_S = 30.0
+
+
+PARENT_CHECK_S = 1.0
+
+
+async def _watch_parent(parent_pid: int | None, name: str) -> None:
+    """Stop this worker when the process that started it is gone (the portable fallback of
+    PR_SET_PDEATHSIG, autolabel/child_process.py): an orphan would keep labeling under a name
+    the restarted service gives a new worker. It ends like a SIGKILL: its job is handed back by
+    the stalled-job recovery."""
+    from autolabel.child_process import parent_gone
+
+    if parent_pid is None:
+        return
+    while not parent_gone(parent_pid):
+        await asyncio.sleep(PARENT_CHECK_S)
+    log.warning("worker %s: its parent (pid %d) is gone; stopping", name, parent_pid)
+    os._exit(1)
+
+
+class _HandledJobErrors(logging.Filter):
+    """Procrastinate logs every failed or aborted job with its traceback; the runner has logged
+    the outcome and its reason already (a traceback only for an unexpected error), so those
+    records are dropped: one line per outcome, no traceback for a cancel or a bad input."""
+
+    HANDLED = (JobFailed, TransientJobError, JobAborted)
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        exc = record.exc_info[1] if record.exc_info else None
+        return not isinstance(exc, self.HANDLED)
 
 
 async def _work_reconnecting(app: procrastinate.App, kwargs: dict[str, Any], name: str) -> None:
@@ -99,6 +138,13 @@ def run_worker(settings: Settings, *, database_url: str, name: str | None = None
         settings, database_url=database_url, name=name, install_signal_handlers=False
     )
 
+    from autolabel.child_process import expected_parent, parent_gone
+
+    parent = expected_parent()
+    if parent_gone(parent):  # the parent died before this process could ask to die with it
+        log.warning("worker %s: its parent (pid %s) is gone; not starting", name, parent)
+        return
+
     async def main() -> None:
         task = asyncio.current_task()
         assert task is not None
@@ -106,8 +152,12 @@ def run_worker(settings: Settings, *, database_url: str, name: str | None = None
         for sig in (signal.SIGINT, signal.SIGTERM):
             # cancelling the worker is procrastinate's graceful stop (the running job finishes)
             loop.add_signal_handler(sig, task.cancel)
-        with contextlib.suppress(asyncio.CancelledError):
-            await _work_reconnecting(app, kwargs, name)
+        watch = asyncio.create_task(_watch_parent(parent, name))
+        try:
+            with contextlib.suppress(asyncio.CancelledError):
+                await _work_reconnecting(app, kwargs, name)
+        finally:
+            watch.cancel()
 
     try:
         asyncio.run(main())

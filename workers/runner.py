@@ -117,6 +117,10 @@ class JobRunner:
             job.heartbeat_at = func.now()
             job.stage = "starting"
             job.progress = 0.0
+        log.info(
+            "job %s started: scene %s, attempt %d, on %s",
+            job_id, job.scene_id, attempt, self.worker_name,
+        )
         out_dir = self.artifact_dir / "scenes" / str(job.scene_id) / "runs" / f"job-{job_id}"
         shutil.rmtree(out_dir, ignore_errors=True)  # a dead attempt's partial files
         progress = self._progress_writer(job_id, should_abort)
@@ -138,6 +142,7 @@ class JobRunner:
         except JobCancelled:
             shutil.rmtree(out_dir, ignore_errors=True)
             self._finish(job_id, JobStatus.cancelled, error=None, kind=None)
+            log.info("job %s cancelled", job_id)
             raise
         except Exception as exc:
             shutil.rmtree(out_dir, ignore_errors=True)

@@ -1,8 +1,12 @@
-"""`autolabel serve`: embedded PostgreSQL + migrations + REST API + N worker processes, and a
-Rerun hub with its web viewer for review (docs/REVIEW.md; `--no-rerun` leaves it out).
+"""`autolabel serve`: embedded PostgreSQL + migrations + REST API + N supervised worker processes,
+and a Rerun hub with its web viewer for review (docs/REVIEW.md; `--no-rerun` leaves it out; off
+when reads need a token, unless `--allow-open-hub`: the hub has no access control).
 
-Ctrl-C (or SIGTERM) stops the API, then the workers (SIGTERM, then SIGKILL after a grace
-period), then the database, then the Rerun hub (by its PID)."""
+Ctrl-C or SIGTERM (what `docker stop` and systemd send) stops the API, then the workers
+(SIGTERM, then SIGKILL after a grace period), then the database, then the Rerun hub (by its
+PID); a second signal while stopping is ignored, the stop has bounded waits. The workers and the
+hub die with `serve` if it is killed outright (autolabel/child_process.py), and a worker that
+dies while the service runs is restarted (autolabel/worker_pool.py)."""
 
 from __future__ import annotations
 
@@ -11,7 +15,6 @@ import json
 import logging
 import os
 import signal
-import subprocess
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -24,6 +27,7 @@ log = logging.getLogger("autolabel.serve")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_verbose(parser)
     parser.add_argument(
         "--data-dir",
         type=Path,
@@ -31,7 +35,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=8000)
-    parser.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="worker processes, each restarted when it dies (default 1)",
+    )
     parser.add_argument(
         "--api-workers",
         type=_positive_int,
@@ -84,9 +93,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="web viewer port (default 9090; 0: no web viewer)",
     )
     rr.add_argument(
+        "--allow-open-hub",
+        action="store_true",
+        help="run the live hub even when reads need a token (AUTOLABEL_READ_REQUIRES_TOKEN): "
+        "the hub has no access control, anyone reaching its port watches every recording",
+    )
+    rr.add_argument(
         "--rerun-bind",
         default="127.0.0.1",
         help="address the hub and viewer bind (default 127.0.0.1)",
+    )
+
+
+def add_verbose(parser: argparse.ArgumentParser) -> None:
+    """`-v/--verbose` after the subcommand too (`autolabel serve --verbose`); SUPPRESS keeps the
+    top-level `autolabel -v serve` from being reset to False by the subparser's default."""
+    parser.add_argument(
+        "-v",
+        "--verbose",
+        action="store_true",
+        default=argparse.SUPPRESS,
+        help="every library's routine lines and debug logging (autolabel/console.py)",
     )
 
 
@@ -110,23 +137,34 @@ def _parse_tokens(items: list[str]) -> dict[str, list[str]]:
     return out
 
 
-def _stop_workers(procs: list[subprocess.Popen[bytes]], *, grace_s: float = 10.0) -> None:
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-    for p in procs:
-        try:
-            p.wait(timeout=grace_s)
-        except subprocess.TimeoutExpired:
-            log.warning("worker pid %d did not stop in %.0f s; killing it", p.pid, grace_s)
-            p.kill()
-            p.wait()
+class StopRequested(BaseException):
+    """SIGTERM or SIGINT: unwinds `serve` through its cleanup (not an Exception, so no handler
+    on the way takes it for an error)."""
+
+
+def _on_stop_signal(signum: int, frame: object) -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)  # the stop has bounded waits: let it finish
+    raise StopRequested(signal.Signals(signum).name)
 
 
 def run(args: argparse.Namespace) -> int:
+    # uvicorn handles both signals while it serves and re-raises the one it caught once it has
+    # returned: without a handler of ours SIGTERM's default action ended the process there,
+    # before the cleanup, and left the workers and PostgreSQL running.
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _on_stop_signal)
+    try:
+        _run(args)
+    except StopRequested as stop:
+        log.info("stopped (%s)", stop)
+    return 0
+
+
+def _run(args: argparse.Namespace) -> None:
     from server.settings import Settings
 
-    overrides: dict[str, object] = {}
+    overrides: dict[str, object] = {"expected_workers": args.workers}
     if args.data_dir is not None:
         overrides["data_dir"] = args.data_dir.resolve()
     if args.token:
@@ -145,14 +183,25 @@ def run(args: argparse.Namespace) -> int:
         log.warning(
             "no tokens configured: every write will be refused (use --token TOKEN=submit,review)"
         )
-    hub = None if args.no_rerun else _start_hub(args, settings)
+    hub = None
+    if args.no_rerun:
+        pass
+    elif settings.read_requires_token and not args.allow_open_hub:
+        log.warning(
+            "live Rerun hub off: reads need a token and the hub checks none (anyone reaching"
+            " its port would watch every recording); recordings are still served to token"
+            " holders (--allow-open-hub runs the hub anyway)"
+        )
+    else:
+        hub = _start_hub(args, settings)
     if hub is not None:
         settings = _with_hub(settings, hub)
     try:
-        return _serve(args, settings)
+        _serve(args, settings)
     finally:
         if hub is not None:
             hub.stop()
+    log.info("stopped")
 
 
 def _start_hub(args: argparse.Namespace, settings: Settings) -> RerunHub | None:
@@ -190,13 +239,16 @@ def _with_hub(settings: Settings, hub: RerunHub) -> Settings:
     return settings.model_copy(update=update)
 
 
-def _serve(args: argparse.Namespace, settings: Settings) -> int:
+def _serve(args: argparse.Namespace, settings: Settings) -> None:
     import uvicorn
 
+    from autolabel.worker_pool import WorkerPool, stop_stale_workers
     from server.app import create_app
     from server.db.embedded import database_url
     from server.db.migrate import upgrade
 
+    state = settings.data_dir / "workers.json"
+    stop_stale_workers(state)
     with database_url(external_url=settings.database_url, data_dir=settings.data_dir) as url:
         upgrade(url)
         env = dict(os.environ)
@@ -204,32 +256,34 @@ def _serve(args: argparse.Namespace, settings: Settings) -> int:
             AUTOLABEL_DATABASE_URL=url,
             AUTOLABEL_DATA_DIR=str(settings.data_dir.resolve()),
             AUTOLABEL_TOKENS=json.dumps(settings.tokens),
+            AUTOLABEL_ORACLE="true" if settings.oracle else "false",
         )
         if settings.checkpoint is not None:
             env["AUTOLABEL_CHECKPOINT"] = str(settings.checkpoint)
-        env["AUTOLABEL_ORACLE"] = "true" if settings.oracle else "false"
         if settings.rerun_grpc_url is not None:
             env["AUTOLABEL_RERUN_GRPC_URL"] = settings.rerun_grpc_url
-        procs = [
-            subprocess.Popen(
-                [sys.executable, "-m", "autolabel.cli", "worker", "--name", f"worker-{i}"],
-                env=env,
-            )
-            for i in range(args.workers)
-        ]
+        verbose = ["-v"] if getattr(args, "verbose", False) else []
+        cli = [sys.executable, "-m", "autolabel.cli", *verbose, "worker", "--name"]
+        pool = WorkerPool(
+            [f"worker-{i}" for i in range(args.workers)],
+            command=lambda name: [*cli, name],
+            env=env,
+            state_path=state,
+        )
+        pool.start()
         try:
             log.info(
                 "API on http://%s:%d (docs at /docs), %d API process(es), %d worker(s)",
                 args.host,
                 args.port,
                 settings.api_workers,
-                len(procs),
+                args.workers,
             )
             # keep-alive longer than uvicorn's 5 s: busy clients otherwise race a closing socket
             common = {
                 "host": args.host,
                 "port": args.port,
-                "log_level": "warning",
+                "log_level": "info" if verbose else "warning",
                 "timeout_keep_alive": 30,
             }
             if settings.api_workers == 1:
@@ -237,9 +291,7 @@ def _serve(args: argparse.Namespace, settings: Settings) -> int:
             else:
                 _run_api_processes(settings, url, common)
         finally:
-            _stop_workers(procs)
-    log.info("stopped")
-    return 0
+            pool.stop()
 
 
 def _run_api_processes(settings: Settings, url: str, common: dict[str, object]) -> None:

@@ -15,6 +15,9 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from autolabel.commands.serve import add_verbose
+
+    add_verbose(parser)
     parser.add_argument(
         "--database-url",
         help="PostgreSQL URL of the service (default: AUTOLABEL_DATABASE_URL)",
@@ -60,7 +63,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _children(n: int, *, name: str | None, url: str, settings_env: dict[str, str]) -> int:
     """Run n single-process workers as children until a stop signal or until one of them
     exits; the worst exit code."""
-    from autolabel.commands.serve import _stop_workers
+    from autolabel.child_process import PARENT_PID_ENV, die_with_parent
+    from autolabel.worker_pool import stop_processes
     from workers.main import default_worker_name
 
     base = name or default_worker_name()
@@ -72,9 +76,12 @@ def _children(n: int, *, name: str | None, url: str, settings_env: dict[str, str
             AUTOLABEL_WORKER_PROCESSES="1",
             AUTOLABEL_WORKER_INDEX=str(i),
         )
+        env[PARENT_PID_ENV] = str(os.getpid())
         procs.append(
             subprocess.Popen(
-                [sys.executable, "-m", "autolabel.cli", "worker", "--name", f"{base}-{i}"], env=env
+                [sys.executable, "-m", "autolabel.cli", "worker", "--name", f"{base}-{i}"],
+                env=env,
+                preexec_fn=die_with_parent(),
             )
         )
 
@@ -90,7 +97,7 @@ def _children(n: int, *, name: str | None, url: str, settings_env: dict[str, str
     except KeyboardInterrupt:
         pass
     finally:
-        _stop_workers(procs)
+        stop_processes(procs)
     return max((abs(p.returncode or 0) for p in procs), default=0)
 
 

@@ -7,31 +7,65 @@ import os
 from fastapi import APIRouter, Request
 from fastapi.responses import PlainTextResponse
 from sqlalchemy import func, select, text
+from sqlalchemy.orm import Session
 
 from server.db.models import Job, JobStatus
 from server.deps import SessionDep
+from server.settings import Settings
 
 router = APIRouter(tags=["health"])
 
 
+def live_workers(session: Session, settings: Settings) -> int:
+    """Queue workers whose heartbeat is younger than STALLED_AFTER_S (the age at which their
+    jobs are handed back): a killed worker's row stays until a new worker prunes it."""
+    return int(
+        session.scalar(
+            text(
+                "SELECT count(*) FROM procrastinate_workers"
+                " WHERE last_heartbeat > now() - make_interval(secs => :s)"
+            ),
+            {"s": settings.stalled_after_s},
+        )
+        or 0
+    )
+
+
 @router.get("/healthz")
 def healthz(request: Request, session: SessionDep) -> dict[str, str]:
-    """`pid`: which API process answered (`serve --api-workers N` runs several); `map_cache`:
-    live (hits need no query) or validated (the change listener is down or disabled)."""
+    """`status`: ok, or degraded while fewer workers heartbeat than the service runs
+    (`serve --workers N`; a dead one is being restarted, its job is handed back); the API still
+    answers (200). `pid`: which API process answered (`serve --api-workers N` runs several);
+    `map_cache`: live (hits need no query) or validated (the change listener is down or
+    disabled)."""
     session.execute(text("SELECT 1"))
+    settings: Settings = request.app.state.settings
+    workers = live_workers(session, settings)
     live = request.app.state.geojson_cache.live
     return {
-        "status": "ok",
+        "status": "degraded" if workers < settings.expected_workers else "ok",
         "database": "ok",
+        "workers": f"{workers}/{settings.expected_workers}",
         "pid": str(os.getpid()),
         "map_cache": "live" if live else "validated",
     }
 
 
 @router.get("/metrics", response_class=PlainTextResponse)
-def metrics(session: SessionDep) -> str:
+def metrics(request: Request, session: SessionDep) -> str:
+    settings: Settings = request.app.state.settings
+    workers = live_workers(session, settings)
     counts = dict(session.execute(select(Job.status, func.count()).group_by(Job.status)).all())
     lines = [
+        "# HELP autolabel_workers_live Queue workers heartbeating within STALLED_AFTER_S.",
+        "# TYPE autolabel_workers_live gauge",
+        f"autolabel_workers_live {workers}",
+        "# HELP autolabel_workers_expected Worker processes the service runs (serve --workers).",
+        "# TYPE autolabel_workers_expected gauge",
+        f"autolabel_workers_expected {settings.expected_workers}",
+        "# HELP autolabel_degraded 1 while fewer workers are live than expected.",
+        "# TYPE autolabel_degraded gauge",
+        f"autolabel_degraded {int(workers < settings.expected_workers)}",
         "# HELP autolabel_jobs Jobs by status.",
         "# TYPE autolabel_jobs gauge",
     ]
