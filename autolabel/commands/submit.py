@@ -68,12 +68,16 @@ def run(args: argparse.Namespace) -> int:
     base = args.server.rstrip("/")
     with httpx.Client(base_url=base, headers=headers, timeout=60.0) as client:
         size = args.scene.stat().st_size
+        # The bar counts what was sent, all but the last chunk: it reaches 100% when the
+        # service has taken the log (202), never on a refusal (401, 413...).
         with tqdm(total=size, unit="B", unit_scale=True, desc="upload") as bar:
+            held = [0]
 
             def chunks() -> Iterator[bytes]:
                 with open(args.scene, "rb") as f:
                     while chunk := f.read(1 << 20):
-                        bar.update(len(chunk))
+                        bar.update(held[0])
+                        held[0] = len(chunk)
                         yield chunk
 
             # The raw body upload: streamed from disk, one write on the server.
@@ -83,6 +87,10 @@ def run(args: argparse.Namespace) -> int:
                 params=data,
                 headers={"content-type": "application/octet-stream", "content-length": str(size)},
             )
+            if resp.status_code == 202:
+                bar.update(held[0])
+            else:
+                bar.set_postfix_str(f"refused: HTTP {resp.status_code}")
         if resp.status_code != 202:
             raise UserError(f"submit refused: {_error(resp)}")
         body = resp.json()
