@@ -6,9 +6,11 @@ exits while the service runs (a crash, an OOM kill, SIGKILL) is restarted after 
 1 s, doubling to 30 s while it keeps dying within a minute of its start. Its job is recovered by
 the queue's stalled-job task once its heartbeat is STALLED_AFTER_S old (server/queue.py).
 
-The pool records its workers (pid, start time) in `state_path`; a later `serve` on the same data
-directory stops any still running (`stop_stale_workers`), so a restarted service never runs two
-workers under one name.
+The pool records its workers in `state_path` (settings.worker_state_path): name, pid, start time
+and whether it is up. /healthz reads it to say `degraded` the moment a worker is down (its
+heartbeat row looks live for up to STALLED_AFTER_S more), and a later `serve` on the same data
+directory stops any recorded worker still running (`stop_stale_workers`), so a restarted
+service never runs two workers under one name.
 """
 
 from __future__ import annotations
@@ -139,18 +141,21 @@ class WorkerPool:
         )
         slot.restart_at = now + slot.backoff_s
         slot.backoff_s = min(2 * slot.backoff_s, BACKOFF_MAX_S)
+        self._write_state()
 
     def _write_state(self) -> None:
         state = []
         for s in self._slots:
+            entry: dict[str, object] = {"name": s.name, "up": False}
             if s.proc is not None and s.proc.poll() is None:
                 try:
                     created = psutil.Process(s.proc.pid).create_time()
+                    entry.update(up=True, pid=s.proc.pid, create_time=created)
                 except psutil.Error:
-                    continue
-                state.append({"name": s.name, "pid": s.proc.pid, "create_time": created})
+                    pass
+            state.append(entry)
         tmp = self._state_path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(state))
+        tmp.write_text(json.dumps({"workers": state}))
         tmp.replace(self._state_path)
 
 
@@ -158,11 +163,13 @@ def stop_stale_workers(state_path: Path, *, grace_s: float = 10.0) -> list[int]:
     """Stop the workers a previous pool on this data directory recorded and that still run (the
     same pid with the same start time: a reused pid is left alone). Returns their pids."""
     try:
-        state = json.loads(state_path.read_text())
-    except (OSError, ValueError):
+        state = json.loads(state_path.read_text())["workers"]
+    except (OSError, ValueError, KeyError, TypeError):
         return []
     stale: list[psutil.Process] = []
     for entry in state:
+        if not entry.get("up"):
+            continue
         try:
             proc = psutil.Process(int(entry["pid"]))
             if abs(proc.create_time() - float(entry["create_time"])) < 0.01:

@@ -116,3 +116,9 @@ class Settings(BaseSettings):
     @property
     def artifact_dir(self) -> Path:
         return self.data_dir / "artifacts"
+
+    @property
+    def worker_state_path(self) -> Path:
+        """`serve`'s record of its worker processes (autolabel/worker_pool.py), JSON
+        {"workers": [{"name", "up", "pid", "create_time"}]}; /healthz reads who is down."""
+        return self.data_dir / "workers.json"

@@ -247,7 +247,7 @@ def _serve(args: argparse.Namespace, settings: Settings) -> None:
     from server.db.embedded import database_url
     from server.db.migrate import upgrade
 
-    state = settings.data_dir / "workers.json"
+    state = settings.worker_state_path
     stop_stale_workers(state)
     with database_url(external_url=settings.database_url, data_dir=settings.data_dir) as url:
         upgrade(url)

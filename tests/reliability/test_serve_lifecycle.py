@@ -270,9 +270,9 @@ def test_sigkill_takes_the_workers_and_a_restart_stops_what_was_left(tmp_path: P
 
         # a worker an earlier serve left running (one without PR_SET_PDEATHSIG, say)
         stale = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(300)"])
-        entry = {"name": "worker-0", "pid": stale.pid,
+        entry = {"name": "worker-0", "up": True, "pid": stale.pid,
                  "create_time": psutil.Process(stale.pid).create_time()}
-        (data / "workers.json").write_text(json.dumps([entry]))
+        (data / "workers.json").write_text(json.dumps({"workers": [entry]}))
 
         second = start(data, "--workers", "1", "--oracle", "--no-rerun", name="second")
         wait_workers(second, 1)
@@ -315,8 +315,9 @@ def test_the_only_worker_killed_mid_job_is_restarted_and_its_job_finishes(tmp_pa
         while (j := job(s, job_id))["status"] != "succeeded":
             assert j["status"] in ("running", "queued"), j
             assert time.monotonic() < deadline, f"job {job_id} not recovered: {j}\n{s.text()}"
-            if degraded_at is None and s.health()["status"] == "degraded":
+            if degraded_at is None and (h := s.health())["status"] == "degraded":
                 degraded_at = time.monotonic() - t0
+                assert h["workers_down"] == "worker-0", h
                 metrics = httpx.get(f"{s.base}/metrics", timeout=5).text
                 assert "autolabel_degraded 1" in metrics
             if rerun_at is None and j["attempts"] == 2:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 
 from fastapi import APIRouter, Request
@@ -31,30 +32,47 @@ def live_workers(session: Session, settings: Settings) -> int:
     )
 
 
+def workers_down(settings: Settings) -> list[str]:
+    """Workers `serve` has recorded as down (exited, restart pending): known at once, while
+    their heartbeat rows still look live. Empty without `serve`'s record."""
+    try:
+        state = json.loads(settings.worker_state_path.read_text())["workers"]
+        return [str(w["name"]) for w in state if not w.get("up")]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+
+
+def degraded(settings: Settings, live: int, down: list[str]) -> bool:
+    return bool(down) or live < settings.expected_workers
+
+
 @router.get("/healthz")
 def healthz(request: Request, session: SessionDep) -> dict[str, str]:
-    """`status`: ok, or degraded while fewer workers heartbeat than the service runs
-    (`serve --workers N`; a dead one is being restarted, its job is handed back); the API still
-    answers (200). `pid`: which API process answered (`serve --api-workers N` runs several);
+    """`status`: ok, or degraded while a worker is down (`workers_down`: serve restarts it, its
+    job is handed back) or fewer heartbeat than the service runs (`serve --workers N`); the API
+    still answers (200). `pid`: which API process answered (`serve --api-workers N` runs several);
     `map_cache`: live (hits need no query) or validated (the change listener is down or
     disabled)."""
     session.execute(text("SELECT 1"))
     settings: Settings = request.app.state.settings
-    workers = live_workers(session, settings)
+    workers, down = live_workers(session, settings), workers_down(settings)
     live = request.app.state.geojson_cache.live
-    return {
-        "status": "degraded" if workers < settings.expected_workers else "ok",
+    out = {
+        "status": "degraded" if degraded(settings, workers, down) else "ok",
         "database": "ok",
         "workers": f"{workers}/{settings.expected_workers}",
         "pid": str(os.getpid()),
         "map_cache": "live" if live else "validated",
     }
+    if down:
+        out["workers_down"] = ",".join(down)
+    return out
 
 
 @router.get("/metrics", response_class=PlainTextResponse)
 def metrics(request: Request, session: SessionDep) -> str:
     settings: Settings = request.app.state.settings
-    workers = live_workers(session, settings)
+    workers, down = live_workers(session, settings), workers_down(settings)
     counts = dict(session.execute(select(Job.status, func.count()).group_by(Job.status)).all())
     lines = [
         "# HELP autolabel_workers_live Queue workers heartbeating within STALLED_AFTER_S.",
@@ -63,9 +81,12 @@ def metrics(request: Request, session: SessionDep) -> str:
         "# HELP autolabel_workers_expected Worker processes the service runs (serve --workers).",
         "# TYPE autolabel_workers_expected gauge",
         f"autolabel_workers_expected {settings.expected_workers}",
-        "# HELP autolabel_degraded 1 while fewer workers are live than expected.",
+        "# HELP autolabel_workers_down Worker processes serve has seen exit (restart pending).",
+        "# TYPE autolabel_workers_down gauge",
+        f"autolabel_workers_down {len(down)}",
+        "# HELP autolabel_degraded 1 while a worker is down or fewer are live than expected.",
         "# TYPE autolabel_degraded gauge",
-        f"autolabel_degraded {int(workers < settings.expected_workers)}",
+        f"autolabel_degraded {int(degraded(settings, workers, down))}",
         "# HELP autolabel_jobs Jobs by status.",
         "# TYPE autolabel_jobs gauge",
     ]
