@@ -6,6 +6,7 @@ finishes. Figures print with `pytest -s` (docs/RELIABILITY.md)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -103,10 +104,8 @@ def kill_all(s: Served) -> None:
         s.proc.kill()
         s.proc.wait(30)
     for p in procs + postgres_of(s.data / "pg"):
-        try:
+        with contextlib.suppress(psutil.Error):
             p.kill()
-        except psutil.Error:
-            pass
 
 
 def submit(s: Served, path: Path) -> dict:  # type: ignore[type-arg]
