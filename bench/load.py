@@ -7,8 +7,16 @@ then the read endpoints under sustained concurrent load. Prints its figures.
 2. `--clients` (32) keep-alive connections sending GETs back to back for `--read-seconds` (20)
    over a mix of read endpoints (map.geojson, map, scene, job, versions): p50 / p99 per endpoint
    and error counts (non-200 answers, broken connections).
+3. With `--kill-workers N`: N fault injections during the drain, each a SIGKILL of a worker
+   while it runs a job (mid-job: progress > 0), the next once serve has restarted it. A reader
+   polls GET /scenes/{id} and /healthz throughout: requests held (200) and failed; per
+   injection the seconds until the killed job runs again; jobs lost (not succeeded) and labeled
+   twice (a scene with more than one version). `--slow-down S` (AUTOLABEL_SLOW_DOWN_S) widens
+   the window a kill lands in.
 
     nice -n 10 .venv/bin/python bench/load.py [--scenes 200] [--clients 32] [--read-seconds 20]
+    nice -n 10 .venv/bin/python bench/load.py --scenes 120 --kill-workers 20 --slow-down 0.2 \
+        --read-seconds 5
 
 Loopback only; the load generator shares the machine's cores with the server, which the
 figures include.
@@ -19,11 +27,14 @@ from __future__ import annotations
 import argparse
 import asyncio
 import itertools
+import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections import Counter, defaultdict
 from pathlib import Path
@@ -131,6 +142,51 @@ async def _read_load(
     return latencies, errors
 
 
+def _reader(base: str, sid: int, done: threading.Event, out: Counter) -> None:
+    """GET /scenes/{sid} and /healthz back to back until `done`: what a client sees meanwhile."""
+    with httpx.Client(base_url=base, timeout=10) as c:
+        while not done.is_set():
+            for path in (f"/scenes/{sid}", "/healthz"):
+                try:
+                    r = c.get(path)
+                    out["held" if r.status_code == 200 else f"HTTP {r.status_code}"] += 1
+                except httpx.HTTPError as exc:
+                    out[type(exc).__name__] += 1
+            time.sleep(0.05)
+
+
+def _inject(
+    base: str, state_path: Path, n: int, done: threading.Event, recovered_s: list[float]
+) -> int:
+    """SIGKILL a worker mid-job, n times; each time wait for serve to restart it and for the
+    killed job to run again (attempt + 1) or end. Returns the injections made."""
+    made = 0
+    with httpx.Client(base_url=base, timeout=30) as c:
+        while made < n and not done.is_set():
+            running = [
+                j for j in c.get("/jobs", params={"status": "running", "limit": 100}).json()["jobs"]
+                if j["progress"] > 0 and j["worker"]
+            ]
+            state = json.loads(state_path.read_text())["workers"]
+            pids = {w["name"]: w["pid"] for w in state if w.get("up")}
+            target = next((j for j in running if j["worker"] in pids), None)
+            if target is None:
+                time.sleep(0.2)
+                continue
+            os.kill(pids[target["worker"]], signal.SIGKILL)
+            made += 1
+            t0 = time.perf_counter()
+            while not done.is_set():
+                j = c.get(f"/jobs/{target['id']}").json()
+                if j["status"] in FINAL or j["attempts"] > target["attempts"]:
+                    recovered_s.append(time.perf_counter() - t0)
+                    break
+                time.sleep(0.2)
+            while not done.is_set() and "workers_down" in c.get("/healthz").json():
+                time.sleep(0.2)
+    return made
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scenes", type=int, default=200)
@@ -138,6 +194,12 @@ def main() -> int:
     ap.add_argument("--clients", type=int, default=32)
     ap.add_argument("--read-seconds", type=float, default=20.0)
     ap.add_argument("--drain-timeout", type=float, default=1800.0)
+    ap.add_argument(
+        "--kill-workers", type=int, default=0, help="fault injections during the drain (item 3)"
+    )
+    ap.add_argument(
+        "--slow-down", type=float, default=0.0, help="AUTOLABEL_SLOW_DOWN_S of the workers"
+    )
     args = ap.parse_args()
 
     work = Path(tempfile.mkdtemp(prefix="bench-load-"))
@@ -155,10 +217,16 @@ def main() -> int:
         f"{args.scenes} scene logs, {size_kb:.0f} kB each, written in {time.perf_counter() - t0:.1f} s"
     )
 
+    env = service_env(keep_settings=False)
+    if args.slow_down:
+        env["AUTOLABEL_SLOW_DOWN_S"] = str(args.slow_down)
     sp = start_serve(
         work / "data",
-        args=["--workers", str(args.workers), "--oracle", "--token", f"{TOKEN}=submit,review"],
-        env=service_env(keep_settings=False),
+        args=[
+            "--workers", str(args.workers), "--oracle", "--no-rerun",
+            "--token", f"{TOKEN}=submit,review",
+        ],
+        env=env,
         stdout=subprocess.DEVNULL,
         stderr=open(work / "serve.log", "wb"),  # noqa: SIM115
         timeout_s=180,
@@ -171,8 +239,30 @@ def main() -> int:
         )
         job_ids = {b["job"]["id"] for b in submitted}
         scene_ids = [b["scene"]["id"] for b in submitted]
+        done = threading.Event()
+        reads: Counter = Counter()
+        recovered: list[float] = []
+        made = [0]
+        threads = []
+        if args.kill_workers:
+            state = work / "data" / "workers.json"
+            threads = [
+                threading.Thread(target=_reader, args=(base, scene_ids[0], done, reads)),
+                threading.Thread(
+                    target=lambda: made.__setitem__(
+                        0, _inject(base, state, args.kill_workers, done, recovered)
+                    )
+                ),
+            ]
+            for t in threads:
+                t.start()
         with httpx.Client(base_url=base, timeout=60) as c:
-            jobs, drain_s = _drain(c, job_ids, args.drain_timeout)
+            try:
+                jobs, drain_s = _drain(c, job_ids, args.drain_timeout)
+            finally:
+                done.set()
+                for t in threads:
+                    t.join()
             final = Counter(j["status"] for j in jobs.values())
             attempts = Counter(j["attempts"] for j in jobs.values())
             workers = Counter(j["worker"] for j in jobs.values())
@@ -181,12 +271,20 @@ def main() -> int:
             f"drained in {drain_s:.1f} s ({len(jobs) / drain_s:.2f} jobs/s with {args.workers} workers): "
             f"final {dict(final)}, attempts {dict(attempts)}, per worker {dict(workers)}"
         )
-        twice = sum(n for a, n in attempts.items() if a != 1)
+        rerun = sum(n for a, n in attempts.items() if a != 1)
+        twice = sum(n * (v - 1) for v, n in versions.items() if v > 1)
         lost = args.scenes - final.get("succeeded", 0)
         print(
             f"versions per scene {dict(versions)}; job ids unique: {len(job_ids) == len(submitted)}; "
-            f"lost {lost}, run twice {twice}"
+            f"lost {lost}, labeled twice {twice}, re-run after a kill {rerun}"
         )
+        if args.kill_workers:
+            rec = np.asarray(recovered or [float("nan")])
+            print(
+                f"faults: {made[0]} worker SIGKILLs mid-job; killed job running again after "
+                f"median {np.median(rec):.1f} s, max {rec.max():.1f} s ({len(rec)} measured); "
+                f"reads meanwhile {dict(reads)}"
+            )
 
         sid, jid = scene_ids[0], min(job_ids)
         paths = [

@@ -129,8 +129,8 @@ def test_worker_host_dies_other_host_finishes_all_scenes() -> None:
                 subprocess.run(
                     [*lan.prefix("b"), sys.executable, "-c", WAIT_API, api], check=True, timeout=120
                 )
-                start("a", ["worker", "--name", "host-a", "--device", "cpu"], "a.log")
-                start("b", ["worker", "--name", "host-b", "--device", "cpu"], "b.log")
+                start("a", ["worker", "--name", "host-a", "--device", "cpu", "--oracle"], "a.log")
+                start("b", ["worker", "--name", "host-b", "--device", "cpu", "--oracle"], "b.log")
 
                 sub = subprocess.run(
                     [*lan.prefix("b"), sys.executable, "-c", SUBMIT, api, TOKEN, *map(str, paths)],
