@@ -270,8 +270,8 @@ def _serve(args: argparse.Namespace, settings: Settings) -> None:
             env=env,
             state_path=state,
         )
-        pool.start()
         try:
+            pool.start()
             log.info(
                 "API on http://%s:%d (docs at /docs), %d API process(es), %d worker(s)",
                 args.host,
