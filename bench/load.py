@@ -158,14 +158,31 @@ def _reader(base: str, sid: int, done: threading.Event, out: Counter) -> None:
 def _inject(
     base: str, state_path: Path, n: int, done: threading.Event, recovered_s: list[float]
 ) -> int:
-    """SIGKILL a worker mid-job, n times; each time wait for serve to restart it and for the
-    killed job to run again (attempt + 1) or end. Returns the injections made."""
+    """SIGKILL a worker mid-job, n times, the next once serve has restarted the last one; in
+    the meantime note, per killed job, the seconds until it runs again (attempt + 1) or ends.
+    Returns the injections made."""
     made = 0
+    pending: dict[int, tuple[int, float]] = {}  # job id -> (attempts when killed, kill time)
     with httpx.Client(base_url=base, timeout=30) as c:
-        while made < n and not done.is_set():
+
+        def check() -> None:
+            for job_id, (attempts, t0) in list(pending.items()):
+                j = c.get(f"/jobs/{job_id}").json()
+                if j["status"] in FINAL or j["attempts"] > attempts:
+                    recovered_s.append(time.perf_counter() - t0)
+                    del pending[job_id]
+
+        while not done.is_set() and (made < n or pending):
+            check()
+            if made >= n:
+                time.sleep(0.2)
+                continue
+            if "workers_down" in c.get("/healthz").json():
+                time.sleep(0.2)  # the last one killed is not back yet
+                continue
             running = [
                 j for j in c.get("/jobs", params={"status": "running", "limit": 100}).json()["jobs"]
-                if j["progress"] > 0 and j["worker"]
+                if j["progress"] > 0 and j["worker"] and j["id"] not in pending
             ]
             state = json.loads(state_path.read_text())["workers"]
             pids = {w["name"]: w["pid"] for w in state if w.get("up")}
@@ -175,15 +192,8 @@ def _inject(
                 continue
             os.kill(pids[target["worker"]], signal.SIGKILL)
             made += 1
-            t0 = time.perf_counter()
-            while not done.is_set():
-                j = c.get(f"/jobs/{target['id']}").json()
-                if j["status"] in FINAL or j["attempts"] > target["attempts"]:
-                    recovered_s.append(time.perf_counter() - t0)
-                    break
-                time.sleep(0.2)
-            while not done.is_set() and "workers_down" in c.get("/healthz").json():
-                time.sleep(0.2)
+            pending[target["id"]] = (target["attempts"], time.perf_counter())
+            time.sleep(0.5)  # serve notices within its 0.5 s poll
     return made
 
 
@@ -263,6 +273,8 @@ def main() -> int:
                 done.set()
                 for t in threads:
                     t.join()
+        if args.kill_workers and made[0] < args.kill_workers:
+            print(f"the queue drained after {made[0]} of {args.kill_workers} injections")
             final = Counter(j["status"] for j in jobs.values())
             attempts = Counter(j["attempts"] for j in jobs.values())
             workers = Counter(j["worker"] for j in jobs.values())
