@@ -18,6 +18,8 @@ FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 
 
 def configure_logging(*, verbose: bool) -> None:
-    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO, format=FORMAT)
+    level = logging.DEBUG if verbose else logging.INFO
+    logging.basicConfig(level=level, format=FORMAT)
+    logging.getLogger().setLevel(level)  # also when a handler was there before (an embedding)
     for name in CHATTY:
         logging.getLogger(name).setLevel(logging.NOTSET if verbose else logging.WARNING)
