@@ -94,10 +94,6 @@ class WorkerPool:
         if self._thread.is_alive():
             self._thread.join()
 
-    def pids(self) -> dict[str, int | None]:
-        with self._lock:
-            return {s.name: s.proc.pid if s.proc is not None else None for s in self._slots}
-
     def _spawn(self, slot: _Slot) -> None:
         slot.proc = subprocess.Popen(
             self._command(slot.name), env=self._env, preexec_fn=die_with_parent()
@@ -127,7 +123,8 @@ class WorkerPool:
             if now >= slot.restart_at:
                 slot.restarts += 1
                 self._spawn(slot)
-                log.info("worker %s restarted (pid %d)", slot.name, slot.proc.pid)  # type: ignore[union-attr]
+                pid = slot.proc.pid if slot.proc is not None else -1
+                log.info("worker %s restarted (pid %d, restart %d)", slot.name, pid, slot.restarts)
             return
         if slot.proc is None or slot.proc.poll() is None:
             return
