@@ -82,7 +82,6 @@ class WorkerPool:
         self._stopping = threading.Event()
         self._started = threading.Event()
         self._thread = threading.Thread(target=self._run, name="worker-pool", daemon=True)
-        self._lock = threading.Lock()
 
     def start(self) -> None:
         self._thread.start()
@@ -104,15 +103,13 @@ class WorkerPool:
 
     def _run(self) -> None:
         try:
-            with self._lock:
-                for slot in self._slots:
-                    self._spawn(slot)
+            for slot in self._slots:
+                self._spawn(slot)
         finally:
             self._started.set()
         while not self._stopping.wait(POLL_S):
-            with self._lock:
-                for slot in self._slots:
-                    self._watch(slot)
+            for slot in self._slots:
+                self._watch(slot)
         procs = [s.proc for s in self._slots if s.proc is not None]
         stop_processes(procs, grace_s=self._grace_s)
         self._state_path.unlink(missing_ok=True)
