@@ -273,12 +273,12 @@ def main() -> int:
                 done.set()
                 for t in threads:
                     t.join()
-        if args.kill_workers and made[0] < args.kill_workers:
-            print(f"the queue drained after {made[0]} of {args.kill_workers} injections")
             final = Counter(j["status"] for j in jobs.values())
             attempts = Counter(j["attempts"] for j in jobs.values())
             workers = Counter(j["worker"] for j in jobs.values())
             versions = Counter(c.get(f"/scenes/{s}/versions").json()["count"] for s in scene_ids)
+        if args.kill_workers and made[0] < args.kill_workers:
+            print(f"the queue drained after {made[0]} of {args.kill_workers} injections")
         print(
             f"drained in {drain_s:.1f} s ({len(jobs) / drain_s:.2f} jobs/s with {args.workers} workers): "
             f"final {dict(final)}, attempts {dict(attempts)}, per worker {dict(workers)}"
