@@ -1,4 +1,4 @@
-"""Load (issue 9 item 5): many small scenes submitted at once to `autolabel serve --workers 2`,
+"""Load: many small scenes submitted at once to `autolabel serve --workers 2`,
 then the read endpoints under sustained concurrent load. Prints its figures.
 
 1. `--scenes` (200) small valid logs (tests/helpers/scenes.py write_straight_road_log) POSTed

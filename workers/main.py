@@ -111,8 +111,8 @@ async def _work_reconnecting(app: procrastinate.App, kwargs: dict[str, Any], nam
     """Run the queue worker until cancelled, reconnecting when the database goes away.
 
     Procrastinate stops its worker when a side task fails, and the LISTEN connection fails
-    whenever PostgreSQL restarts; a worker process must outlive that (issue 9: the database
-    restarted while workers run). A job cut off by the outage is requeued by the
+    whenever PostgreSQL restarts; a worker process must outlive that (a database restarted
+    while workers run). A job cut off by the outage is requeued by the
     stalled-job recovery, since the old worker registration stops heartbeating.
     """
     wait_s = 1.0
