@@ -2,8 +2,7 @@
 
 By default an operator sees what they act on: the service starting and stopping, each job's
 start, end and failure with its reason, and warnings. Libraries that narrate their routine
-work (Procrastinate's per-job lines, including the stalled-job sweep every RECOVERY_CRON;
-httpx's line per request of `submit`/`demo`; the embedded PostgreSQL's whole initdb output;
+work (Procrastinate's per-job lines, two per periodic task; httpx's line per request of `submit`/`demo`; the embedded PostgreSQL's whole initdb output;
 Alembic's context lines) are held at WARNING. `--verbose` lets all of it through at DEBUG.
 """
 

@@ -1,15 +1,15 @@
-"""The Procrastinate app: the per-scene labeling task, the stalled-job recovery task, and the
-exceptions a task's runner raises at the job boundary.
+"""The Procrastinate app: the per-scene labeling task, the stalled-job recovery, the queue
+pruning task, and the exceptions a task's runner raises at the job boundary.
 
 The queue's shape lives with the server, which defers and cancels its jobs; the workers run
 them (`workers/main.py` passes the runner in the job context), so imports go workers -> server.
 
 One PostgreSQL holds both our tables and the queue. Per scene, `queueing_lock` keeps at most one
 queued job and `lock` keeps two workers from labeling it at once. A worker killed with SIGKILL
-stops heartbeating; the periodic `recover_stalled_jobs` task (run by any live worker) sends its
+stops heartbeating; `recover_stalled` (every live worker runs it beside its jobs) sends its
 `doing` job back to `todo`, and the re-run finds either no version (labels again) or the
 committed one (labels.job_id is unique), so exactly one version results. A job cancelled while
-its worker was dead is failed by Procrastinate's retry (it has an abort request); the same task
+its worker was dead is failed by Procrastinate's retry (it has an abort request); the same sweep
 then settles our row (`SETTLE_CANCELLING_SQL`). The hourly `prune_finished_jobs` keeps the
 queue table bounded (settings `QUEUE_KEEP_*_HOURS`).
 """
@@ -20,7 +20,7 @@ import logging
 from typing import Any
 
 import procrastinate
-from procrastinate.exceptions import JobAborted
+from procrastinate.exceptions import ConnectorException, JobAborted
 from procrastinate.manager import JobManager
 
 from server.settings import Settings
@@ -95,31 +95,6 @@ def build_queue(conninfo: str, *, settings: Settings, sync: bool = False) -> pro
         except JobFailed:
             raise
 
-    @app.periodic(cron=settings.recovery_cron, periodic_id="recover_stalled")
-    @app.task(
-        name="recover_stalled_jobs",
-        queue=MAINTENANCE_QUEUE,
-        queueing_lock="recover_stalled",
-        pass_context=True,
-    )
-    async def recover_stalled_jobs(context: procrastinate.JobContext, timestamp: int) -> int:
-        manager = context.app.job_manager
-        stalled = await manager.get_stalled_jobs(
-            seconds_since_heartbeat=settings.stalled_after_s, task_name=LABEL_TASK
-        )
-        stalled = list(stalled)
-        for job in stalled:
-            log.warning(
-                "job %s (queue job %s) stalled: its worker stopped heartbeating; handed back",
-                job.task_kwargs.get("job_id"),
-                job.id,
-            )
-            await manager.retry_job(job)
-        settled = await context.app.connector.execute_query_all_async(SETTLE_CANCELLING_SQL)
-        for row in settled:
-            log.info("job %s cancelled (its worker had stopped)", row["id"])
-        return len(stalled)
-
     @app.periodic(cron=PRUNE_CRON, periodic_id="prune_finished_jobs")
     @app.task(
         name="prune_finished_jobs",
@@ -131,6 +106,34 @@ def build_queue(conninfo: str, *, settings: Settings, sync: bool = False) -> pro
         await prune_queue(context.app.job_manager, settings)
 
     return app
+
+
+async def recover_stalled(app: procrastinate.App, settings: Settings) -> int:
+    """Hand back every labeling job whose worker has not heartbeated for STALLED_AFTER_S, then
+    settle `cancelling` rows whose queue job has ended. Every worker runs it beside its jobs
+    (workers/main.py), every RECOVERY_EVERY_S: as a queue job it waited behind the labeling
+    backlog (bench/load.py under faults: a killed job ran again after a median 134 s). Two
+    workers sweeping at once are harmless: the second retry of a job finds it no longer
+    `doing` and is skipped. Returns the jobs this call handed back."""
+    manager = app.job_manager
+    stalled = await manager.get_stalled_jobs(
+        seconds_since_heartbeat=settings.stalled_after_s, task_name=LABEL_TASK
+    )
+    handed = 0
+    for job in stalled:
+        try:
+            await manager.retry_job(job)
+        except ConnectorException:
+            continue  # another worker's sweep handed it back first
+        handed += 1
+        log.warning(
+            "job %s (queue job %s) stalled: its worker stopped heartbeating; handed back",
+            job.task_kwargs.get("job_id"),
+            job.id,
+        )
+    for row in await app.connector.execute_query_all_async(SETTLE_CANCELLING_SQL):
+        log.info("job %s cancelled (its worker had stopped)", row["id"])
+    return handed
 
 
 async def prune_queue(manager: JobManager, settings: Settings) -> None:

@@ -34,11 +34,11 @@ class Settings(BaseSettings):
     stalled_after_s: float = Field(default=20.0, gt=0)
     # A worker's statement waiting longer than this for a lock fails and the job is retried.
     db_lock_timeout_s: float = Field(default=30.0, gt=0)
-    # cron with seconds (croniter's 6th field) for the stalled-job recovery periodic task.
-    recovery_cron: str = "* * * * * */5"
-    # Finished queue rows are deleted once this old (hourly task, server/queue.py): the
-    # recovery task alone adds 17,280 rows a day at its 5 s cron. Labeling rows are kept
-    # longer than maintenance rows: they say when and how often a job ran.
+    # Seconds between a worker's stalled-job sweeps (each live worker sweeps beside its jobs).
+    recovery_every_s: float = Field(default=5.0, gt=0)
+    # Finished queue rows are deleted once this old (hourly task, server/queue.py): a job per
+    # periodic run and per labeling run otherwise stays for good. Labeling rows are kept longer
+    # than maintenance rows: they say when and how often a job ran.
     queue_keep_label_hours: int = Field(default=24 * 14, ge=1)
     queue_keep_maintenance_hours: int = Field(default=1, ge=1)
     # Worker processes the service should have live (`serve --workers N` sets it): /healthz and

@@ -22,6 +22,7 @@ from server.queue import (
     JobFailed,
     TransientJobError,
     build_queue,
+    recover_stalled,
 )
 from server.settings import Settings
 from workers import labeling
@@ -107,7 +108,20 @@ class _HandledJobErrors(logging.Filter):
         return not isinstance(exc, self.HANDLED)
 
 
-async def _work_reconnecting(app: procrastinate.App, kwargs: dict[str, Any], name: str) -> None:
+async def _sweep_stalled(app: procrastinate.App, settings: Settings, name: str) -> None:
+    """server.queue.recover_stalled every RECOVERY_EVERY_S, beside the jobs (the event loop is
+    free while a labeling job runs in its thread); a failed sweep waits for the next."""
+    while True:
+        try:
+            await recover_stalled(app, settings)
+        except (ConnectorException, psycopg.Error, OSError) as exc:
+            log.debug("worker %s: stalled-job sweep failed: %s", name, exc)
+        await asyncio.sleep(settings.recovery_every_s)
+
+
+async def _work_reconnecting(
+    app: procrastinate.App, kwargs: dict[str, Any], name: str, settings: Settings
+) -> None:
     """Run the queue worker until cancelled, reconnecting when the database goes away.
 
     Procrastinate stops its worker when a side task fails, and the LISTEN connection fails
@@ -120,7 +134,11 @@ async def _work_reconnecting(app: procrastinate.App, kwargs: dict[str, Any], nam
         started = time.monotonic()
         try:
             async with app.open_async():
-                await app.run_worker_async(**kwargs)
+                sweep = asyncio.create_task(_sweep_stalled(app, settings, name))
+                try:
+                    await app.run_worker_async(**kwargs)
+                finally:
+                    sweep.cancel()
             reason = "the queue worker stopped (its database connection failed)"
         except (ConnectorException, psycopg.Error, OSError) as exc:
             reason = f"{type(exc).__name__}: {exc}"
@@ -155,7 +173,7 @@ def run_worker(settings: Settings, *, database_url: str, name: str | None = None
         watch = asyncio.create_task(_watch_parent(parent, name))
         try:
             with contextlib.suppress(asyncio.CancelledError):
-                await _work_reconnecting(app, kwargs, name)
+                await _work_reconnecting(app, kwargs, name, settings)
         finally:
             watch.cancel()
 
@@ -172,7 +190,7 @@ async def run_worker_async(settings: Settings, *, database_url: str, name: str) 
         settings, database_url=database_url, name=name, install_signal_handlers=False
     )
     try:
-        await _work_reconnecting(app, kwargs, name)
+        await _work_reconnecting(app, kwargs, name, settings)
     except asyncio.CancelledError:
         pass
     finally:

@@ -75,7 +75,7 @@ def _env(data_dir: Path, db_url: str) -> dict[str, str]:
         AUTOLABEL_TOKENS=json.dumps({TOKEN: ["submit"]}),
         AUTOLABEL_WORKER_HEARTBEAT_S="0.5",
         AUTOLABEL_STALLED_AFTER_S="2",
-        AUTOLABEL_RECOVERY_CRON="* * * * * *",
+        AUTOLABEL_RECOVERY_EVERY_S="1",
         AUTOLABEL_RETRY_WAIT_S="0",
         # widens each job so the kill lands while host a is labeling
         AUTOLABEL_SLOW_DOWN_S="0.15",

@@ -143,7 +143,7 @@ def build_test_settings(data_dir: Path, **overrides: Any) -> Settings:
         "retry_wait_s": 0,
         "worker_heartbeat_s": 0.5,
         "stalled_after_s": 2.0,
-        "recovery_cron": "* * * * * *",
+        "recovery_every_s": 1.0,
         # the service tests check the pipeline's plumbing on GT-derived labels
         "oracle": True,
     }
@@ -187,7 +187,7 @@ def worker_process(settings: Settings, url: str, name: str) -> subprocess.Popen[
         AUTOLABEL_TOKENS=json.dumps(settings.tokens),
         AUTOLABEL_WORKER_HEARTBEAT_S=str(settings.worker_heartbeat_s),
         AUTOLABEL_STALLED_AFTER_S=str(settings.stalled_after_s),
-        AUTOLABEL_RECOVERY_CRON=settings.recovery_cron,
+        AUTOLABEL_RECOVERY_EVERY_S=str(settings.recovery_every_s),
         AUTOLABEL_SLOW_DOWN_S=str(settings.slow_down_s),
         AUTOLABEL_RETRY_WAIT_S=str(settings.retry_wait_s),
         AUTOLABEL_ORACLE=str(settings.oracle).lower(),
