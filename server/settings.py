@@ -34,10 +34,22 @@ class Settings(BaseSettings):
     stalled_after_s: float = Field(default=20.0, gt=0)
     # A worker's statement waiting longer than this for a lock fails and the job is retried.
     db_lock_timeout_s: float = Field(default=30.0, gt=0)
-    # cron with seconds (croniter's 6th field) for the stalled-job recovery periodic task.
-    recovery_cron: str = "* * * * * */5"
-    # Labeling: a checkpoint for the model, or None for oracle labels from the log's GT map.
+    # Seconds between a worker's stalled-job sweeps (each live worker sweeps beside its jobs).
+    recovery_every_s: float = Field(default=5.0, gt=0)
+    # Finished queue rows are deleted once this old (hourly task, server/queue.py): a job per
+    # periodic run and per labeling run otherwise stays for good. Labeling rows are kept longer
+    # than maintenance rows: they say when and how often a job ran.
+    queue_keep_label_hours: int = Field(default=24 * 14, ge=1)
+    queue_keep_maintenance_hours: int = Field(default=1, ge=1)
+    # Worker processes the service should have live (`serve --workers N` sets it): /healthz and
+    # /metrics say `degraded` while fewer heartbeat. 0: not checked (external workers).
+    expected_workers: int = Field(default=0, ge=0)
+    # Labeling: a checkpoint for every log; None: the shipped model of each log's input setting
+    # (autolabel/model/shipped.py, what `autolabel label` picks).
     checkpoint: Path | None = None
+    # Oracle labels from the log's GT map instead of a model (tests, demos of the pipeline):
+    # labels the model did not earn, so never the default.
+    oracle: bool = False
     # API processes (`autolabel serve --api-workers`), each with its own pool and GeoJSON cache.
     api_workers: int = Field(default=1, ge=1)
     # Pooled database connections per API process (one per threadpool thread: anyio's 40).
@@ -112,3 +124,9 @@ class Settings(BaseSettings):
     @property
     def artifact_dir(self) -> Path:
         return self.data_dir / "artifacts"
+
+    @property
+    def worker_state_path(self) -> Path:
+        """`serve`'s record of its worker processes (autolabel/worker_pool.py), JSON
+        {"workers": [{"name", "up", "pid", "create_time"}]}; /healthz reads who is down."""
+        return self.data_dir / "workers.json"

@@ -15,7 +15,6 @@ import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import psycopg
 import sqlalchemy.exc
@@ -23,8 +22,8 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.db.models import Job, JobStatus, LabelVersion, Scene
+from server.queue import JobCancelled, JobFailed, TransientJobError
 from workers import labeling
-from workers.errors import JobCancelled, JobFailed, TransientJobError
 from workers.results import write_version
 
 log = logging.getLogger(__name__)
@@ -66,7 +65,7 @@ class JobRunner:
         *,
         sessions: sessionmaker[Session],
         artifact_dir: Path,
-        model: Any | None,
+        models: labeling.Models,
         worker_name: str,
         max_attempts: int,
         slow_down_s: float = 0.0,
@@ -76,7 +75,7 @@ class JobRunner:
     ) -> None:
         self.sessions = sessions
         self.artifact_dir = Path(artifact_dir)
-        self.model = model
+        self.models = models
         self.worker_name = worker_name
         self.max_attempts = max_attempts
         self.slow_down_s = slow_down_s
@@ -120,13 +119,17 @@ class JobRunner:
             job.heartbeat_at = func.now()
             job.stage = "starting"
             job.progress = 0.0
+        log.info(
+            "job %s started: scene %s, attempt %d, on %s",
+            job_id, job.scene_id, attempt, self.worker_name,
+        )
         out_dir = self.artifact_dir / "scenes" / str(job.scene_id) / "runs" / f"job-{job_id}"
         shutil.rmtree(out_dir, ignore_errors=True)  # a dead attempt's partial files
         progress = self._progress_writer(job_id, should_abort)
         try:
             outcome = labeling.label_log(
                 log_path,
-                model=self.model,
+                model=self.models.for_log(log_path),
                 out_dir=out_dir,
                 progress=progress,
                 batch_size=self.batch_size,
@@ -142,6 +145,7 @@ class JobRunner:
         except JobCancelled:
             shutil.rmtree(out_dir, ignore_errors=True)
             self._finish(job_id, JobStatus.cancelled, error=None, kind=None)
+            log.info("job %s cancelled", job_id)
             raise
         except Exception as exc:
             shutil.rmtree(out_dir, ignore_errors=True)
