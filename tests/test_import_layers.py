@@ -36,7 +36,7 @@ def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
 def test_the_product_keeps_to_its_floors() -> None:
     result = _run(ROOT)
     assert result.returncode == 0, result.stderr
-    assert "no cycle, no other import up the floors" in result.stdout
+    assert "no cycle, no import up the floors" in result.stdout
     assert "autolabel.io -> " in result.stdout
 
 
