@@ -5,7 +5,9 @@ from __future__ import annotations
 import datetime as dt
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, field_validator
+
+from schemas.common import without_directories
 
 JobStatusName = Literal["queued", "running", "succeeded", "failed", "cancelling", "cancelled"]
 
@@ -25,6 +27,12 @@ class JobPublic(BaseModel):
     created_at: dt.datetime
     started_at: dt.datetime | None
     finished_at: dt.datetime | None
+
+    @field_validator("error")
+    @classmethod
+    def _no_server_paths(cls, v: str | None) -> str | None:
+        # The row keeps the worker's full message (the operator's log has it too).
+        return without_directories(v)
 
 
 class JobsPublic(BaseModel):

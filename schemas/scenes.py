@@ -5,9 +5,9 @@ from __future__ import annotations
 import datetime as dt
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from schemas.common import Origin
+from schemas.common import Origin, without_directories
 from schemas.jobs import JobPublic
 
 
@@ -37,6 +37,12 @@ class VersionPublic(BaseModel):
         default=None, description="Rerun's web viewer opening recording_url (the server sends CORS)"
     )
     created_at: dt.datetime
+
+    @field_validator("config", "timings", "metrics", "summary")
+    @classmethod
+    def _no_server_paths(cls, v: dict[str, Any]) -> dict[str, Any]:
+        # The stored summary names the log and checkpoint files by their server paths.
+        return without_directories(v)  # type: ignore[no-any-return]
 
 
 class ScenePublic(BaseModel):

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -46,6 +48,10 @@ class TooLarge(DomainError):
     status, code = 413, "too_large"
 
 
+class UnsupportedMediaType(DomainError):
+    status, code = 415, "unsupported_media_type"
+
+
 class Forbidden(DomainError):
     status, code = 403, "forbidden"
 
@@ -58,6 +64,17 @@ def _body(code: str, message: str) -> dict[str, str]:
     return {"code": code, "message": message}
 
 
+def describe_errors(errors: Sequence[Any], *, prefix: str = "") -> str:
+    """pydantic's error list as one line a client can act on: `where: what` per problem, without
+    pydantic's documentation links or the input echoed back."""
+    parts = []
+    for err in errors:
+        loc = [str(p) for p in err.get("loc", ())]
+        where = ".".join([prefix, *loc] if prefix else loc)
+        parts.append(f"{where}: {err.get('msg')}" if where else str(err.get("msg")))
+    return "; ".join(parts)
+
+
 def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(DomainError)
     async def domain_error(_: Request, exc: DomainError) -> JSONResponse:
@@ -66,11 +83,7 @@ def install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(_: Request, exc: RequestValidationError) -> JSONResponse:
-        parts = []
-        for err in exc.errors():
-            where = ".".join(str(p) for p in err.get("loc", ()))
-            parts.append(f"{where}: {err.get('msg')}")
-        return JSONResponse(_body("invalid_request", "; ".join(parts)), status_code=422)
+        return JSONResponse(_body("invalid_request", describe_errors(exc.errors())), status_code=422)
 
     @app.exception_handler(DataError)
     async def data_error(_: Request, exc: DataError) -> JSONResponse:

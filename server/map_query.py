@@ -66,7 +66,7 @@ def version_or_404(session: Session, scene_id: int, number: int | None) -> Label
     )
     version = session.scalar(q.limit(1))
     if version is None:
-        what = f"version {number}" if number is not None else "any label version yet"
+        what = f"version {number}" if number is not None else "label version yet"
         raise NotFound(f"scene {scene_id} has no {what}")
     return version
 
@@ -122,7 +122,7 @@ def version_key(session: Session, scene_id: int, number: int | None) -> VersionK
     if row is None:
         raise NotFound(f"scene {scene_id} not found")
     if row[4] is None:
-        what = f"version {number}" if number is not None else "any label version yet"
+        what = f"version {number}" if number is not None else "label version yet"
         raise NotFound(f"scene {scene_id} has no {what}")
     return VersionKey(row[4], row[5], (row[1], row[2], row[3]), int(row[6] or 0))
 

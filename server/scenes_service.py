@@ -28,7 +28,11 @@ def create_scene(
     sha256: str,
     origin: Origin | None,
     topics: dict[str, int],
+    log_origin: Origin | None = None,
 ) -> Scene:
+    """A new scene row. `origin` (the request's) wins over `log_origin` (the log's own)."""
+    origin_source = "request" if origin else ("log" if log_origin else None)
+    origin = origin or log_origin
     scene = Scene(
         name=name[:256],
         source=source,
@@ -38,7 +42,7 @@ def create_scene(
         origin_lat_deg=origin.lat_deg if origin else None,
         origin_lon_deg=origin.lon_deg if origin else None,
         origin_alt_m=origin.alt_m if origin else None,
-        origin_source="request" if origin else None,
+        origin_source=origin_source,
         meta={"topics": topics},
     )
     session.add(scene)

@@ -136,7 +136,7 @@ def test_auth_and_malformed_requests(service) -> None:  # type: ignore[no-untype
     assert service.submit(log, headers={}).status_code == 401
     assert service.submit(log, headers=fx.REVIEW).status_code == 403
     r = service.client.post("/scenes", content=b"hello", headers={**fx.SUBMIT, "content-type": "text/plain"})
-    assert r.status_code == 422 and "content type" in r.json()["message"]
+    assert r.status_code == 415 and "content type" in r.json()["message"]
     r = service.client.post("/scenes", content=b"{not json", headers={**fx.SUBMIT, "content-type": "application/json"})
     assert r.status_code == 422 and "JSON" in r.json()["message"]
     r = service.client.post("/scenes", files={"other": ("x", b"abc")}, headers=fx.SUBMIT)

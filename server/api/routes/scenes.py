@@ -31,7 +31,7 @@ from server.api.routes.recordings import recording_url, viewer_link
 from server.auth import authenticate
 from server.db.models import LabelVersion, Scene
 from server.deps import QueueDep, ReaderDep, SessionDep, SessionsDep, SettingsDep, SubmitterDep
-from server.errors import InvalidInput, NotFound, TooLarge
+from server.errors import InvalidInput, NotFound, TooLarge, UnsupportedMediaType, describe_errors
 from server.geojson_cache import CachedMap, GeojsonCache
 from server.mcap_check import check_mcap
 from server.settings import Settings
@@ -69,7 +69,11 @@ def _origin_field(raw: Any) -> Origin | None:
         return None
     try:
         return Origin.model_validate(json.loads(raw) if isinstance(raw, str) else raw)
-    except (ValueError, ValidationError) as exc:
+    except ValidationError as exc:
+        raise InvalidInput(
+            f"origin must be JSON {{lat_deg, lon_deg, alt_m}}: {describe_errors(exc.errors(), prefix='origin')}"
+        ) from None
+    except ValueError as exc:  # not JSON at all
         raise InvalidInput(f"origin must be JSON {{lat_deg, lon_deg, alt_m}}: {exc}") from None
 
 
@@ -126,17 +130,17 @@ async def submit_scene(
         try:
             body = SceneFromUriCreate.model_validate_json(await request.body())
         except ValidationError as exc:
-            raise InvalidInput(f"invalid JSON body: {exc.errors()[0]['msg']} at {exc.errors()[0]['loc']}") from None
+            raise InvalidInput(f"invalid JSON body: {describe_errors(exc.errors())}") from None
         path = storage.resolve_under_roots(body.uri, settings.allowed_roots)
         size = path.stat().st_size
         sha = await run_in_threadpool(storage.sha256_of, path)
         name, origin, source = body.name or path.stem, body.origin, "uri"
     else:
-        raise InvalidInput(
-            f"unsupported content type {ctype!r}: send multipart/form-data, application/octet-stream or JSON"
+        raise UnsupportedMediaType(
+            f"unsupported content type {ctype!r}: send multipart/form-data, application/octet-stream or application/json"
         )
     try:
-        topics = await run_in_threadpool(check_mcap, path, name=name)
+        checked = await run_in_threadpool(check_mcap, path, name=name)
         if tmp is not None:
             path = storage.commit_upload(tmp, upload_dir=settings.upload_dir, sha256=sha)
             tmp = None
@@ -148,7 +152,7 @@ async def submit_scene(
         with sessions.begin() as s:
             scene = scenes_service.create_scene(
                 s, name=name, source=source, log_path=path, size_bytes=size, sha256=sha,
-                origin=origin, topics=topics,
+                origin=origin, log_origin=checked.origin, topics=checked.topics,
             )
             scene_id = scene.id
         job = scenes_service.enqueue_label_job(sessions, queue, scene_id=scene_id)
