@@ -36,6 +36,7 @@ from autolabel.tracing.curb import (
 )
 from autolabel.tracing.outline import BACKENDS, Backend, Outline, mask_outlines, ring_area_px
 from autolabel.tracing.pinch import halfwidth_px, merge_pinched
+from autolabel.tracing.simple import without_self_crossings
 
 CrossingFit = Literal["trace", "rectangle", "auto"]
 # "region": boundary masks are off-road regions (the paper's polygon formulation, Algorithm 1);
@@ -99,6 +100,16 @@ class VectorizeOptions:
       fork (Karlsruhe's junctions) into one mask, and the centerline rule would trace the
       network as one winding line; the fused map takes it from FusionConfig.divider_branch_m
       (off by default, docs/PIPELINE.md).
+    - centerline_smooth_passes, centerline_simplify_px: a divider's (and a line boundary's)
+      skeleton path is smoothed with that many [1, 2, 1] / 4 passes, then simplified within
+      that many pixels. A skeleton runs on pixel centres: a line at a slant is a staircase of
+      1-px steps, and with 2 passes and 0.1 px it came out as 0.26 m steps every few metres.
+      8 passes and 0.3 px (well under the 0.5 px a pixel centre lies from the line) leave no
+      opposite turn pair within 1.5 m on synthetic slanted lines of width 1-3 px
+      (tests/tracing/test_simple_lines.py) and on the fused dividers of two 15 s drives
+      (docs/TRACING.md, "Smooth, simple lines").
+    Every divider and curb polyline is finally made simple (tracing/simple.py: a loop where
+    the line crosses itself is cut out at the crossing).
     """
 
     alphamax: float = 1.0
@@ -122,6 +133,8 @@ class VectorizeOptions:
     divider_max_gap_m: float = 9.0
     divider_cut_at_crossings: bool = False
     divider_min_branch_m: float = 0.0
+    centerline_smooth_passes: int = 8
+    centerline_simplify_px: float = 0.3
 
 
 def options_for_boundary_mode(boundary_mode: str | None) -> VectorizeOptions:
@@ -402,11 +415,13 @@ def vectorize_instances(
             for line in mask_centerlines_px(
                 mask,
                 min_fragment_px=options.min_divider_fragment_px,
-                simplify_px=options.simplify_px,
+                smooth_passes=options.centerline_smooth_passes,
+                simplify_px=options.centerline_simplify_px,
                 max_gap_px=options.divider_max_gap_m / grid.resolution_m,
                 barrier=crossings,
                 min_branch_px=options.divider_min_branch_m / grid.resolution_m,
             ):
+                line = without_self_crossings(line)
                 elements.append(MapElement(DIVIDER, grid.to_m(line), score=score))
         elif cls == PED_CROSSING:
             ring = crossing_polygon_px(mask, backend=backend, options=options)
@@ -418,7 +433,8 @@ def vectorize_instances(
                 line = mask_centerline_px(
                     mask,
                     min_fragment_px=options.min_divider_fragment_px,
-                    simplify_px=options.simplify_px,
+                    smooth_passes=options.centerline_smooth_passes,
+                    simplify_px=options.centerline_simplify_px,
                 )
                 lines = [] if line is None else [line]
             else:
@@ -426,7 +442,7 @@ def vectorize_instances(
                     mask, backend=backend, options=options, labels=labels, self_label=k
                 )
             for line in lines:
-                boundaries.append((k, score, line))
+                boundaries.append((k, score, without_self_crossings(line)))
     if options.dedup_boundary_px > 0 and len(boundaries) > 1:
         kept_ids = {id(p) for _, _, p in _dedup(boundaries, options.dedup_boundary_px)}
         boundaries = [b for b in boundaries if id(b[2]) in kept_ids]
