@@ -21,7 +21,9 @@ from server.body_limit import JsonBodyLimit
 from server.db.engine import build_engine, build_sessionmaker
 from server.errors import install_error_handlers
 from server.geojson_cache import GeojsonCache
+from server.http_methods import HeadAndOptions
 from server.map_listener import MapChangeListener
+from server.openapi import install_openapi
 from server.settings import Settings
 from workers.queue import build_queue
 
@@ -81,6 +83,9 @@ def create_app(settings: Settings, *, database_url: str | None = None) -> FastAP
         version="0.1.0",
         lifespan=lifespan,
     )
+    # Starlette: the middleware added last runs first. HeadAndOptions sits inside CORS, so a
+    # preflight is answered by CORSMiddleware and never reaches it.
+    app.add_middleware(HeadAndOptions)
     # Reads cross-origin (Rerun's web viewer fetches recording.rrd by URL); writes need a token.
     # Only the configured viewer origins (settings.cors_origins), only reads.
     app.add_middleware(
@@ -94,6 +99,7 @@ def create_app(settings: Settings, *, database_url: str | None = None) -> FastAP
     install_error_handlers(app)
     for router in (scenes.router, recordings.router, jobs.router, elements.router, health.router):
         app.include_router(router)
+    install_openapi(app, settings)
     return app
 
 

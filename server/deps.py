@@ -6,7 +6,7 @@ from collections.abc import Awaitable, Callable, Iterator
 from typing import Annotated
 
 import procrastinate
-from fastapi import Depends, Header, Request
+from fastapi import Depends, Request
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.auth import Principal, authenticate, require_scope
@@ -40,21 +40,22 @@ def scope(name: str) -> Callable[..., Awaitable[Principal]]:
     """A dependency requiring a token with scope `name` (writes always need one).
 
     Auth dependencies are async: they do no I/O, and sync ones would cost a thread hop each.
+    The header is read from the request, not declared as a parameter: OpenAPI documents the
+    token as the `bearer` security scheme (server/openapi.py finds `required_scope`).
     """
 
-    async def dep(settings: SettingsDep, authorization: Annotated[str | None, Header()] = None) -> Principal:
-        return require_scope(authenticate(authorization, settings.tokens), name)
+    async def dep(request: Request, settings: SettingsDep) -> Principal:
+        return require_scope(authenticate(request.headers.get("authorization"), settings.tokens), name)
 
+    dep.required_scope = name  # type: ignore[attr-defined]
     return dep
 
 
-async def reader(
-    settings: SettingsDep, authorization: Annotated[str | None, Header()] = None
-) -> Principal | None:
+async def reader(request: Request, settings: SettingsDep) -> Principal | None:
     """Reads are open unless settings.read_requires_token; then any valid token reads."""
     if not settings.read_requires_token:
         return None
-    return authenticate(authorization, settings.tokens)
+    return authenticate(request.headers.get("authorization"), settings.tokens)
 
 
 SubmitterDep = Annotated[Principal, Depends(scope("submit"))]

@@ -17,6 +17,8 @@ from server.db.models import Element, LabelVersion, Review, Scene
 from server.errors import InvalidInput, NotFound
 
 STATUS_OF_DECISION = {"accept": "accepted", "reject": "rejected", "edit": "edited"}
+REVIEW_STATUSES = ("pending", "accepted", "rejected", "edited")
+CLASS_NAMES = tuple(CLASSES)
 
 
 @dataclass(frozen=True)
@@ -128,27 +130,29 @@ def version_key(session: Session, scene_id: int, number: int | None) -> VersionK
 
 
 def parse_bbox(bbox: str | None) -> tuple[float, float, float, float] | None:
-    if bbox is None:
+    """`x0,y0,x1,y1` (two opposite corners, any order) -> (min_x, min_y, max_x, max_y); empty
+    or None: no box."""
+    if not bbox:
         return None
     try:
         vals = [float(v) for v in bbox.split(",")]
     except ValueError:
         raise InvalidInput(f"bbox must be 'min_x,min_y,max_x,max_y' in metres, got {bbox!r}") from None
-    if len(vals) != 4 or not all(np.isfinite(vals)) or vals[0] > vals[2] or vals[1] > vals[3]:
-        raise InvalidInput(f"bbox must be 'min_x,min_y,max_x,max_y' with min <= max, got {bbox!r}")
-    return vals[0], vals[1], vals[2], vals[3]
+    if len(vals) != 4 or not all(np.isfinite(vals)):
+        raise InvalidInput(f"bbox must be 'min_x,min_y,max_x,max_y': 4 finite numbers, got {bbox!r}")
+    x0, y0, x1, y1 = vals
+    return min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1)
 
 
 def parse_classes(classes: list[str] | None) -> list[int] | None:
-    if not classes:
+    """Class names (repeated or comma lists; empty entries ignored) -> ids; None: no filter."""
+    names = [part for name in classes or () for part in name.split(",") if part]
+    if not names:
         return None
-    out = []
-    for name in classes:
-        for part in name.split(","):
-            if part not in CLASSES:
-                raise InvalidInput(f"unknown class {part!r}; expected one of {list(CLASSES)}")
-            out.append(CLASSES.index(part))
-    return out
+    bad = [n for n in names if n not in CLASSES]
+    if bad:
+        raise InvalidInput(f"unknown class {bad[0]!r}; expected one of {list(CLASSES)}")
+    return [CLASSES.index(n) for n in names]
 
 
 def element_states(

@@ -15,7 +15,7 @@ import pytest
 from autolabel.elements import Pose
 from autolabel.io.mcap_writer import SceneLogWriter
 from autolabel.scene import POINT_DTYPE, LidarSweep, SceneInfo
-from server.api.routes.elements import MAX_EDIT_VERTICES
+from schemas.elements import MAX_EDIT_VERTICES
 from server.body_limit import MAX_JSON_BODY_BYTES
 
 fx = sys.modules["autolabel_service_fixtures"]

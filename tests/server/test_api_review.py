@@ -81,14 +81,14 @@ def test_edit_in_wgs84(service, scene_id) -> None:  # type: ignore[no-untyped-de
 @pytest.mark.parametrize(
     ("body", "needle"),
     [
-        ({"decision": "edit"}, "needs a 'geometry'"),
+        ({"decision": "edit"}, "geometry: Field required"),
         ({"decision": "edit", "crs": "local", "geometry": {"type": "Polygon", "coordinates": [[[0, 0], [1, 0], [1, 1], [0, 0]]]}}, "LineString"),
         ({"decision": "edit", "crs": "local", "geometry": {"type": "LineString", "coordinates": [[0, 0], ["x", 1]]}}, "number"),
         ({"decision": "edit", "crs": "local", "geometry": {"type": "LineString", "coordinates": [[0, 0]]}}, "at least 2"),
         ({"decision": "edit", "crs": "local", "geometry": {"type": "LineString", "coordinates": [[0, 0], [1e9, 0]]}}, "extent"),
         ({"decision": "edit", "crs": "local", "geometry": {"type": "LineString", "coordinates": [[0, 0], [0, 0]]}}, "degenerate"),
         ({"decision": "edit", "crs": "wgs84", "geometry": {"type": "LineString", "coordinates": [[500, 0], [8.4, 49]]}}, "out of range"),
-        ({"decision": "accept", "geometry": {"type": "LineString", "coordinates": [[0, 0], [1, 0]]}}, "only allowed"),
+        ({"decision": "accept", "geometry": {"type": "LineString", "coordinates": [[0, 0], [1, 0]]}}, "accept.geometry: Extra inputs are not permitted"),
         ({"decision": "approve"}, "decision"),
     ],
 )

@@ -8,47 +8,27 @@ from sqlalchemy import select
 
 from autolabel.elements import GeoOrigin
 from autolabel.geojson_export import element_geometry, geometry_to_points
-from schemas.elements import HistoryPublic, ReviewCreate, ReviewPublic
+from schemas.elements import HistoryPublic, ReviewCreate, ReviewEdit, ReviewPublic
 from server import map_query
 from server.db.models import Review, Scene
 from server.deps import ReaderDep, ReviewerDep, SessionDep
 from server.errors import InvalidInput
+from server.openapi import RowId, errors
 
 router = APIRouter(prefix="/elements", tags=["review"])
-
-# A hand edit is a few hundred vertices; a runaway client must not cost the API process seconds
-# of shapely validation. Bodies over server.body_limit's byte cap are refused while streaming
-# (413); this cap answers a body under it (422).
-MAX_EDIT_VERTICES = 20_000
-
-
-def _vertex_count(geometry: dict) -> int:
-    """Positions in a GeoJSON LineString / Polygon `coordinates` (nested lists), 0 if malformed."""
-    coords = geometry.get("coordinates")
-    if not isinstance(coords, list):
-        return 0
-    if geometry.get("type") == "Polygon":
-        return sum(len(ring) for ring in coords if isinstance(ring, list))
-    return len(coords)
-
 
 def _review_public(r: Review) -> ReviewPublic:
     return ReviewPublic.model_validate(r, from_attributes=True)
 
 
-def _validated_edit(body: ReviewCreate, *, class_id: int, scene: Scene, version: object) -> dict:
-    if body.geometry is None:
-        raise InvalidInput("an edit needs a 'geometry' (GeoJSON LineString or Polygon)")
-    n_vertices = _vertex_count(body.geometry)
-    if n_vertices > MAX_EDIT_VERTICES:
-        raise InvalidInput(f"edit geometry has {n_vertices} vertices; at most {MAX_EDIT_VERTICES}")
+def _validated_edit(body: ReviewEdit, *, class_id: int, scene: Scene, version: object) -> dict:
     origin = (
         GeoOrigin(scene.origin_lat_deg, scene.origin_lon_deg, scene.origin_alt_m or 0.0)
         if scene.origin_lat_deg is not None and scene.origin_lon_deg is not None
         else None
     )
     try:
-        pts = geometry_to_points(body.geometry, class_id=class_id, origin=origin, crs=body.crs)
+        pts = geometry_to_points(body.geometry.model_dump(), class_id=class_id, origin=origin, crs=body.crs)
     except (ValueError, TypeError) as exc:
         raise InvalidInput(f"invalid edit geometry: {exc}") from None
     ext = (
@@ -63,18 +43,16 @@ def _validated_edit(body: ReviewCreate, *, class_id: int, scene: Scene, version:
     return element_geometry(pts, class_id=class_id, origin=None, crs="local")
 
 
-@router.post("/{element_id}/review", status_code=201, response_model=ReviewPublic)
+@router.post("/{element_id}/review", status_code=201, response_model=ReviewPublic, responses=errors(400, 404, 413))
 def review(
-    element_id: int, body: ReviewCreate, request: Request, session: SessionDep, who: ReviewerDep
+    element_id: RowId, body: ReviewCreate, request: Request, session: SessionDep, who: ReviewerDep
 ) -> ReviewPublic:
     el, version = map_query.element_or_404(session, element_id)
     geometry = None
-    if body.decision == "edit":
+    if isinstance(body, ReviewEdit):
         scene = session.get(Scene, el.scene_id)
         assert scene is not None
         geometry = _validated_edit(body, class_id=el.class_id, scene=scene, version=version)
-    elif body.geometry is not None:
-        raise InvalidInput(f"'geometry' is only allowed with decision 'edit', not {body.decision!r}")
     row = Review(
         element_id=element_id,
         decision=body.decision,
@@ -90,8 +68,8 @@ def review(
     return _review_public(row)
 
 
-@router.get("/{element_id}/history", response_model=HistoryPublic)
-def history(element_id: int, session: SessionDep, _: ReaderDep) -> HistoryPublic:
+@router.get("/{element_id}/history", response_model=HistoryPublic, responses=errors(404))
+def history(element_id: RowId, session: SessionDep, _: ReaderDep) -> HistoryPublic:
     el, version = map_query.element_or_404(session, element_id)
     reviews = list(
         session.scalars(select(Review).where(Review.element_id == element_id).order_by(Review.id))

@@ -10,6 +10,7 @@ from server import scenes_service
 from server.db.models import Job
 from server.deps import QueueDep, ReaderDep, SessionDep, SessionsDep, SubmitterDep
 from server.errors import NotFound
+from server.openapi import INT4_MAX, RowId, errors
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 
@@ -19,9 +20,9 @@ def list_jobs(
     session: SessionDep,
     _: ReaderDep,
     status: JobStatusName | None = None,
-    scene_id: int | None = None,
+    scene_id: int | None = Query(default=None, ge=1, le=INT4_MAX),
     limit: int = Query(default=100, ge=1, le=1000),
-    offset: int = Query(default=0, ge=0),
+    offset: int = Query(default=0, ge=0, le=INT4_MAX),
 ) -> JobsPublic:
     q = select(Job)
     if status is not None:
@@ -33,14 +34,14 @@ def list_jobs(
     return JobsPublic(jobs=[JobPublic.model_validate(j) for j in jobs], count=count)
 
 
-@router.get("/{job_id}", response_model=JobPublic)
-def get_job(job_id: int, session: SessionDep, _: ReaderDep) -> JobPublic:
+@router.get("/{job_id}", response_model=JobPublic, responses=errors(404))
+def get_job(job_id: RowId, session: SessionDep, _: ReaderDep) -> JobPublic:
     job = session.get(Job, job_id)
     if job is None:
         raise NotFound(f"job {job_id} not found")
     return JobPublic.model_validate(job)
 
 
-@router.post("/{job_id}/cancel", response_model=JobPublic, status_code=202)
-def cancel_job(job_id: int, sessions: SessionsDep, queue: QueueDep, _: SubmitterDep) -> JobPublic:
+@router.post("/{job_id}/cancel", response_model=JobPublic, status_code=202, responses=errors(404, 409))
+def cancel_job(job_id: RowId, sessions: SessionsDep, queue: QueueDep, _: SubmitterDep) -> JobPublic:
     return JobPublic.model_validate(scenes_service.cancel_job(sessions, queue, job_id=job_id))

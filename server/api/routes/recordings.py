@@ -20,6 +20,7 @@ from server import map_query
 from server.db.models import LabelVersion
 from server.deps import ReaderDep, SessionDep, SettingsDep
 from server.errors import NotFound
+from server.openapi import RowId, VersionParam, errors
 from server.settings import Settings
 from server.views import scene_or_404
 
@@ -75,14 +76,14 @@ def _reviewed_copy(
 @router.get(
     "/{scene_id}/recording.rrd",
     response_class=FileResponse,
-    responses={200: {"content": {"application/octet-stream": {}}}},
+    responses={200: {"content": {"application/octet-stream": {}}}, **errors(404)},
 )
 def recording(
-    scene_id: int,
+    scene_id: RowId,
     session: SessionDep,
     settings: SettingsDep,
     _: ReaderDep,
-    version: int | None = None,
+    version: VersionParam = None,
 ) -> FileResponse:
     """The Rerun recording of a version (latest by default), with the current review states in
     its scene map. CORS allows the configured viewer origins (settings.cors_origins)."""
@@ -99,14 +100,19 @@ def recording(
     )
 
 
-@router.get("/{scene_id}/viewer", status_code=307, response_class=RedirectResponse)
+@router.get(
+    "/{scene_id}/viewer",
+    status_code=307,
+    response_class=RedirectResponse,
+    responses={307: {"description": "to the Rerun web viewer", "headers": {"Location": {"schema": {"type": "string"}}}}, **errors(404)},
+)
 def viewer(
-    scene_id: int,
+    scene_id: RowId,
     request: Request,
     session: SessionDep,
     settings: SettingsDep,
     _: ReaderDep,
-    version: int | None = None,
+    version: VersionParam = None,
 ) -> RedirectResponse:
     """Redirect (307) to the Rerun web viewer (settings.rerun_viewer_url; `autolabel serve`
     hosts one) opening this scene's recording, pinned to the version number."""

@@ -34,6 +34,7 @@ from server.deps import QueueDep, ReaderDep, SessionDep, SessionsDep, SettingsDe
 from server.errors import InvalidInput, NotFound, TooLarge, UnsupportedMediaType, describe_errors
 from server.geojson_cache import CachedMap, GeojsonCache
 from server.mcap_check import check_mcap
+from server.openapi import INT4_MAX, VERSION_DOC, RowId, VersionParam, errors
 from server.settings import Settings
 from server.views import scene_or_404, scene_public
 
@@ -103,7 +104,48 @@ async def _receive_upload(request: Request, settings: Settings) -> tuple[Path, i
         await form.close()
 
 
-@router.post("", status_code=202, response_model=SceneSubmitted, description=SUBMIT_DOC)
+def _uri_body_schema() -> dict[str, Any]:
+    """SceneFromUriCreate as an OpenAPI schema (Origin is a component already: ScenePublic's)."""
+    schema = SceneFromUriCreate.model_json_schema(ref_template="#/components/schemas/{model}")
+    schema.pop("$defs", None)
+    return schema
+
+
+ORIGIN_JSON = 'JSON `{"lat_deg", "lon_deg", "alt_m"?}`: overrides the log\'s own origin'
+SUBMIT_BODY: dict[str, Any] = {
+    "required": True,
+    "content": {
+        "multipart/form-data": {
+            "schema": {
+                "type": "object",
+                "required": ["file"],
+                "properties": {
+                    "file": {"type": "string", "format": "binary", "description": "the MCAP scene log"},
+                    "name": {"type": "string", "description": "default: the file name"},
+                    "origin": {"type": "string", "description": ORIGIN_JSON},
+                },
+            }
+        },
+        "application/octet-stream": {
+            "schema": {"type": "string", "format": "binary", "description": "the MCAP scene log"}
+        },
+        "application/json": {"schema": _uri_body_schema()},
+    },
+}
+SUBMIT_QUERY: list[dict[str, Any]] = [
+    {"name": "name", "in": "query", "schema": {"type": "string"}, "description": "application/octet-stream only"},
+    {"name": "origin", "in": "query", "schema": {"type": "string"}, "description": f"application/octet-stream only; {ORIGIN_JSON}"},
+]
+
+
+@router.post(
+    "",
+    status_code=202,
+    response_model=SceneSubmitted,
+    description=SUBMIT_DOC,
+    responses=errors(403, 409, 413, 415, 422),
+    openapi_extra={"requestBody": SUBMIT_BODY, "parameters": SUBMIT_QUERY},
+)
 async def submit_scene(
     request: Request, settings: SettingsDep, sessions: SessionsDep, queue: QueueDep, _: SubmitterDep
 ) -> SceneSubmitted:
@@ -169,20 +211,20 @@ def list_scenes(
     session: SessionDep,
     _: ReaderDep,
     limit: int = Query(default=100, ge=1, le=1000),
-    offset: int = Query(default=0, ge=0),
+    offset: int = Query(default=0, ge=0, le=INT4_MAX),
 ) -> ScenesPublic:
     count = session.scalar(select(func.count()).select_from(Scene)) or 0
     scenes = session.scalars(select(Scene).order_by(Scene.id.desc()).limit(limit).offset(offset))
     return ScenesPublic(scenes=[scene_public(session, s) for s in scenes], count=count)
 
 
-@router.get("/{scene_id}", response_model=ScenePublic)
-def get_scene(scene_id: int, session: SessionDep, _: ReaderDep) -> ScenePublic:
+@router.get("/{scene_id}", response_model=ScenePublic, responses=errors(404))
+def get_scene(scene_id: RowId, session: SessionDep, _: ReaderDep) -> ScenePublic:
     return scene_public(session, scene_or_404(session, scene_id))
 
 
-@router.post("/{scene_id}/relabel", status_code=202, response_model=SceneSubmitted)
-def relabel(scene_id: int, sessions: SessionsDep, queue: QueueDep, _: SubmitterDep) -> SceneSubmitted:
+@router.post("/{scene_id}/relabel", status_code=202, response_model=SceneSubmitted, responses=errors(404, 409))
+def relabel(scene_id: RowId, sessions: SessionsDep, queue: QueueDep, _: SubmitterDep) -> SceneSubmitted:
     job = scenes_service.enqueue_label_job(sessions, queue, scene_id=scene_id)
     with sessions() as s:
         return SceneSubmitted(
@@ -190,9 +232,9 @@ def relabel(scene_id: int, sessions: SessionsDep, queue: QueueDep, _: SubmitterD
         )
 
 
-@router.get("/{scene_id}/versions", response_model=VersionsPublic)
+@router.get("/{scene_id}/versions", response_model=VersionsPublic, responses=errors(404))
 def versions(
-    scene_id: int, request: Request, session: SessionDep, settings: SettingsDep, _: ReaderDep
+    scene_id: RowId, request: Request, session: SessionDep, settings: SettingsDep, _: ReaderDep
 ) -> VersionsPublic:
     scene_or_404(session, scene_id)
     rows = session.scalars(
@@ -220,12 +262,11 @@ def _states(
 ) -> tuple[Scene, LabelVersion, list[map_query.ElementState]]:
     scene = scene_or_404(session, scene_id)
     ver = map_query.version_or_404(session, scene_id, version)
-    statuses = None
-    if review_status:
-        statuses = {p for s in review_status for p in s.split(",")}
-        bad = statuses - {"pending", "accepted", "rejected", "edited"}
+    statuses = {p for s in review_status or () for p in s.split(",") if p} or None
+    if statuses:
+        bad = statuses - set(map_query.REVIEW_STATUSES)
         if bad:
-            raise InvalidInput(f"unknown review_status {sorted(bad)}; use pending, accepted, rejected, edited")
+            raise InvalidInput(f"unknown review_status {sorted(bad)}; use {', '.join(map_query.REVIEW_STATUSES)}")
     states = map_query.element_states(
         session,
         ver,
@@ -237,18 +278,41 @@ def _states(
     return scene, ver, states
 
 
-FilterClass = Query(default=None, alias="class", description="class name(s): divider, ped_crossing, boundary")
+def _names_pattern(names: tuple[str, ...]) -> str:
+    """One name or a comma list of them; empty (`class=`, as a form sends it) filters nothing."""
+    one = "(" + "|".join(names) + ")"
+    return f"^({one}(,{one})*)?$"
+
+
+_NUMBER = r"[-+]?(\d+(\.\d*)?|\.\d+)([eE][-+]?\d{1,2})?"
+CLASS_PATTERN = _names_pattern(map_query.CLASS_NAMES)
+STATUS_PATTERN = _names_pattern(map_query.REVIEW_STATUSES)
+BBOX_PATTERN = f"^({_NUMBER},{_NUMBER},{_NUMBER},{_NUMBER})?$"
+CLASS_DOC = "class name(s), repeated or comma-separated: divider, ped_crossing, boundary"
+BBOX_DOC = "x0,y0,x1,y1: two opposite corners in map-frame metres (any order)"
+# The patterns are documented, and checked by map_query's parsers (their messages name the bad
+# value; pydantic's would quote the regular expression).
+FilterClass = Query(
+    default=None,
+    alias="class",
+    description=CLASS_DOC,
+    json_schema_extra={"items": {"type": "string", "pattern": CLASS_PATTERN}},
+)
 FilterScore = Query(default=None, ge=0.0, le=1.0)
-FilterBbox = Query(default=None, description="min_x,min_y,max_x,max_y in map-frame metres")
-FilterStatus = Query(default=None, description="pending, accepted, rejected, edited")
+FilterBbox = Query(default=None, description=BBOX_DOC, json_schema_extra={"pattern": BBOX_PATTERN})
+FilterStatus = Query(
+    default=None,
+    description="pending, accepted, rejected, edited (repeated or comma-separated)",
+    json_schema_extra={"items": {"type": "string", "pattern": STATUS_PATTERN}},
+)
 
 
-@router.get("/{scene_id}/map", response_model=MapPublic)
+@router.get("/{scene_id}/map", response_model=MapPublic, responses=errors(404))
 def scene_map(
-    scene_id: int,
+    scene_id: RowId,
     session: SessionDep,
     _: ReaderDep,
-    version: int | None = None,
+    version: VersionParam = None,
     classes: list[str] | None = FilterClass,
     min_score: float | None = FilterScore,
     bbox: str | None = FilterBbox,
@@ -271,16 +335,27 @@ def _etag_matches(if_none_match: str | None, etag: str) -> bool:
 # map.geojson parses its query itself: FastAPI's per-parameter solving was most of a cache
 # hit's CPU (cProfile of in-process hits). The parameters are documented here instead.
 GEOJSON_QUERY: list[dict[str, Any]] = [
-    {"name": "version", "in": "query", "schema": {"type": "integer"}, "description": "default: latest"},
-    {"name": "crs", "in": "query", "schema": {"enum": ["wgs84", "local"], "default": "wgs84"}},
+    {
+        "name": "version",
+        "in": "query",
+        "schema": {"type": "integer", "minimum": 1, "maximum": INT4_MAX},
+        "description": VERSION_DOC,
+    },
+    {
+        "name": "crs",
+        "in": "query",
+        "schema": {"enum": ["wgs84", "local"], "default": "wgs84"},
+        "description": "wgs84: RFC 7946 [lon, lat]; local: map-frame metres, with a `crs` member "
+        "naming the scene's local projection (GDAL reads it), served as application/json",
+    },
     {
         "name": "class",
         "in": "query",
-        "schema": {"type": "array", "items": {"type": "string"}},
-        "description": "class name(s): divider, ped_crossing, boundary",
+        "schema": {"type": "array", "items": {"type": "string", "pattern": CLASS_PATTERN}},
+        "description": CLASS_DOC,
     },
     {"name": "min_score", "in": "query", "schema": {"type": "number", "minimum": 0, "maximum": 1}},
-    {"name": "bbox", "in": "query", "schema": {"type": "string"}, "description": FilterBbox.description},
+    {"name": "bbox", "in": "query", "schema": {"type": "string", "pattern": BBOX_PATTERN}, "description": BBOX_DOC},
 ]
 
 
@@ -294,6 +369,8 @@ def _geojson_params(request: Request) -> tuple[Any, ...]:
             version = int(raw_version)
         except ValueError:
             raise InvalidInput(f"version must be an integer, got {raw_version!r}") from None
+        if not 1 <= version <= INT4_MAX:
+            raise InvalidInput(f"version must be in 1..{INT4_MAX}, got {version}")
     crs = q.get("crs", "wgs84")
     if crs not in ("wgs84", "local"):
         raise InvalidInput(f"crs must be 'wgs84' or 'local', got {crs!r}")
@@ -305,20 +382,27 @@ def _geojson_params(request: Request) -> tuple[Any, ...]:
             min_score = -1.0
         if not 0.0 <= min_score <= 1.0:  # NaN fails too
             raise InvalidInput(f"min_score must be a number in [0, 1], got {raw_score!r}")
-    return version, crs, tuple(q.getlist("class")), min_score, q.get("bbox")
+    return version, crs, tuple(c for c in q.getlist("class") if c), min_score, q.get("bbox") or None
 
 
 @router.get(
     "/{scene_id}/map.geojson",
     response_class=Response,
     responses={
-        200: {"content": {"application/geo+json": {"schema": {"type": "object"}}}},
+        200: {
+            "description": "the map: application/geo+json (crs=wgs84) or application/json (crs=local)",
+            "content": {
+                "application/geo+json": {"schema": {"type": "object"}},
+                "application/json": {"schema": {"type": "object"}},
+            },
+            "headers": {"ETag": {"schema": {"type": "string"}}},
+        },
         304: {"description": "Not modified: the If-None-Match ETag is still current"},
-        422: {"description": "a query parameter is invalid (the message names it)"},
+        **errors(404, 422),
     },
     openapi_extra={"parameters": GEOJSON_QUERY},
 )
-async def scene_geojson(scene_id: int, request: Request) -> Response:
+async def scene_geojson(scene_id: RowId, request: Request) -> Response:
     """The reviewed map as RFC 7946 GeoJSON (WGS84), or map-frame metres with ?crs=local.
 
     Carries an ETag; a request with a current `If-None-Match` gets 304 with no body."""
@@ -366,8 +450,12 @@ def _artifact(session: SessionDep, scene_id: int, version: int | None, name: str
     return Path(raw)
 
 
-@router.get("/{scene_id}/frames.json")
-def frames(scene_id: int, session: SessionDep, _: ReaderDep, version: int | None = None) -> FileResponse:
+@router.get(
+    "/{scene_id}/frames.json",
+    response_class=FileResponse,
+    responses={200: {"content": {"application/json": {"schema": {"type": "object"}}}}, **errors(404)},
+)
+def frames(scene_id: RowId, session: SessionDep, _: ReaderDep, version: VersionParam = None) -> FileResponse:
     """Per-keyframe predictions in MapTR's result format (ego frame)."""
     return FileResponse(_artifact(session, scene_id, version, "frames.json"), media_type="application/json")
 
