@@ -27,6 +27,25 @@ def projection_string(origin: GeoOrigin) -> str:
     )
 
 
+# The map frame of a scene without a geodetic origin: metres, x east, y north, anchored nowhere.
+UNANCHORED_WKT = (
+    'ENGCRS["autolabel map frame (no geodetic origin)",EDATUM["scene start"],CS[Cartesian,2],'
+    'AXIS["x (E)",east,ORDER[1],LENGTHUNIT["metre",1]],'
+    'AXIS["y (N)",north,ORDER[2],LENGTHUNIT["metre",1]]]'
+)
+
+
+@functools.lru_cache(maxsize=64)
+def local_crs_wkt(origin: GeoOrigin | None) -> str:
+    """WKT2 of the map frame: the transverse Mercator on `origin` (projection_string's), named
+    for it; without an origin, an engineering CRS in metres (UNANCHORED_WKT)."""
+    if origin is None:
+        return UNANCHORED_WKT
+    crs = pyproj.CRS.from_proj4(projection_string(origin)).to_json_dict()
+    crs["name"] = f"autolabel map frame (transverse Mercator on {origin.lat_deg!r}, {origin.lon_deg!r})"
+    return str(pyproj.CRS.from_json_dict(crs).to_wkt())
+
+
 @functools.lru_cache(maxsize=64)
 def _transformers(origin: GeoOrigin) -> tuple[pyproj.Transformer, pyproj.Transformer]:
     local = pyproj.CRS.from_proj4(projection_string(origin))

@@ -4,7 +4,10 @@ RFC 7946 (REFERENCE.md section 6): coordinates are WGS84 [lon, lat], there is no
 polygon exterior rings are counter-clockwise. HD-map tools keep a metric local frame plus a stated
 origin, so the FeatureCollection carries a foreign member `autolabel` with the origin and the
 projection (a transverse Mercator centred on the origin, autolabel/geodesy.py). The `crs="local"`
-variant keeps map-frame metres (not RFC 7946 WGS84; the foreign member says so).
+variant keeps map-frame metres: that is not RFC 7946, so it carries the 2008 GeoJSON `crs` member
+naming the local CRS as WKT (GDAL/QGIS read it and place the map correctly; without it GDAL takes
+the metres for EPSG:4326 degrees), and the service serves it as application/json, not
+application/geo+json.
 
 Pure functions: no I/O, no torch. The server and the pipeline both call `vector_map_to_geojson`.
 """
@@ -148,7 +151,10 @@ def vector_map_to_geojson(
         meta["projection"] = geodesy.projection_string(origin)
     if collection_properties:
         meta.update(collection_properties)
-    return {"type": "FeatureCollection", "features": features, "autolabel": meta}
+    out: dict[str, Any] = {"type": "FeatureCollection", "features": features, "autolabel": meta}
+    if crs == "local":
+        out["crs"] = {"type": "name", "properties": {"name": geodesy.local_crs_wkt(origin)}}
+    return out
 
 
 def geometry_to_points(

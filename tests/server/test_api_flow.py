@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -109,6 +110,42 @@ def test_geojson_local_crs(service, labeled) -> None:  # type: ignore[no-untyped
         # the drive (x 0..19 m) with its 60 m patch sees x in [-30, 49]
         assert pts[:, 0].min() >= -30.5 and pts[:, 0].max() <= 49.5
 
+
+
+def test_geojson_local_reads_in_gdal_as_the_local_metric_crs(service, labeled, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """?crs=local is not RFC 7946: it names its CRS (a `crs` member GDAL honours) and is not
+    served as application/geo+json. GDAL reads the layer in the scene's transverse Mercator
+    (not EPSG:4326 with 'degrees' up to the drive's length in metres), and reprojected to
+    WGS84 it lands on the RFC 7946 export."""
+    scene_id, _ = labeled
+    local = service.client.get(f"/scenes/{scene_id}/map.geojson", params={"crs": "local"})
+    assert local.headers["content-type"].startswith("application/json")
+    assert "crs" in local.json() and "Transverse Mercator" in local.json()["crs"]["properties"]["name"]
+    wgs = service.client.get(f"/scenes/{scene_id}/map.geojson").json()
+    if shutil.which("ogrinfo") is None or shutil.which("ogr2ogr") is None:
+        pytest.skip("GDAL's ogrinfo is not installed (.ci/run installs gdal-bin)")
+    src = tmp_path / "local.geojson"
+    src.write_text(local.text)
+    info = subprocess.run(["ogrinfo", "-ro", "-al", "-so", str(src)], capture_output=True, text=True)
+    assert info.returncode == 0, info.stderr
+    srs = info.stdout.split("Layer SRS WKT:", 1)[1]
+    assert srs.lstrip().startswith("PROJCRS[") and "Transverse Mercator" in srs, srs[:400]
+    for name, value in (("Latitude", fx.ORIGIN.lat_deg), ("Longitude", fx.ORIGIN.lon_deg)):
+        assert re.search(rf'"{name} of natural origin",{value:g}\b', srs), srs[:600]
+    out = tmp_path / "wgs84.geojson"
+    conv = subprocess.run(
+        ["ogr2ogr", "-f", "GeoJSON", "-t_srs", "EPSG:4326", "-lco", "COORDINATE_PRECISION=10", str(out), str(src)],
+        capture_output=True,
+        text=True,
+    )
+    assert conv.returncode == 0, conv.stderr
+    by_gdal = {f["properties"]["db_id"]: f["geometry"] for f in json.loads(out.read_text())["features"]}
+    assert len(by_gdal) == len(wgs["features"]) == 5
+    for f in wgs["features"]:
+        ours, theirs = f["geometry"], by_gdal[f["properties"]["db_id"]]
+        a = np.asarray(ours["coordinates"][0] if ours["type"] == "Polygon" else ours["coordinates"])
+        b = np.asarray(theirs["coordinates"][0] if theirs["type"] == "Polygon" else theirs["coordinates"])
+        assert a.shape == b.shape and np.abs(a - b).max() < 1e-7, (a, b)  # ~1 cm
 
 def test_frames_json_maptr_format(service, labeled) -> None:  # type: ignore[no-untyped-def]
     scene_id, _ = labeled

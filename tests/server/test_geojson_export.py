@@ -56,9 +56,15 @@ def test_thin_ring_is_ccw_after_rounding() -> None:
 def test_local_crs_keeps_metres() -> None:
     fc = vector_map_to_geojson(_map(), crs="local")
     assert fc["autolabel"]["crs"] == "local"
+    # not RFC 7946: the CRS is named (WKT of the transverse Mercator on the origin)
+    wkt = fc["crs"]["properties"]["name"]
+    assert fc["crs"]["type"] == "name" and wkt.startswith("PROJCRS[") and "Transverse Mercator" in wkt
+    assert "crs" not in vector_map_to_geojson(_map(), crs="wgs84")
     assert fc["features"][1]["geometry"]["coordinates"] == [[-10.0, 1.0], [50.0, 1.5], [90.0, 3.0]]
     no_origin = VectorMap(_map().elements, origin=None)
-    assert "origin" not in vector_map_to_geojson(no_origin, crs="local")["autolabel"]
+    unanchored = vector_map_to_geojson(no_origin, crs="local")
+    assert "origin" not in unanchored["autolabel"]
+    assert unanchored["crs"]["properties"]["name"].startswith("ENGCRS[")  # metres, anchored nowhere
     with pytest.raises(ValueError, match="GeoOrigin"):
         vector_map_to_geojson(no_origin)
 

@@ -403,7 +403,8 @@ def _geojson_params(request: Request) -> tuple[Any, ...]:
     openapi_extra={"parameters": GEOJSON_QUERY},
 )
 async def scene_geojson(scene_id: RowId, request: Request) -> Response:
-    """The reviewed map as RFC 7946 GeoJSON (WGS84), or map-frame metres with ?crs=local.
+    """The reviewed map as RFC 7946 GeoJSON (WGS84), or map-frame metres with ?crs=local (a
+    GeoJSON with a `crs` member naming the scene's local CRS, as application/json).
 
     Carries an ETag; a request with a current `If-None-Match` gets 304 with no body."""
     # The hot path. A cache hit while the change listener is up costs no query and no thread
@@ -419,7 +420,9 @@ async def scene_geojson(scene_id: RowId, request: Request) -> Response:
     headers = {"ETag": entry.etag, "Cache-Control": "no-cache"}
     if _etag_matches(request.headers.get("if-none-match"), entry.etag):
         return Response(status_code=304, headers=headers)
-    return Response(entry.body, media_type="application/geo+json", headers=headers)
+    # RFC 7946's media type only for RFC 7946 (WGS84) bodies; local metres are plain JSON
+    media = "application/geo+json" if params[1] == "wgs84" else "application/json"
+    return Response(entry.body, media_type=media, headers=headers)
 
 
 def _build_geojson(request: Request, scene_id: int, params: tuple[Any, ...]) -> CachedMap:
