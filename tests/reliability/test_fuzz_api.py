@@ -1,107 +1,94 @@
-"""Schemathesis against the app's own OpenAPI schema (issue 9 item 2): every operation, with an
-admin token and without one, valid (positive) and invalid (negative) inputs: no 5xx and no response that violates the schema.
+"""Schemathesis against the app's own OpenAPI document (issue 40 item 8): `st run --checks all`
+(status codes, content types, response headers and schemas, schema-valid data accepted and
+invalid data rejected, unsupported methods with their `Allow`, missing headers, ignored auth,
+use after free, resource availability...) in all four phases (examples, coverage, fuzzing,
+stateful), with an admin token, over a real HTTP server on the module's database with a worker
+and one labeled scene. Zero failures of any check.
 
-Bounded for CI (AUTOLABEL_FUZZ_EXAMPLES cases per operation and token, default 8); the bigger
-run by hand is `AUTOLABEL_FUZZ_EXAMPLES=100 .venv/bin/python -m pytest -q -s
-tests/reliability/test_fuzz_api.py` (docs/RELIABILITY.md has its figures). The requests go
-through the module's TestClient, so the app runs with its real database and worker.
+Bounded for CI: AUTOLABEL_FUZZ_EXAMPLES cases per operation and phase (default 10), a fixed
+seed, and the run killed past AUTOLABEL_FUZZ_SECONDS (default 240 s; `st --max-time` would
+instead repeat fuzzing until the time is spent). The bigger run by hand is
+`AUTOLABEL_FUZZ_EXAMPLES=100 AUTOLABEL_FUZZ_SECONDS=1800 .venv/bin/python -m pytest -q -s
+tests/reliability/test_fuzz_api.py` (docs/RELIABILITY.md, "API and data faults", has its
+figures). schemathesis.toml beside this file says where a schema cannot tell valid input.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import socket
+import subprocess
 import sys
+import threading
+import time
 from collections import Counter
+from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
-from hypothesis.errors import Unsatisfiable
 
 # In the dev extra of pyproject.toml: skip, with the reason, where it is not installed.
-schemathesis = pytest.importorskip("schemathesis", reason="pip install -e .[dev] (schemathesis)")
-from schemathesis import GenerationMode  # noqa: E402
-from schemathesis.checks import (  # noqa: E402
-    content_type_conformance,
-    not_a_server_error,
-    response_schema_conformance,
-)
+pytest.importorskip("schemathesis", reason="pip install -e .[dev] (schemathesis)")
+import uvicorn  # noqa: E402
+
+from server.app import create_app  # noqa: E402
 
 fx = sys.modules["autolabel_service_fixtures"]
-EXAMPLES = int(os.environ.get("AUTOLABEL_FUZZ_EXAMPLES", "8"))
-CHECKS = [not_a_server_error, response_schema_conformance, content_type_conformance]
+EXAMPLES = int(os.environ.get("AUTOLABEL_FUZZ_EXAMPLES", "10"))
+SECONDS = int(os.environ.get("AUTOLABEL_FUZZ_SECONDS", "240"))
+SEED = 40
+CONFIG = Path(__file__).with_name("schemathesis.toml")
 
 
 @pytest.fixture(scope="module")
-def labeled(service) -> int:  # type: ignore[no-untyped-def]
-    """A labeled scene (ids 1.. exist), so fuzzed ids also hit real rows, not only 404s."""
+def base_url(service):  # type: ignore[no-untyped-def]
+    """The module's app behind real uvicorn on a loopback port (schemathesis speaks HTTP), with
+    one labeled scene so fuzzed ids also hit real rows."""
     body = service.submit(service.scene("fuzz")).json()
     assert service.wait_job(body["job"]["id"])["status"] == "succeeded"
-    return int(body["scene"]["id"])
-
-
-def _fuzz(service, operation, token: str | None, mode: GenerationMode, stats: Counter) -> None:  # type: ignore[no-untyped-def]
-    @settings(
-        max_examples=EXAMPLES,
-        deadline=None,
-        database=None,
-        derandomize=True,
-        phases=[Phase.explicit, Phase.generate],
-        suppress_health_check=list(HealthCheck),
-    )
-    @given(case=operation.as_strategy(generation_mode=mode))
-    def run(case) -> None:  # type: ignore[no-untyped-def]
-        if token is not None:
-            case.headers = {**(case.headers or {}), "Authorization": f"Bearer {token}"}
-        elif case.headers:  # the schema documents the header as `authorization`
-            for name in [h for h in case.headers if h.lower() == "authorization"]:
-                del case.headers[name]
-        kwargs = case.as_transport_kwargs()
-        kwargs.pop("base_url", None)
-        url = kwargs.pop("url")
-        if url.startswith("http"):
-            url = "/" + url.split("/", 3)[3]
-        kwargs.pop("verify", None)
-        kwargs.pop("timeout", None)
-        response = service.client.request(url=url, follow_redirects=False, **kwargs)
-        stats[(operation.label, token is not None, response.status_code)] += 1
-        if mode is GenerationMode.NEGATIVE:  # invalid input: only "no 5xx" is required
-            case.validate_response(response, checks=[not_a_server_error])
-            return
-        case.validate_response(response, checks=CHECKS)
-
-    try:
-        run()
-    except Unsatisfiable:
-        # an operation with nothing to make invalid (no parameters, no body) has no negative cases
-        assert mode is GenerationMode.NEGATIVE, operation.label
-        stats[(operation.label, token is not None, "no negative cases")] += 0
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    port = sock.getsockname()[1]
+    app = create_app(service.settings, database_url=service.url)
+    server = uvicorn.Server(uvicorn.Config(app, log_level="warning"))
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not server.started:
+        assert time.monotonic() < deadline, "uvicorn did not start"
+        time.sleep(0.05)
+    yield f"http://127.0.0.1:{port}"
+    server.should_exit = True
+    thread.join(30)
 
 
 @pytest.mark.slow
-def test_every_operation_with_and_without_a_token(service, labeled) -> None:  # type: ignore[no-untyped-def]
-    schema = schemathesis.openapi.from_dict(service.client.get("/openapi.json").json())
-    operations = [op.ok() for op in schema.get_all_operations()]
-    assert len(operations) >= 15
-    stats: Counter = Counter()
-    for operation in operations:
-        for token in ("adm-token", None):
-            for mode in GenerationMode:
-                _fuzz(service, operation, token, mode, stats)
-    total = sum(stats.values())
-    by_status = Counter()
-    for (_, _, status), n in stats.items():
-        if isinstance(status, int):
-            by_status[status] += n
+def test_schemathesis_all_checks_pass_with_a_token(base_url, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    report = tmp_path / "report.json"
+    cmd = [
+        sys.executable, "-m", "schemathesis.cli", "--config-file", str(CONFIG),
+        "run", f"{base_url}/openapi.json",
+        "--checks", "all",
+        "-H", "Authorization: Bearer adm-token",
+        "--max-examples", str(EXAMPLES),
+        "--seed", str(SEED),
+        "--workers", "1",
+        "--no-shrink",
+        "--report", "json", "--report-json-path", str(report),
+    ]  # fmt: skip
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=SECONDS)
+    assert report.is_file(), run.stdout[-3000:] + run.stderr[-3000:]
+    result = json.loads(report.read_text())
+    failures = Counter(f.get("title") or f.get("code") or "?" for f in result["failures"])
+    cases = result["test_cases"]
+    phases = ", ".join(f"{k}: {v['status']}" for k, v in result["phases"].items())
     print(
-        f"\nfuzz: {len(operations)} operations x 2 tokens x 2 modes, {total} cases, by status {dict(sorted(by_status.items()))}"
+        f"\nschemathesis {result['schemathesis_version']}: {cases['generated']} cases,"
+        f" {result['operations']['tested']} operations, {result['running_time']:.0f} s,"
+        f" phases {{{phases}}},"
+        f" failures {dict(failures) or 0}, errors {len(result['errors'])}"
     )
-    assert not any(status >= 500 for status in by_status)
-    assert total >= len(operations) * 2  # every operation was called, both ways
-    unauth_writes = [
-        k
-        for k in stats
-        if not k[1] and k[0].split()[0] == "POST" and isinstance(k[2], int) and k[2] < 400
-    ]
-    # Without a token no write succeeds: 401, or 400/422 when FastAPI cannot even parse the body
-    # (it reads the body before running the auth dependency; test_access checks the 401s).
-    assert not unauth_writes, unauth_writes
+    assert result["operations"]["tested"] == result["operations"]["total"] >= 15
+    assert cases["generated"] >= 15 * EXAMPLES
+    assert not result["failures"] and not result["errors"], run.stdout[-6000:]
+    assert run.returncode == 0, run.stdout[-6000:]
