@@ -18,7 +18,12 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="AUTOLABEL_", extra="ignore")
 
     # None: the CLI starts an embedded PostgreSQL under data_dir/pg; set it to use any server.
+    # The service connects with it: the app role's URL (server/db/roles.py).
     database_url: str | None = None
+    # The owner role's URL, for the migrations only (`python -m server.db.migrate`); unset:
+    # database_url migrates too (one role for both, docs/SERVICE.md). Never exported to the
+    # service's own processes (to_env leaves it out).
+    database_owner_url: str | None = Field(default=None, exclude=True)
     data_dir: Path = Path("autolabel-data")
     max_upload_bytes: int = Field(default=2 * 1024**3, gt=0)
     # Roots under which {"uri": path} submissions may point (resolved, symlinks followed).
@@ -73,7 +78,7 @@ class Settings(BaseSettings):
         ]
     )
 
-    @field_validator("database_url", "checkpoint", "rerun_grpc_url", mode="before")
+    @field_validator("database_url", "database_owner_url", "checkpoint", "rerun_grpc_url", mode="before")
     @classmethod
     def _empty_is_unset(cls, v: object) -> object:
         # AUTOLABEL_CHECKPOINT= (set but empty) means "none", not Path("") == Path(".").

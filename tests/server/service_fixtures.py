@@ -30,6 +30,7 @@ from autolabel.scene import POINT_DTYPE, LidarSweep, SceneInfo
 from server.app import create_app
 from server.db.embedded import EmbeddedPostgres, ensure_database
 from server.db.migrate import upgrade
+from server.db.roles import prepare_database
 from server.settings import Settings
 
 REPO = Path(__file__).resolve().parents[2]
@@ -73,10 +74,27 @@ def pg_url() -> Iterator[str]:
 
 @pytest.fixture(scope="module")
 def db_url(pg_url: str) -> str:
-    """A fresh, migrated database for one test module."""
-    url = ensure_database(pg_url, f"t_{uuid.uuid4().hex[:12]}")
-    upgrade(url)
-    return url
+    """A fresh, migrated database for one test module: on the embedded server, owned and
+    migrated by the owner role, and the app role's URL returned (the service's own setup, so
+    every service test runs with the app role's grants)."""
+    name = f"t_{uuid.uuid4().hex[:12]}"
+    if "server" not in _PG:  # AUTOLABEL_TEST_DATABASE_URL: as given
+        url = ensure_database(pg_url, name)
+        upgrade(url)
+        return url
+    urls = prepare_database(_PG["server"].admin_url, name)
+    upgrade(urls.owner)
+    _OWNERS[urls.app] = urls.owner
+    return urls.app
+
+
+_OWNERS: dict[str, str] = {}
+
+
+def owner_url(url: str) -> str:
+    """The owner role's URL of a `db_url` database (what an administrator connects as, e.g. to
+    LOCK a table); `url` itself on an external test server."""
+    return _OWNERS.get(url, url)
 
 
 def straight_road_gt() -> VectorMap:

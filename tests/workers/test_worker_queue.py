@@ -135,7 +135,7 @@ def test_transient_database_failure_is_retried(db_url, tmp_path) -> None:  # typ
     # A real transient failure: the version table is locked while the job writes its result,
     # the worker's statement hits its lock timeout, the queue retries, the retry succeeds.
     svc = fx.make_service(db_url, tmp_path, db_lock_timeout_s=1.0)
-    lock = psycopg.connect(db_url)
+    lock = psycopg.connect(fx.owner_url(db_url))  # an administrator: the app role may not LOCK
     try:
         lock.execute("LOCK TABLE label_versions IN EXCLUSIVE MODE")  # SELECTs pass, INSERTs wait
         svc.start_worker()
