@@ -74,3 +74,57 @@ def test_unsupported_content_type_is_415(service) -> None:  # type: ignore[no-un
     r = service.client.post("/scenes", headers=fx.SUBMIT)  # no body, no content type
     assert r.status_code == 415, r.text
     assert service.sql("SELECT count(*) FROM scenes") == before
+
+
+def test_head_options_and_405_agree_with_cors_and_the_routes(service) -> None:  # type: ignore[no-untyped-def]
+    body = service.submit(service.scene("methods")).json()
+    assert service.wait_job(body["job"]["id"])["status"] == "succeeded"
+    url = f"/scenes/{body['scene']['id']}/map.geojson"
+    get, head = service.client.get(url), service.client.head(url)
+    assert head.status_code == 200 and head.content == b""
+    assert head.headers["etag"] == get.headers["etag"] and head.headers["content-length"] == str(len(get.content))
+    assert service.client.head("/scenes/987654/map.geojson").status_code == 404
+    opts = service.client.options("/scenes")
+    assert opts.status_code == 204 and opts.headers["allow"] == "GET, HEAD, POST, OPTIONS"
+    put = service.client.put("/scenes", headers=fx.SUBMIT)
+    assert put.status_code == 405 and put.headers["allow"] == "GET, HEAD, POST, OPTIONS"
+    assert service.client.options(f"/jobs/{body['job']['id']}/cancel").headers["allow"] == "POST, OPTIONS"
+    # a CORS preflight still goes to CORSMiddleware: HEAD granted to a viewer origin
+    pre = service.client.options(
+        url, headers={"Origin": "https://app.rerun.io", "Access-Control-Request-Method": "HEAD"}
+    )
+    assert pre.status_code == 200 and "HEAD" in pre.headers["access-control-allow-methods"]
+
+
+def test_openapi_documents_auth_errors_and_bounds(service) -> None:  # type: ignore[no-untyped-def]
+    doc = service.client.get("/openapi.json").json()
+    scheme = doc["components"]["securitySchemes"]["bearer"]
+    assert scheme["type"] == "http" and scheme["scheme"] == "bearer"
+    for path, ops in doc["paths"].items():
+        for method, op in ops.items():
+            names = [p["name"].lower() for p in op.get("parameters", [])]
+            assert "authorization" not in names, (method, path)
+            if method == "post":
+                assert op["security"] == [{"bearer": []}] and {"401", "403"} <= set(op["responses"]), (method, path)
+            if "{" in path:
+                assert "404" in op["responses"], (method, path)
+    submit = doc["paths"]["/scenes"]["post"]
+    assert set(submit["requestBody"]["content"]) == {"multipart/form-data", "application/octet-stream", "application/json"}
+    assert {"409", "413", "415", "422"} <= set(submit["responses"])
+    scene_id = doc["paths"]["/scenes/{scene_id}"]["get"]["parameters"][0]["schema"]
+    assert scene_id["maximum"] == 2**31 - 1
+    r = service.client.get(f"/scenes/{2**31}")
+    assert r.status_code == 422 and "scene_id" in r.json()["message"]
+
+
+def test_empty_filters_filter_nothing(service) -> None:  # type: ignore[no-untyped-def]
+    body = service.submit(service.scene("filters")).json()
+    assert service.wait_job(body["job"]["id"])["status"] == "succeeded"
+    base = f"/scenes/{body['scene']['id']}"
+    everything = service.client.get(f"{base}/map").json()["count"]
+    for route in ("map", "map.geojson"):
+        r = service.client.get(f"{base}/{route}?class=&bbox=")
+        assert r.status_code == 200, r.text
+    assert service.client.get(f"{base}/map?class=&review_status=").json()["count"] == everything
+    flipped = service.client.get(f"{base}/map", params={"bbox": "43,1,41,-1"}).json()
+    assert flipped == service.client.get(f"{base}/map", params={"bbox": "41,-1,43,1"}).json()
