@@ -6,7 +6,7 @@ stateful), with an admin token, over a real HTTP server on the module's database
 and one labeled scene. Zero failures of any check.
 
 Bounded for CI: AUTOLABEL_FUZZ_EXAMPLES cases per operation and phase (default 10), a fixed
-seed, and the run killed past AUTOLABEL_FUZZ_SECONDS (default 240 s; `st --max-time` would
+seed (AUTOLABEL_FUZZ_SEED, default 40), and the run killed past AUTOLABEL_FUZZ_SECONDS (default 240 s; `st --max-time` would
 instead repeat fuzzing until the time is spent). The bigger run by hand is
 `AUTOLABEL_FUZZ_EXAMPLES=100 AUTOLABEL_FUZZ_SECONDS=1800 .venv/bin/python -m pytest -q -s
 tests/reliability/test_fuzz_api.py` (docs/RELIABILITY.md, "API and data faults", has its
@@ -36,7 +36,7 @@ from server.app import create_app  # noqa: E402
 fx = sys.modules["autolabel_service_fixtures"]
 EXAMPLES = int(os.environ.get("AUTOLABEL_FUZZ_EXAMPLES", "10"))
 SECONDS = int(os.environ.get("AUTOLABEL_FUZZ_SECONDS", "240"))
-SEED = 40
+SEED = int(os.environ.get("AUTOLABEL_FUZZ_SEED", "40"))
 CONFIG = Path(__file__).with_name("schemathesis.toml")
 
 
