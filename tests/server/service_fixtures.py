@@ -82,7 +82,7 @@ def db_url(pg_url: str) -> str:
         url = ensure_database(pg_url, name)
         upgrade(url)
         return url
-    urls = prepare_database(_PG["server"].admin_url, name)
+    urls = prepare_database(_PG["server"].url, name)
     upgrade(urls.owner)
     _OWNERS[urls.app] = urls.owner
     return urls.app

@@ -88,9 +88,9 @@ def test_a_database_made_before_the_roles_is_handed_to_the_owner(pg_url) -> None
         pytest.skip("needs the embedded server's superuser (AUTOLABEL_TEST_DATABASE_URL is set)")
     name = f"t_{uuid.uuid4().hex[:12]}"
     upgrade(ensure_database(pg_url, name), "0003")
-    urls = prepare_database(pg.admin_url, name)
+    urls = prepare_database(pg.url, name)
     upgrade(urls.owner)
-    with psycopg.connect(with_database(pg.admin_url, name)) as conn:
+    with psycopg.connect(with_database(pg.url, name)) as conn:
         owners = conn.execute(
             "SELECT DISTINCT pg_get_userbyid(c.relowner) FROM pg_class c JOIN pg_namespace n "
             "ON n.oid = c.relnamespace WHERE n.nspname = 'public'"
