@@ -130,9 +130,9 @@ def version_key(session: Session, scene_id: int, number: int | None) -> VersionK
 
 
 def parse_bbox(bbox: str | None) -> tuple[float, float, float, float] | None:
-    """`x0,y0,x1,y1` (two opposite corners, any order) -> (min_x, min_y, max_x, max_y); empty
-    or None: no box."""
-    if not bbox:
+    """`x0,y0,x1,y1` (two opposite corners, any order) -> (min_x, min_y, max_x, max_y); None:
+    no box."""
+    if bbox is None:
         return None
     try:
         vals = [float(v) for v in bbox.split(",")]
@@ -145,8 +145,8 @@ def parse_bbox(bbox: str | None) -> tuple[float, float, float, float] | None:
 
 
 def parse_classes(classes: list[str] | None) -> list[int] | None:
-    """Class names (repeated or comma lists; empty entries ignored) -> ids; None: no filter."""
-    names = [part for name in classes or () for part in name.split(",") if part]
+    """Class names (repeated or comma lists) -> ids; None (no parameter): no filter."""
+    names = [part for name in classes or () for part in name.split(",")]
     if not names:
         return None
     bad = [n for n in names if n not in CLASSES]

@@ -6,12 +6,14 @@ the shape of 422 are filled in here from the route's dependencies and the settin
 
 from __future__ import annotations
 
+import re
 from typing import Annotated, Any
 
 from fastapi import FastAPI, Path, Query
 from fastapi.dependencies.models import Dependant
 from fastapi.openapi.utils import get_openapi
 from fastapi.routing import APIRoute, iter_route_contexts
+from pydantic import BeforeValidator
 
 from schemas.common import ErrorPublic
 from server.settings import Settings
@@ -19,9 +21,26 @@ from server.settings import Settings
 # Row ids and version numbers are PostgreSQL `integer`s (int4): a larger id names no row, and the
 # schema says so instead of answering a valid-looking request with 422.
 INT4_MAX = 2**31 - 1
-RowId = Annotated[int, Path(ge=1, le=INT4_MAX, description="a row id (1 .. 2^31 - 1)")]
+_DECIMAL = re.compile(r"-?[0-9]+")
+
+
+def parse_decimal(text: str) -> int:
+    """An integer in a path or query as the schema's `integer`: decimal digits only. pydantic
+    (and int()) also take " 5", "5\f", "5_0", which the schema calls strings (schemathesis
+    found /jobs/5%0C answered as job 5). ValueError otherwise."""
+    if not _DECIMAL.fullmatch(text):
+        raise ValueError("must be a decimal integer")
+    return int(text)
+
+
+def _decimal_integer(value: object) -> object:
+    return parse_decimal(value) if isinstance(value, str) else value
+
+
+WireInt = BeforeValidator(_decimal_integer)
+RowId = Annotated[int, Path(ge=1, le=INT4_MAX, description="a row id (1 .. 2^31 - 1)"), WireInt]
 VERSION_DOC = "version number (default: the latest)"
-VersionParam = Annotated[int | None, Query(ge=1, le=INT4_MAX, description=VERSION_DOC)]
+VersionParam = Annotated[int | None, Query(ge=1, le=INT4_MAX, description=VERSION_DOC), WireInt]
 
 BEARER = "bearer"
 ERROR_DESCRIPTIONS = {

@@ -117,14 +117,24 @@ def test_openapi_documents_auth_errors_and_bounds(service) -> None:  # type: ign
     assert r.status_code == 422 and "scene_id" in r.json()["message"]
 
 
-def test_empty_filters_filter_nothing(service) -> None:  # type: ignore[no-untyped-def]
+def test_filters_and_ids_read_as_the_schema_says(service) -> None:  # type: ignore[no-untyped-def]
     body = service.submit(service.scene("filters")).json()
     assert service.wait_job(body["job"]["id"])["status"] == "succeeded"
     base = f"/scenes/{body['scene']['id']}"
-    everything = service.client.get(f"{base}/map").json()["count"]
+    # an empty value names nothing: 422 naming the parameter, as the schema's patterns say
     for route in ("map", "map.geojson"):
-        r = service.client.get(f"{base}/{route}?class=&bbox=")
-        assert r.status_code == 200, r.text
-    assert service.client.get(f"{base}/map?class=&review_status=").json()["count"] == everything
+        for query in ("class=", "bbox=", "class=divider,"):
+            r = service.client.get(f"{base}/{route}?{query}")
+            assert r.status_code == 422 and query.split("=")[0] in r.json()["message"], (route, query, r.text)
+    assert service.client.get(f"{base}/map?review_status=").status_code == 422
     flipped = service.client.get(f"{base}/map", params={"bbox": "43,1,41,-1"}).json()
     assert flipped == service.client.get(f"{base}/map", params={"bbox": "41,-1,43,1"}).json()
+    # integers are decimal digits: int() would read " 5", "5\f" and "5_0" (found by schemathesis)
+    job = body["job"]["id"]
+    assert service.client.get(f"/jobs/{job}").status_code == 200
+    for bad in (f"{job}%0C", f"%20{job}", f"{job}_0", f"+{job}"):
+        r = service.client.get(f"/jobs/{bad}")
+        assert r.status_code == 422 and "job_id" in r.json()["message"], (bad, r.text)
+    for route in ("map", "map.geojson"):
+        assert service.client.get(f"{base}/{route}?version=1%0C").status_code == 422
+    assert service.client.get("/jobs?limit=5_0").status_code == 422

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 from fastapi import APIRouter, Query
 from sqlalchemy import func, select
 
@@ -10,7 +12,7 @@ from server import scenes_service
 from server.db.models import Job
 from server.deps import QueueDep, ReaderDep, SessionDep, SessionsDep, SubmitterDep
 from server.errors import NotFound
-from server.openapi import INT4_MAX, RowId, errors
+from server.openapi import INT4_MAX, RowId, WireInt, errors
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 
@@ -20,9 +22,9 @@ def list_jobs(
     session: SessionDep,
     _: ReaderDep,
     status: JobStatusName | None = None,
-    scene_id: int | None = Query(default=None, ge=1, le=INT4_MAX),
-    limit: int = Query(default=100, ge=1, le=1000),
-    offset: int = Query(default=0, ge=0, le=INT4_MAX),
+    scene_id: Annotated[int | None, Query(ge=1, le=INT4_MAX), WireInt] = None,
+    limit: Annotated[int, Query(ge=1, le=1000), WireInt] = 100,
+    offset: Annotated[int, Query(ge=0, le=INT4_MAX), WireInt] = 0,
 ) -> JobsPublic:
     q = select(Job)
     if status is not None:

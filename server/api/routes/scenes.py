@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from collections.abc import AsyncGenerator, AsyncIterator
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request
 from fastapi.concurrency import run_in_threadpool
@@ -34,7 +34,15 @@ from server.deps import QueueDep, ReaderDep, SessionDep, SessionsDep, SettingsDe
 from server.errors import InvalidInput, NotFound, TooLarge, UnsupportedMediaType, describe_errors
 from server.geojson_cache import CachedMap, GeojsonCache
 from server.mcap_check import check_mcap
-from server.openapi import INT4_MAX, VERSION_DOC, RowId, VersionParam, errors
+from server.openapi import (
+    INT4_MAX,
+    VERSION_DOC,
+    RowId,
+    VersionParam,
+    WireInt,
+    errors,
+    parse_decimal,
+)
 from server.settings import Settings
 from server.views import scene_or_404, scene_public
 
@@ -210,8 +218,8 @@ async def submit_scene(
 def list_scenes(
     session: SessionDep,
     _: ReaderDep,
-    limit: int = Query(default=100, ge=1, le=1000),
-    offset: int = Query(default=0, ge=0, le=INT4_MAX),
+    limit: Annotated[int, Query(ge=1, le=1000), WireInt] = 100,
+    offset: Annotated[int, Query(ge=0, le=INT4_MAX), WireInt] = 0,
 ) -> ScenesPublic:
     count = session.scalar(select(func.count()).select_from(Scene)) or 0
     scenes = session.scalars(select(Scene).order_by(Scene.id.desc()).limit(limit).offset(offset))
@@ -262,7 +270,7 @@ def _states(
 ) -> tuple[Scene, LabelVersion, list[map_query.ElementState]]:
     scene = scene_or_404(session, scene_id)
     ver = map_query.version_or_404(session, scene_id, version)
-    statuses = {p for s in review_status or () for p in s.split(",") if p} or None
+    statuses = {p for s in review_status or () for p in s.split(",")} or None
     if statuses:
         bad = statuses - set(map_query.REVIEW_STATUSES)
         if bad:
@@ -279,15 +287,16 @@ def _states(
 
 
 def _names_pattern(names: tuple[str, ...]) -> str:
-    """One name or a comma list of them; empty (`class=`, as a form sends it) filters nothing."""
+    """One name or a comma list of them. Not empty: a `class=` names no class (422), and a
+    schema that allowed it would let a malformed value read as a valid one on the wire."""
     one = "(" + "|".join(names) + ")"
-    return f"^({one}(,{one})*)?$"
+    return f"^{one}(,{one})*$"
 
 
 _NUMBER = r"[-+]?(\d+(\.\d*)?|\.\d+)([eE][-+]?\d{1,2})?"
 CLASS_PATTERN = _names_pattern(map_query.CLASS_NAMES)
 STATUS_PATTERN = _names_pattern(map_query.REVIEW_STATUSES)
-BBOX_PATTERN = f"^({_NUMBER},{_NUMBER},{_NUMBER},{_NUMBER})?$"
+BBOX_PATTERN = f"^{_NUMBER},{_NUMBER},{_NUMBER},{_NUMBER}$"
 CLASS_DOC = "class name(s), repeated or comma-separated: divider, ped_crossing, boundary"
 BBOX_DOC = "x0,y0,x1,y1: two opposite corners in map-frame metres (any order)"
 # The patterns are documented, and checked by map_query's parsers (their messages name the bad
@@ -366,7 +375,7 @@ def _geojson_params(request: Request) -> tuple[Any, ...]:
     raw_version, version = q.get("version"), None
     if raw_version is not None:
         try:
-            version = int(raw_version)
+            version = parse_decimal(raw_version)
         except ValueError:
             raise InvalidInput(f"version must be an integer, got {raw_version!r}") from None
         if not 1 <= version <= INT4_MAX:
@@ -382,7 +391,7 @@ def _geojson_params(request: Request) -> tuple[Any, ...]:
             min_score = -1.0
         if not 0.0 <= min_score <= 1.0:  # NaN fails too
             raise InvalidInput(f"min_score must be a number in [0, 1], got {raw_score!r}")
-    return version, crs, tuple(c for c in q.getlist("class") if c), min_score, q.get("bbox") or None
+    return version, crs, tuple(q.getlist("class")), min_score, q.get("bbox")
 
 
 @router.get(
