@@ -76,7 +76,8 @@ def test_schemathesis_all_checks_pass_with_a_token(base_url, tmp_path) -> None: 
         "--no-shrink",
         "--report", "json", "--report-json-path", str(report),
     ]  # fmt: skip
-    run = subprocess.run(cmd, capture_output=True, text=True, timeout=SECONDS)
+    # cwd: schemathesis keeps a cache directory where it runs (not in the checkout)
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=SECONDS, cwd=tmp_path)
     assert report.is_file(), run.stdout[-3000:] + run.stderr[-3000:]
     result = json.loads(report.read_text())
     failures = Counter(f.get("title") or f.get("code") or "?" for f in result["failures"])
