@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from collections.abc import AsyncGenerator, AsyncIterator
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request
 from fastapi.concurrency import run_in_threadpool
@@ -31,9 +31,18 @@ from server.api.routes.recordings import recording_url, viewer_link
 from server.auth import authenticate
 from server.db.models import LabelVersion, Scene
 from server.deps import QueueDep, ReaderDep, SessionDep, SessionsDep, SettingsDep, SubmitterDep
-from server.errors import InvalidInput, NotFound, TooLarge
+from server.errors import InvalidInput, NotFound, TooLarge, UnsupportedMediaType, describe_errors
 from server.geojson_cache import CachedMap, GeojsonCache
 from server.mcap_check import check_mcap
+from server.openapi import (
+    INT4_MAX,
+    VERSION_DOC,
+    RowId,
+    VersionParam,
+    WireInt,
+    errors,
+    parse_decimal,
+)
 from server.settings import Settings
 from server.views import scene_or_404, scene_public
 
@@ -69,7 +78,11 @@ def _origin_field(raw: Any) -> Origin | None:
         return None
     try:
         return Origin.model_validate(json.loads(raw) if isinstance(raw, str) else raw)
-    except (ValueError, ValidationError) as exc:
+    except ValidationError as exc:
+        raise InvalidInput(
+            f"origin must be JSON {{lat_deg, lon_deg, alt_m}}: {describe_errors(exc.errors(), prefix='origin')}"
+        ) from None
+    except ValueError as exc:  # not JSON at all
         raise InvalidInput(f"origin must be JSON {{lat_deg, lon_deg, alt_m}}: {exc}") from None
 
 
@@ -99,7 +112,48 @@ async def _receive_upload(request: Request, settings: Settings) -> tuple[Path, i
         await form.close()
 
 
-@router.post("", status_code=202, response_model=SceneSubmitted, description=SUBMIT_DOC)
+def _uri_body_schema() -> dict[str, Any]:
+    """SceneFromUriCreate as an OpenAPI schema (Origin is a component already: ScenePublic's)."""
+    schema = SceneFromUriCreate.model_json_schema(ref_template="#/components/schemas/{model}")
+    schema.pop("$defs", None)
+    return schema
+
+
+ORIGIN_JSON = 'JSON `{"lat_deg", "lon_deg", "alt_m"?}`: overrides the log\'s own origin'
+SUBMIT_BODY: dict[str, Any] = {
+    "required": True,
+    "content": {
+        "multipart/form-data": {
+            "schema": {
+                "type": "object",
+                "required": ["file"],
+                "properties": {
+                    "file": {"type": "string", "format": "binary", "description": "the MCAP scene log"},
+                    "name": {"type": "string", "description": "default: the file name"},
+                    "origin": {"type": "string", "description": ORIGIN_JSON},
+                },
+            }
+        },
+        "application/octet-stream": {
+            "schema": {"type": "string", "format": "binary", "description": "the MCAP scene log"}
+        },
+        "application/json": {"schema": _uri_body_schema()},
+    },
+}
+SUBMIT_QUERY: list[dict[str, Any]] = [
+    {"name": "name", "in": "query", "schema": {"type": "string"}, "description": "application/octet-stream only"},
+    {"name": "origin", "in": "query", "schema": {"type": "string"}, "description": f"application/octet-stream only; {ORIGIN_JSON}"},
+]
+
+
+@router.post(
+    "",
+    status_code=202,
+    response_model=SceneSubmitted,
+    description=SUBMIT_DOC,
+    responses=errors(403, 409, 413, 415, 422),
+    openapi_extra={"requestBody": SUBMIT_BODY, "parameters": SUBMIT_QUERY},
+)
 async def submit_scene(
     request: Request, settings: SettingsDep, sessions: SessionsDep, queue: QueueDep, _: SubmitterDep
 ) -> SceneSubmitted:
@@ -126,17 +180,17 @@ async def submit_scene(
         try:
             body = SceneFromUriCreate.model_validate_json(await request.body())
         except ValidationError as exc:
-            raise InvalidInput(f"invalid JSON body: {exc.errors()[0]['msg']} at {exc.errors()[0]['loc']}") from None
+            raise InvalidInput(f"invalid JSON body: {describe_errors(exc.errors())}") from None
         path = storage.resolve_under_roots(body.uri, settings.allowed_roots)
         size = path.stat().st_size
         sha = await run_in_threadpool(storage.sha256_of, path)
         name, origin, source = body.name or path.stem, body.origin, "uri"
     else:
-        raise InvalidInput(
-            f"unsupported content type {ctype!r}: send multipart/form-data, application/octet-stream or JSON"
+        raise UnsupportedMediaType(
+            f"unsupported content type {ctype!r}: send multipart/form-data, application/octet-stream or application/json"
         )
     try:
-        topics = await run_in_threadpool(check_mcap, path, name=name)
+        checked = await run_in_threadpool(check_mcap, path, name=name)
         if tmp is not None:
             path = storage.commit_upload(tmp, upload_dir=settings.upload_dir, sha256=sha)
             tmp = None
@@ -148,7 +202,7 @@ async def submit_scene(
         with sessions.begin() as s:
             scene = scenes_service.create_scene(
                 s, name=name, source=source, log_path=path, size_bytes=size, sha256=sha,
-                origin=origin, topics=topics,
+                origin=origin, log_origin=checked.origin, topics=checked.topics,
             )
             scene_id = scene.id
         job = scenes_service.enqueue_label_job(sessions, queue, scene_id=scene_id)
@@ -164,21 +218,21 @@ async def submit_scene(
 def list_scenes(
     session: SessionDep,
     _: ReaderDep,
-    limit: int = Query(default=100, ge=1, le=1000),
-    offset: int = Query(default=0, ge=0),
+    limit: Annotated[int, Query(ge=1, le=1000), WireInt] = 100,
+    offset: Annotated[int, Query(ge=0, le=INT4_MAX), WireInt] = 0,
 ) -> ScenesPublic:
     count = session.scalar(select(func.count()).select_from(Scene)) or 0
     scenes = session.scalars(select(Scene).order_by(Scene.id.desc()).limit(limit).offset(offset))
     return ScenesPublic(scenes=[scene_public(session, s) for s in scenes], count=count)
 
 
-@router.get("/{scene_id}", response_model=ScenePublic)
-def get_scene(scene_id: int, session: SessionDep, _: ReaderDep) -> ScenePublic:
+@router.get("/{scene_id}", response_model=ScenePublic, responses=errors(404))
+def get_scene(scene_id: RowId, session: SessionDep, _: ReaderDep) -> ScenePublic:
     return scene_public(session, scene_or_404(session, scene_id))
 
 
-@router.post("/{scene_id}/relabel", status_code=202, response_model=SceneSubmitted)
-def relabel(scene_id: int, sessions: SessionsDep, queue: QueueDep, _: SubmitterDep) -> SceneSubmitted:
+@router.post("/{scene_id}/relabel", status_code=202, response_model=SceneSubmitted, responses=errors(404, 409))
+def relabel(scene_id: RowId, sessions: SessionsDep, queue: QueueDep, _: SubmitterDep) -> SceneSubmitted:
     job = scenes_service.enqueue_label_job(sessions, queue, scene_id=scene_id)
     with sessions() as s:
         return SceneSubmitted(
@@ -186,9 +240,9 @@ def relabel(scene_id: int, sessions: SessionsDep, queue: QueueDep, _: SubmitterD
         )
 
 
-@router.get("/{scene_id}/versions", response_model=VersionsPublic)
+@router.get("/{scene_id}/versions", response_model=VersionsPublic, responses=errors(404))
 def versions(
-    scene_id: int, request: Request, session: SessionDep, settings: SettingsDep, _: ReaderDep
+    scene_id: RowId, request: Request, session: SessionDep, settings: SettingsDep, _: ReaderDep
 ) -> VersionsPublic:
     scene_or_404(session, scene_id)
     rows = session.scalars(
@@ -216,12 +270,11 @@ def _states(
 ) -> tuple[Scene, LabelVersion, list[map_query.ElementState]]:
     scene = scene_or_404(session, scene_id)
     ver = map_query.version_or_404(session, scene_id, version)
-    statuses = None
-    if review_status:
-        statuses = {p for s in review_status for p in s.split(",")}
-        bad = statuses - {"pending", "accepted", "rejected", "edited"}
+    statuses = {p for s in review_status or () for p in s.split(",")} or None
+    if statuses:
+        bad = statuses - set(map_query.REVIEW_STATUSES)
         if bad:
-            raise InvalidInput(f"unknown review_status {sorted(bad)}; use pending, accepted, rejected, edited")
+            raise InvalidInput(f"unknown review_status {sorted(bad)}; use {', '.join(map_query.REVIEW_STATUSES)}")
     states = map_query.element_states(
         session,
         ver,
@@ -233,18 +286,42 @@ def _states(
     return scene, ver, states
 
 
-FilterClass = Query(default=None, alias="class", description="class name(s): divider, ped_crossing, boundary")
+def _names_pattern(names: tuple[str, ...]) -> str:
+    """One name or a comma list of them. Not empty: a `class=` names no class (422), and a
+    schema that allowed it would let a malformed value read as a valid one on the wire."""
+    one = "(" + "|".join(names) + ")"
+    return f"^{one}(,{one})*$"
+
+
+_NUMBER = r"[-+]?(\d+(\.\d*)?|\.\d+)([eE][-+]?\d{1,2})?"
+CLASS_PATTERN = _names_pattern(map_query.CLASS_NAMES)
+STATUS_PATTERN = _names_pattern(map_query.REVIEW_STATUSES)
+BBOX_PATTERN = f"^{_NUMBER},{_NUMBER},{_NUMBER},{_NUMBER}$"
+CLASS_DOC = "class name(s), repeated or comma-separated: divider, ped_crossing, boundary"
+BBOX_DOC = "x0,y0,x1,y1: two opposite corners in map-frame metres (any order)"
+# The patterns are documented, and checked by map_query's parsers (their messages name the bad
+# value; pydantic's would quote the regular expression).
+FilterClass = Query(
+    default=None,
+    alias="class",
+    description=CLASS_DOC,
+    json_schema_extra={"items": {"type": "string", "pattern": CLASS_PATTERN}},
+)
 FilterScore = Query(default=None, ge=0.0, le=1.0)
-FilterBbox = Query(default=None, description="min_x,min_y,max_x,max_y in map-frame metres")
-FilterStatus = Query(default=None, description="pending, accepted, rejected, edited")
+FilterBbox = Query(default=None, description=BBOX_DOC, json_schema_extra={"pattern": BBOX_PATTERN})
+FilterStatus = Query(
+    default=None,
+    description="pending, accepted, rejected, edited (repeated or comma-separated)",
+    json_schema_extra={"items": {"type": "string", "pattern": STATUS_PATTERN}},
+)
 
 
-@router.get("/{scene_id}/map", response_model=MapPublic)
+@router.get("/{scene_id}/map", response_model=MapPublic, responses=errors(404))
 def scene_map(
-    scene_id: int,
+    scene_id: RowId,
     session: SessionDep,
     _: ReaderDep,
-    version: int | None = None,
+    version: VersionParam = None,
     classes: list[str] | None = FilterClass,
     min_score: float | None = FilterScore,
     bbox: str | None = FilterBbox,
@@ -267,16 +344,27 @@ def _etag_matches(if_none_match: str | None, etag: str) -> bool:
 # map.geojson parses its query itself: FastAPI's per-parameter solving was most of a cache
 # hit's CPU (cProfile of in-process hits). The parameters are documented here instead.
 GEOJSON_QUERY: list[dict[str, Any]] = [
-    {"name": "version", "in": "query", "schema": {"type": "integer"}, "description": "default: latest"},
-    {"name": "crs", "in": "query", "schema": {"enum": ["wgs84", "local"], "default": "wgs84"}},
+    {
+        "name": "version",
+        "in": "query",
+        "schema": {"type": "integer", "minimum": 1, "maximum": INT4_MAX},
+        "description": VERSION_DOC,
+    },
+    {
+        "name": "crs",
+        "in": "query",
+        "schema": {"enum": ["wgs84", "local"], "default": "wgs84"},
+        "description": "wgs84: RFC 7946 [lon, lat]; local: map-frame metres, with a `crs` member "
+        "naming the scene's local projection (GDAL reads it), served as application/json",
+    },
     {
         "name": "class",
         "in": "query",
-        "schema": {"type": "array", "items": {"type": "string"}},
-        "description": "class name(s): divider, ped_crossing, boundary",
+        "schema": {"type": "array", "items": {"type": "string", "pattern": CLASS_PATTERN}},
+        "description": CLASS_DOC,
     },
     {"name": "min_score", "in": "query", "schema": {"type": "number", "minimum": 0, "maximum": 1}},
-    {"name": "bbox", "in": "query", "schema": {"type": "string"}, "description": FilterBbox.description},
+    {"name": "bbox", "in": "query", "schema": {"type": "string", "pattern": BBOX_PATTERN}, "description": BBOX_DOC},
 ]
 
 
@@ -287,9 +375,11 @@ def _geojson_params(request: Request) -> tuple[Any, ...]:
     raw_version, version = q.get("version"), None
     if raw_version is not None:
         try:
-            version = int(raw_version)
+            version = parse_decimal(raw_version)
         except ValueError:
             raise InvalidInput(f"version must be an integer, got {raw_version!r}") from None
+        if not 1 <= version <= INT4_MAX:
+            raise InvalidInput(f"version must be in 1..{INT4_MAX}, got {version}")
     crs = q.get("crs", "wgs84")
     if crs not in ("wgs84", "local"):
         raise InvalidInput(f"crs must be 'wgs84' or 'local', got {crs!r}")
@@ -308,14 +398,22 @@ def _geojson_params(request: Request) -> tuple[Any, ...]:
     "/{scene_id}/map.geojson",
     response_class=Response,
     responses={
-        200: {"content": {"application/geo+json": {"schema": {"type": "object"}}}},
+        200: {
+            "description": "the map: application/geo+json (crs=wgs84) or application/json (crs=local)",
+            "content": {
+                "application/geo+json": {"schema": {"type": "object"}},
+                "application/json": {"schema": {"type": "object"}},
+            },
+            "headers": {"ETag": {"schema": {"type": "string"}}},
+        },
         304: {"description": "Not modified: the If-None-Match ETag is still current"},
-        422: {"description": "a query parameter is invalid (the message names it)"},
+        **errors(404, 422),
     },
     openapi_extra={"parameters": GEOJSON_QUERY},
 )
-async def scene_geojson(scene_id: int, request: Request) -> Response:
-    """The reviewed map as RFC 7946 GeoJSON (WGS84), or map-frame metres with ?crs=local.
+async def scene_geojson(scene_id: RowId, request: Request) -> Response:
+    """The reviewed map as RFC 7946 GeoJSON (WGS84), or map-frame metres with ?crs=local (a
+    GeoJSON with a `crs` member naming the scene's local CRS, as application/json).
 
     Carries an ETag; a request with a current `If-None-Match` gets 304 with no body."""
     # The hot path. A cache hit while the change listener is up costs no query and no thread
@@ -331,7 +429,9 @@ async def scene_geojson(scene_id: int, request: Request) -> Response:
     headers = {"ETag": entry.etag, "Cache-Control": "no-cache"}
     if _etag_matches(request.headers.get("if-none-match"), entry.etag):
         return Response(status_code=304, headers=headers)
-    return Response(entry.body, media_type="application/geo+json", headers=headers)
+    # RFC 7946's media type only for RFC 7946 (WGS84) bodies; local metres are plain JSON
+    media = "application/geo+json" if params[1] == "wgs84" else "application/json"
+    return Response(entry.body, media_type=media, headers=headers)
 
 
 def _build_geojson(request: Request, scene_id: int, params: tuple[Any, ...]) -> CachedMap:
@@ -362,8 +462,12 @@ def _artifact(session: SessionDep, scene_id: int, version: int | None, name: str
     return Path(raw)
 
 
-@router.get("/{scene_id}/frames.json")
-def frames(scene_id: int, session: SessionDep, _: ReaderDep, version: int | None = None) -> FileResponse:
+@router.get(
+    "/{scene_id}/frames.json",
+    response_class=FileResponse,
+    responses={200: {"content": {"application/json": {"schema": {"type": "object"}}}}, **errors(404)},
+)
+def frames(scene_id: RowId, session: SessionDep, _: ReaderDep, version: VersionParam = None) -> FileResponse:
     """Per-keyframe predictions in MapTR's result format (ego frame)."""
     return FileResponse(_artifact(session, scene_id, version, "frames.json"), media_type="application/json")
 
