@@ -249,7 +249,11 @@ def _serve(args: argparse.Namespace, settings: Settings) -> None:
 
     state = settings.worker_state_path
     stop_stale_workers(state)
-    with database_url(external_url=settings.database_url, data_dir=settings.data_dir) as url:
+    with database_url(
+        external_url=settings.database_url,
+        data_dir=settings.data_dir,
+        owner_url=settings.database_owner_url,
+    ) as url:
         upgrade(url)
         env = dict(os.environ)
         env.update(
