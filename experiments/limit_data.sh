@@ -11,7 +11,10 @@
 # l2logs   the three Lanelet2 judging drives of bench/candidate.sh as scene logs under runs/p2/
 # real     the real 7fab2350 sweeps as a scene log (runs/real/7fab2350.mcap) and the first 14 s of
 #          the simulated drive along its trajectory at sensor seeds 900-902 (runs/p2/sim14_*)
+# ceiling  the three AV2 drives at four other sensor seeds (910-913), data/cache/ceil_av2_w2s:
+#          the fine-tuning data of the ceiling probe (never a model to ship)
 # windows  the AV2 validation drives (seed 900) at LiDAR windows +-3, 4, 6 s
+# w6s901   the same at +-6 s with sensor seed 901 (data/cache/val_av2_s901_w6s)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export PYTHONPATH=$PWD OMP_NUM_THREADS=1
@@ -70,12 +73,20 @@ for stage in "$@"; do
       for seed in 900 901 902; do
         sim runs/p2/sim14_7fab2350_$seed --map "av2:$AV2/${LOGS[0]}" --scenes 1 --seconds 14 --lidar av2 --seed $seed --quiet
       done ;;
+    ceiling)
+      t "datagen data/cache/ceil_av2_w2s"
+      # shellcheck disable=SC2086
+      $AL datagen $AVMAPS --scenes 4 --seconds 30 --lidar av2 --seed 910 --quiet --jobs 1 -o data/cache/ceil_av2_w2s ;;
     windows)
       for w in 3 4 6; do
         t "datagen window $w"
         # shellcheck disable=SC2086
         $AL datagen $AVMAPS $F --seed 900 --window $w --quiet --jobs 1 -o data/cache/val_av2_r_w${w}s
       done ;;
+    w6s901)
+      t "datagen window 6, seed 901"
+      # shellcheck disable=SC2086
+      $AL datagen $AVMAPS $F --seed 901 --window 6 --quiet --jobs 1 -o data/cache/val_av2_s901_w6s ;;
     *) echo "unknown stage $stage" >&2; exit 2 ;;
   esac
 done
