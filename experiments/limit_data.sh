@@ -14,6 +14,7 @@
 # ceiling  the three AV2 drives at four other sensor seeds (910-913), data/cache/ceil_av2_w2s:
 #          the fine-tuning data of the ceiling probe (never a model to ship)
 # windows  the AV2 validation drives (seed 900) at LiDAR windows +-3, 4, 6 s
+# sparse   the same at +-0 s (one sweep) and +-0.2 s (five sweeps): data/cache/val_av2_r_w{0,0.2}s
 # w6s901   the same at +-6 s with sensor seed 901 (data/cache/val_av2_s901_w6s)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -79,6 +80,12 @@ for stage in "$@"; do
       $AL datagen $AVMAPS --scenes 4 --seconds 30 --lidar av2 --seed 910 --quiet --jobs 1 -o data/cache/ceil_av2_w2s ;;
     windows)
       for w in 3 4 6; do
+        t "datagen window $w"
+        # shellcheck disable=SC2086
+        $AL datagen $AVMAPS $F --seed 900 --window $w --quiet --jobs 1 -o data/cache/val_av2_r_w${w}s
+      done ;;
+    sparse)
+      for w in 0 0.2; do
         t "datagen window $w"
         # shellcheck disable=SC2086
         $AL datagen $AVMAPS $F --seed 900 --window $w --quiet --jobs 1 -o data/cache/val_av2_r_w${w}s
