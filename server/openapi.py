@@ -103,8 +103,9 @@ def install_openapi(app: FastAPI, settings: Settings) -> None:
             if not isinstance(route, APIRoute) or not route.include_in_schema:
                 continue
             scope = _scope_of(route.dependant)
+            # health and the review page (HTML that asks for the token itself) answer without one
             guarded = scope is not None or (
-                settings.read_requires_token and "health" not in route.tags
+                settings.read_requires_token and not {"health", "page"} & set(route.tags)
             )
             for method in ctx.methods or ():
                 op = doc["paths"].get(ctx.path_format, {}).get(method.lower())

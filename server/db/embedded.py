@@ -20,22 +20,19 @@ import psutil
 import psycopg
 from psycopg import sql
 
+from server.db.urls import with_database
+
 log = logging.getLogger(__name__)
 
 DEFAULT_DATABASE = "autolabel"
 
 
-def with_database(url: str, database: str) -> str:
-    """The libpq URL `url` pointing at `database` (keeps host, socket dir and user)."""
-    info = psycopg.conninfo.conninfo_to_dict(url)
-    info["dbname"] = database
-    return psycopg.conninfo.make_conninfo(**{k: str(v) for k, v in info.items() if v is not None})
-
-
 def ensure_database(url: str, database: str) -> str:
     """Create `database` on the server of `url` when missing; return its URL."""
     with psycopg.connect(url, autocommit=True) as conn:
-        exists = conn.execute("SELECT 1 FROM pg_database WHERE datname = %s", (database,)).fetchone()
+        exists = conn.execute(
+            "SELECT 1 FROM pg_database WHERE datname = %s", (database,)
+        ).fetchone()
         if not exists:
             conn.execute(sql.SQL("CREATE DATABASE {}").format(sql.Identifier(database)))
     return with_database(url, database)
@@ -108,7 +105,9 @@ class EmbeddedPostgres:
         server.cleanup()  # type: ignore[attr-defined]
         holders = _holders(self.pgdata)
         if holders:
-            log.info("embedded PostgreSQL under %s left running for processes %s", self.pgdata, holders)
+            log.info(
+                "embedded PostgreSQL under %s left running for processes %s", self.pgdata, holders
+            )
         elif _running(server.get_pid()):  # type: ignore[attr-defined]
             log.warning("embedded PostgreSQL under %s did not stop", self.pgdata)
         else:

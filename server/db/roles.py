@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import psycopg
 from psycopg import sql
 
-from server.db.embedded import with_database
+from server.db.urls import with_database
 
 OWNER_ROLE = "autolabel_owner"
 # The role migration 0004 grants to; a deployment's login role is it or a member of it.

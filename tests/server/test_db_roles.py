@@ -11,9 +11,10 @@ from pathlib import Path
 import psycopg
 import pytest
 
-from server.db.embedded import database_url, ensure_database, with_database
+from server.db.embedded import database_url, ensure_database
 from server.db.migrate import upgrade
 from server.db.roles import APP_ROLE, OWNER_ROLE, prepare_database
+from server.db.urls import with_database
 
 fx = sys.modules["autolabel_service_fixtures"]
 HISTORY = ("reviews", "elements", "label_versions")

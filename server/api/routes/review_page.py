@@ -18,12 +18,13 @@ from fastapi import APIRouter
 from fastapi.responses import FileResponse
 
 from server.deps import SessionDep, SettingsDep
+from server.openapi import RowId, errors
 from server.views import scene_or_404
 
 STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
 PAGE = STATIC_DIR / "review.html"
 
-router = APIRouter(tags=["review"])
+router = APIRouter(tags=["review", "page"])
 
 
 def _origin(url: str) -> str:
@@ -51,9 +52,9 @@ def content_security_policy(viewer_url: str) -> str:
 @router.get(
     "/scenes/{scene_id}/review",
     response_class=FileResponse,
-    responses={200: {"content": {"text/html": {}}}, 404: {"description": "no such scene"}},
+    responses={200: {"content": {"text/html": {}}}, **errors(404)},
 )
-def review_page(scene_id: int, session: SessionDep, settings: SettingsDep) -> FileResponse:
+def review_page(scene_id: RowId, session: SessionDep, settings: SettingsDep) -> FileResponse:
     """The review page of a scene's latest version (`?version=N` pins one): the recording in
     the web viewer beside the review queue; keys a (accept), r (reject), n (next)."""
     if not settings.read_requires_token:

@@ -7,7 +7,9 @@ from fastapi import APIRouter, Query
 from autolabel.grid import CLASSES
 from schemas.review_queue import QueueItemPublic, QueuePublic
 from server import map_query, review_queue
+from server.api.routes.scenes import FilterClass
 from server.deps import ReaderDep, SessionDep
+from server.openapi import RowId, VersionParam, errors
 from server.review_queue import QueueItem
 from server.views import scene_or_404
 
@@ -48,18 +50,17 @@ def _page(items: list[QueueItem], offset: int, limit: int, class_ids: list[int] 
 
 OffsetQ = Query(0, ge=0, description="skip this many items")
 LimitQ = Query(50, ge=1, le=MAX_LIMIT, description="items per page")
-ClassQ = Query(None, alias="class", description="only these classes (repeat or comma-separate)")
 
 
-@router.get("/scenes/{scene_id}/review-queue", response_model=QueuePublic)
+@router.get("/scenes/{scene_id}/review-queue", response_model=QueuePublic, responses=errors(404))
 def scene_queue(
-    scene_id: int,
+    scene_id: RowId,
     session: SessionDep,
     _: ReaderDep,
-    version: int | None = Query(None, ge=1, description="label version (default: the latest)"),
+    version: VersionParam = None,
     offset: int = OffsetQ,
     limit: int = LimitQ,
-    classes: list[str] | None = ClassQ,
+    classes: list[str] | None = FilterClass,
 ) -> QueuePublic:
     """The pending elements of one scene's version, riskiest first, each with its reasons."""
     scene_or_404(session, scene_id)
@@ -74,7 +75,7 @@ def all_queue(
     _: ReaderDep,
     offset: int = OffsetQ,
     limit: int = LimitQ,
-    classes: list[str] | None = ClassQ,
+    classes: list[str] | None = FilterClass,
 ) -> QueuePublic:
     """The pending elements of every scene's latest version, riskiest first."""
     items = [q for v in review_queue.latest_versions(session) for q in review_queue.version_queue(session, v)]
