@@ -26,7 +26,9 @@ deploy-test: $(BIN)/autolabel
 
 lint: $(BIN)/autolabel
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 	$(BIN)/mypy
+	$(BIN)/python tools/import_graph.py > /dev/null
 
 clean:
 	rm -rf $(VENV) .pytest_cache

@@ -83,7 +83,7 @@ def test_a_labeled_15_s_drive_has_simple_curbs_and_smooth_dividers(tmp_path: Pat
     dividers of this drive had 151 steps (15 of 19 dividers with steps)."""
     import torch
 
-    from autolabel.io.simulated_log import write_simulated_log
+    from autolabel.logs.simulated import write_simulated_log
     from autolabel.maps import load_world
     from autolabel.model.shipped import shipped_model_path
     from autolabel.pipeline import LabelConfig, label_scene
