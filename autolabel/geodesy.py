@@ -42,7 +42,9 @@ def local_crs_wkt(origin: GeoOrigin | None) -> str:
     if origin is None:
         return UNANCHORED_WKT
     crs = pyproj.CRS.from_proj4(projection_string(origin)).to_json_dict()
-    crs["name"] = f"autolabel map frame (transverse Mercator on {origin.lat_deg!r}, {origin.lon_deg!r})"
+    crs["name"] = (
+        f"autolabel map frame (transverse Mercator on {origin.lat_deg!r}, {origin.lon_deg!r})"
+    )
     return str(pyproj.CRS.from_json_dict(crs).to_wkt())
 
 

@@ -133,16 +133,18 @@ def vector_map_to_geojson(
     the frame, the crs, the origin and the PROJ string of the local frame.
     """
     if vector_map.frame != "map":
-        raise ValueError(f"GeoJSON export needs a map-frame VectorMap, got frame {vector_map.frame!r}")
+        raise ValueError(
+            f"GeoJSON export needs a map-frame VectorMap, got frame {vector_map.frame!r}"
+        )
     origin = origin if origin is not None else vector_map.origin
     if properties is not None and len(properties) != len(vector_map):
-        raise ValueError(
-            f"properties has {len(properties)} entries for {len(vector_map)} elements"
-        )
+        raise ValueError(f"properties has {len(properties)} entries for {len(vector_map)} elements")
     # One projection call for the whole map (pyproj's per-call overhead dominates small maps).
     sizes = [len(el.points) for el in vector_map]
     all_pts = np.concatenate([el.points for el in vector_map]) if sizes else np.zeros((0, 2))
-    projected = np.split(_project(all_pts, origin=origin, crs=crs), np.cumsum(sizes)[:-1]) if sizes else []
+    projected = (
+        np.split(_project(all_pts, origin=origin, crs=crs), np.cumsum(sizes)[:-1]) if sizes else []
+    )
     features = [
         element_feature(
             el,
@@ -155,7 +157,11 @@ def vector_map_to_geojson(
     ]
     meta: dict[str, Any] = {"frame": "map", "crs": "local" if crs == "local" else "WGS84"}
     if origin is not None:
-        meta["origin"] = {"lat_deg": origin.lat_deg, "lon_deg": origin.lon_deg, "alt_m": origin.alt_m}
+        meta["origin"] = {
+            "lat_deg": origin.lat_deg,
+            "lon_deg": origin.lon_deg,
+            "alt_m": origin.alt_m,
+        }
         meta["projection"] = geodesy.projection_string(origin)
     if collection_properties:
         meta.update(collection_properties)
@@ -183,7 +189,9 @@ def geometry_to_points(
     gtype = geometry.get("type")
     want = "Polygon" if class_id in POLYGON_CLASSES else "LineString"
     if gtype != want:
-        raise ValueError(f"geometry type {gtype!r} does not fit class {class_id}: expected {want!r}")
+        raise ValueError(
+            f"geometry type {gtype!r} does not fit class {class_id}: expected {want!r}"
+        )
     coords = geometry.get("coordinates")
     if want == "Polygon":
         if not isinstance(coords, list) or len(coords) != 1:

@@ -131,7 +131,10 @@ class WorkerPool:
         how = f"signal {signal.Signals(-code).name}" if code < 0 else f"code {code}"
         log.warning(
             "worker %s (pid %d) exited with %s; restarting it in %.0f s",
-            slot.name, slot.proc.pid, how, slot.backoff_s,
+            slot.name,
+            slot.proc.pid,
+            how,
+            slot.backoff_s,
         )
         slot.restart_at = now + slot.backoff_s
         slot.backoff_s = min(2 * slot.backoff_s, BACKOFF_MAX_S)
@@ -171,7 +174,8 @@ def stop_stale_workers(state_path: Path, *, grace_s: float = 10.0) -> list[int]:
                 log.warning(
                     "worker %s (pid %d) of an earlier serve on this data directory still runs:"
                     " stopping it",
-                    entry.get("name"), proc.pid,
+                    entry.get("name"),
+                    proc.pid,
                 )
         except (psutil.Error, KeyError, TypeError, ValueError):
             continue

@@ -44,11 +44,29 @@ def _table(title: str, ap: dict) -> None:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--model", type=Path, action="append", help="checkpoint (repeatable; default: the shipped model)")
-    ap.add_argument("--val", type=Path, action="append", help="validation cache (repeatable: pooled; default data/cache/val_av2)")
-    ap.add_argument("--real-av2", type=Path, default=ROOT.parent / "shared" / "data" / "av2" / "7fab2350-7eaf-3b7e-a39d-6937a4c1bede")
+    ap.add_argument(
+        "--model",
+        type=Path,
+        action="append",
+        help="checkpoint (repeatable; default: the shipped model)",
+    )
+    ap.add_argument(
+        "--val",
+        type=Path,
+        action="append",
+        help="validation cache (repeatable: pooled; default data/cache/val_av2)",
+    )
+    ap.add_argument(
+        "--real-av2",
+        type=Path,
+        default=ROOT.parent / "shared" / "data" / "av2" / "7fab2350-7eaf-3b7e-a39d-6937a4c1bede",
+    )
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--flip-tta", action="store_true", help="predict with the test-time flip (predict_instances(flip_tta=True))")
+    ap.add_argument(
+        "--flip-tta",
+        action="store_true",
+        help="predict with the test-time flip (predict_instances(flip_tta=True))",
+    )
     ap.add_argument("--json", type=Path, help="also write the figures here")
     ap.add_argument(
         "--per-log",
@@ -75,7 +93,10 @@ def main() -> int:
     args.val_label = " + ".join(str(v) for v in args.val)
     samples = [s for v in args.val for s in iter_samples(v)]
     oracle = chamfer_ap(
-        {s.token: vectorize_instances(s.masks, s.class_ids, np.ones(len(s.class_ids)), grid) for s in samples},
+        {
+            s.token: vectorize_instances(s.masks, s.class_ids, np.ones(len(s.class_ids)), grid)
+            for s in samples
+        },
         {s.token: list(s.elements) for s in samples},
         canonical_order=True,  # as autolabel.train.evaluate, the model's side of the ratio
     ).to_dict()
@@ -83,9 +104,17 @@ def main() -> int:
     results = [_one_model(path, samples, oracle, grid, args) for path in models]
     if len(results) > 1:
         print(f"\nsummary ({len(samples)} keyframes of {args.val_label})")
-        print(f"{'model':<28}{'input':<8}" + "".join(f"{'mAP@{' + s + '}':>20}" for s in SETS) + f"{'ms/kf':>8}")
+        print(
+            f"{'model':<28}{'input':<8}"
+            + "".join(f"{'mAP@{' + s + '}':>20}" for s in SETS)
+            + f"{'ms/kf':>8}"
+        )
         for r in results:
-            print(f"{r['name']:<28}{r['input']:<8}" + "".join(f"{r['model']['chamfer_ap']['mAP'][s]:>20.3f}" for s in SETS) + f"{r['ms_per_keyframe']:>8.0f}")
+            print(
+                f"{r['name']:<28}{r['input']:<8}"
+                + "".join(f"{r['model']['chamfer_ap']['mAP'][s]:>20.3f}" for s in SETS)
+                + f"{r['ms_per_keyframe']:>8.0f}"
+            )
     if args.json:
         args.json.write_text(json.dumps(results if len(results) > 1 else results[0], indent=2))
     return 0
@@ -102,7 +131,9 @@ def _one_model(path: Path, samples: list, oracle: dict, grid, args: argparse.Nam
     kind = model_input_kind(loaded.config.in_channels, loaded.meta)
     samples = select_channels(samples, channel_indices(args.channels, kind))
     mode = loaded.meta.get("boundary_mode", "polygon")
-    print(f"\nmodel {path} version {loaded.version} ({kind} input, {mode} boundary masks); {len(samples)} validation keyframes from {args.val_label}")
+    print(
+        f"\nmodel {path} version {loaded.version} ({kind} input, {mode} boundary masks); {len(samples)} validation keyframes from {args.val_label}"
+    )
     t0 = time.perf_counter()
     options = options_for_boundary_mode(loaded.meta.get("boundary_mode"))
     res = evaluate(loaded.model, samples, grid, options=options, flip_tta=args.flip_tta)
@@ -112,12 +143,24 @@ def _one_model(path: Path, samples: list, oracle: dict, grid, args: argparse.Nam
     _table("oracle ceiling (GT masks -> vectorization), same frames", oracle)
     ratio = {s: res["chamfer_ap"]["mAP"][s] / oracle["mAP"][s] for s in SETS}
     print("\nmodel / oracle mAP: " + ", ".join(f"{{{s}}} {r:.3f}" for s, r in ratio.items()))
-    print(f"evaluation time {dt:.1f} s ({1000 * dt / len(samples):.0f} ms per keyframe incl. vectorization)")
-    per_log = _per_log(loaded.model, samples, grid, options, args.flip_tta) if args.per_log else None
+    print(
+        f"evaluation time {dt:.1f} s ({1000 * dt / len(samples):.0f} ms per keyframe incl. vectorization)"
+    )
+    per_log = (
+        _per_log(loaded.model, samples, grid, options, args.flip_tta) if args.per_log else None
+    )
 
-    out = {"name": path.parent.name if path.name == "model.pt" else path.name, "input": kind,
-           "model_version": loaded.version, "val": args.val_label, "num_frames": len(samples),
-           "model": res, "oracle": oracle, "ratio": ratio, "ms_per_keyframe": 1000 * dt / len(samples)}
+    out = {
+        "name": path.parent.name if path.name == "model.pt" else path.name,
+        "input": kind,
+        "model_version": loaded.version,
+        "val": args.val_label,
+        "num_frames": len(samples),
+        "model": res,
+        "oracle": oracle,
+        "ratio": ratio,
+        "ms_per_keyframe": 1000 * dt / len(samples),
+    }
     if per_log is not None:
         out["per_log"] = per_log
     if kind != "lidar":
@@ -129,9 +172,13 @@ def _one_model(path: Path, samples: list, oracle: dict, grid, args: argparse.Nam
         with tempfile.TemporaryDirectory() as tmp:
             log = Path(tmp) / "av2_real.mcap"
             import_av2(args.real_av2, log)
-            real = label_scene(log, model=loaded, config=LabelConfig(write_recording=False), out_dir=None)
+            real = label_scene(
+                log, model=loaded, config=LabelConfig(write_recording=False), out_dir=None
+            )
         s = real.summary
-        print(f"\nreal AV2 LiDAR ({args.real_av2.name[:8]}): {s['keyframes']} keyframe(s), counts {s['counts']}")
+        print(
+            f"\nreal AV2 LiDAR ({args.real_av2.name[:8]}): {s['keyframes']} keyframe(s), counts {s['counts']}"
+        )
         if "per_frame" in s:
             _table("model on the real AV2 sweeps, per frame", s["per_frame"])
         out["real_av2"] = {k: s[k] for k in ("keyframes", "counts", "per_frame") if k in s}
@@ -146,7 +193,13 @@ def _per_log(model, samples: list, grid, options, flip_tta: bool) -> dict:
     groups: dict[str, list] = {}
     for s in samples:
         groups.setdefault(s.token.split("/")[0], []).append(s)
-    print(f"\nper log{'':<34}{'frames':>7}" + "".join(f"{'mAP@{' + s + '}':>20}" for s in SETS) + "   AP divider / crossing / boundary {" + SETS[0] + "}")
+    print(
+        f"\nper log{'':<34}{'frames':>7}"
+        + "".join(f"{'mAP@{' + s + '}':>20}" for s in SETS)
+        + "   AP divider / crossing / boundary {"
+        + SETS[0]
+        + "}"
+    )
     out = {}
     lacking = False
     for name, group in sorted(groups.items()):
@@ -154,8 +207,13 @@ def _per_log(model, samples: list, grid, options, flip_tta: bool) -> dict:
         maps, cls = ap_row_cells(res, SETS)
         lacking |= "*" in maps[0]
         print(f"{name[:41]:<41}{len(group):>7}" + "".join(f"{m:>21}" for m in maps) + "  " + cls)
-        out[name] = {"num_frames": len(group), "mAP": res["mAP"], "mAP_classes_with_gt": res["mAP_classes_with_gt"],
-                     "class_ap": res["class_ap"], "counts": res["counts"]}
+        out[name] = {
+            "num_frames": len(group),
+            "mAP": res["mAP"],
+            "mAP_classes_with_gt": res["mAP_classes_with_gt"],
+            "class_ap": res["class_ap"],
+            "counts": res["counts"],
+        }
     if lacking:
         print(AP_ROW_LEGEND)
     return out

@@ -92,7 +92,9 @@ def measure(cal, drives: list[DriveRows], precision: float) -> dict:  # type: ig
     return out
 
 
-def _plot(path: Path, title: str, series: list[tuple[str, np.ndarray, np.ndarray, tuple[int, int, int]]]) -> None:
+def _plot(
+    path: Path, title: str, series: list[tuple[str, np.ndarray, np.ndarray, tuple[int, int, int]]]
+) -> None:
     """A reliability diagram: accuracy against mean confidence per bin (10 bins), one
     polyline per series, dot area by bin count, the diagonal for reference."""
     import cv2
@@ -108,8 +110,18 @@ def _plot(path: Path, title: str, series: list[tuple[str, np.ndarray, np.ndarray
         g = k / 10
         cv2.line(img, px(g, 0), px(g, 1), (235, 235, 235), 1)
         cv2.line(img, px(0, g), px(1, g), (235, 235, 235), 1)
-        cv2.putText(img, f"{g:.1f}", (px(g, 0)[0] - 10, h + m + 18), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1)
-        cv2.putText(img, f"{g:.1f}", (8, px(0, g)[1] + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1)
+        cv2.putText(
+            img,
+            f"{g:.1f}",
+            (px(g, 0)[0] - 10, h + m + 18),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.35,
+            (0, 0, 0),
+            1,
+        )
+        cv2.putText(
+            img, f"{g:.1f}", (8, px(0, g)[1] + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1
+        )
     cv2.rectangle(img, px(0, 0), px(1, 1), (0, 0, 0), 1)
     cv2.line(img, px(0, 0), px(1, 1), (150, 150, 150), 1, cv2.LINE_AA)
     for i, (label, conf, right, color) in enumerate(series):
@@ -121,9 +133,26 @@ def _plot(path: Path, title: str, series: list[tuple[str, np.ndarray, np.ndarray
         for (_, _, n), p in zip(bins, pts, strict=True):
             cv2.circle(img, p, int(3 + 12 * np.sqrt(n / total)), color, -1, cv2.LINE_AA)
         ece = expected_calibration_error(conf, right)
-        cv2.putText(img, f"{label}: ECE {ece:.3f}", (m + 8, m + 18 + 18 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.45, color, 1, cv2.LINE_AA)
+        cv2.putText(
+            img,
+            f"{label}: ECE {ece:.3f}",
+            (m + 8, m + 18 + 18 * i),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.45,
+            color,
+            1,
+            cv2.LINE_AA,
+        )
     cv2.putText(img, title, (m, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
-    cv2.putText(img, "confidence", (m + w // 2 - 40, h + 2 * m - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1)
+    cv2.putText(
+        img,
+        "confidence",
+        (m + w // 2 - 40, h + 2 * m - 8),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        0.4,
+        (0, 0, 0),
+        1,
+    )
     cv2.putText(img, "right", (m + 4, m + h - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1)
     path.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(path), img)
@@ -143,8 +172,13 @@ def main() -> int:
     from autolabel.predict import load_checkpoint
 
     model = load_checkpoint(args.model)
-    cal = load_calibrator(args.calibrator or calibrator_path(args.model), model_version=model.version)
-    drives = [drive_rows(labeled_drive(log, model, cache_dir=args.cache)) for log in drive_logs(args.drives)]
+    cal = load_calibrator(
+        args.calibrator or calibrator_path(args.model), model_version=model.version
+    )
+    drives = [
+        drive_rows(labeled_drive(log, model, cache_dir=args.cache))
+        for log in drive_logs(args.drives)
+    ]
     res = measure(cal, drives, args.precision)
     if args.plots:
         for level in LEVELS:
@@ -154,22 +188,38 @@ def main() -> int:
                     _plot(
                         args.plots / f"reliability_{level}_{name}.png",
                         f"{level} {name}: {r['elements']} elements, {len(drives)} unseen drives",
-                        [("calibrated", r["_conf"], r["_right"], (200, 90, 0)), ("raw score", r["_raw"], r["_right"], (40, 40, 220))],
+                        [
+                            ("calibrated", r["_conf"], r["_right"], (200, 90, 0)),
+                            ("raw score", r["_raw"], r["_right"], (40, 40, 220)),
+                        ],
                     )
-    clean = {lv: {c: {k: v for k, v in r.items() if not k.startswith("_")} for c, r in by.items()} for lv, by in res.items()}
-    report = {"drives": [d.name for d in drives], "precision_target": args.precision, "levels": clean}
+    clean = {
+        lv: {c: {k: v for k, v in r.items() if not k.startswith("_")} for c, r in by.items()}
+        for lv, by in res.items()
+    }
+    report = {
+        "drives": [d.name for d in drives],
+        "precision_target": args.precision,
+        "levels": clean,
+    }
     text = json.dumps(report, indent=1)
     if args.json:
         args.json.write_text(text)
-    print(f"{'level':6} {'class':13} {'n':>5} {'right':>6} {'ECE':>6} {'raw':>6} {'AUROC':>6} {'raw':>6} {'thr':>6} {'acc':>5} {'prec':>6} {'cover':>6}")
+    print(
+        f"{'level':6} {'class':13} {'n':>5} {'right':>6} {'ECE':>6} {'raw':>6} {'AUROC':>6} {'raw':>6} {'thr':>6} {'acc':>5} {'prec':>6} {'cover':>6}"
+    )
     for level in LEVELS:
         for name in CLASSES:
             r = clean[level][name]
             thr = f"{r['threshold']:.3f}" if r["threshold"] is not None else "-"
             prec = f"{r['accepted_precision']:.3f}" if r["accepted_precision"] is not None else "-"
-            print(f"{level:6} {name:13} {r['elements']:5d} {r['right'] or 0:6.3f} {r['ece']:6.3f} {r['ece_raw']:6.3f} {r['auroc']:6.3f} {r['auroc_raw']:6.3f} {thr:>6} {r['accepted']:5d} {prec:>6} {r['coverage']:6.3f}")
+            print(
+                f"{level:6} {name:13} {r['elements']:5d} {r['right'] or 0:6.3f} {r['ece']:6.3f} {r['ece_raw']:6.3f} {r['auroc']:6.3f} {r['auroc_raw']:6.3f} {thr:>6} {r['accepted']:5d} {prec:>6} {r['coverage']:6.3f}"
+            )
         a = clean[level]["all"]
-        print(f"{level:6} {'all':13} accepted {a['accepted']}, precision {a['accepted_precision']}, coverage {a['coverage']}")
+        print(
+            f"{level:6} {'all':13} accepted {a['accepted']}, precision {a['accepted_precision']}, coverage {a['coverage']}"
+        )
     return 0
 
 

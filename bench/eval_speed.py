@@ -73,7 +73,11 @@ def main() -> None:
 
     t0, c0 = time.perf_counter(), time.process_time()
     fast = chamfer_ap(
-        pred, gt, threshold_sets=DEFAULT_THRESHOLD_SETS, buffer_prefilter=buffer, canonical_order=True
+        pred,
+        gt,
+        threshold_sets=DEFAULT_THRESHOLD_SETS,
+        buffer_prefilter=buffer,
+        canonical_order=True,
     )
     t_fast, c_fast = time.perf_counter() - t0, time.process_time() - c0
     thresholds = sorted({t for ts in DEFAULT_THRESHOLD_SETS for t in ts})

@@ -52,9 +52,23 @@ def _start(data: Path, workers: int, **env: str) -> tuple[subprocess.Popen[bytes
     full = {k: v for k, v in os.environ.items() if not k.startswith("AUTOLABEL_")}
     full.update(AUTOLABEL_ORACLE="true", PYTHONUNBUFFERED="1", **env)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "autolabel.cli", "serve", "--data-dir", str(data), "--port",
-         str(port), "--workers", str(workers), "--no-rerun", f"--token={TOKEN}=submit,review"],
-        env=full, stdout=subprocess.DEVNULL, stderr=open(log, "wb"),  # noqa: SIM115
+        [
+            sys.executable,
+            "-m",
+            "autolabel.cli",
+            "serve",
+            "--data-dir",
+            str(data),
+            "--port",
+            str(port),
+            "--workers",
+            str(workers),
+            "--no-rerun",
+            f"--token={TOKEN}=submit,review",
+        ],
+        env=full,
+        stdout=subprocess.DEVNULL,
+        stderr=open(log, "wb"),  # noqa: SIM115
     )
     return proc, f"http://127.0.0.1:{port}", log
 
@@ -147,12 +161,16 @@ def one_worker_killed(work: Path, limit_s: float) -> None:
         _wait_ready(proc, base, log, 1)
         scene = write_straight_road_log(work / "kill" / "victim.mcap", seconds=4.0)
         with httpx.Client(base_url=base, headers=AUTH, timeout=30) as c:
-            r = c.post("/scenes", content=scene.read_bytes(),
-                       headers={"content-type": "application/octet-stream"})
+            r = c.post(
+                "/scenes",
+                content=scene.read_bytes(),
+                headers={"content-type": "application/octet-stream"},
+            )
             r.raise_for_status()
             job_id = r.json()["job"]["id"]
-            while not ((j := c.get(f"/jobs/{job_id}").json())["status"] == "running"
-                       and j["progress"] > 0):
+            while not (
+                (j := c.get(f"/jobs/{job_id}").json())["status"] == "running" and j["progress"] > 0
+            ):
                 time.sleep(0.1)
             kids = psutil.Process(proc.pid).children(recursive=True)
             (victim,) = _workers(proc)

@@ -181,7 +181,8 @@ def _inject(
                 time.sleep(0.2)  # the last one killed is not back yet
                 continue
             running = [
-                j for j in c.get("/jobs", params={"status": "running", "limit": 100}).json()["jobs"]
+                j
+                for j in c.get("/jobs", params={"status": "running", "limit": 100}).json()["jobs"]
                 if j["progress"] > 0 and j["worker"] and j["id"] not in pending
             ]
             state = json.loads(state_path.read_text())["workers"]
@@ -233,8 +234,12 @@ def main() -> int:
     sp = start_serve(
         work / "data",
         args=[
-            "--workers", str(args.workers), "--oracle", "--no-rerun",
-            "--token", f"{TOKEN}=submit,review",
+            "--workers",
+            str(args.workers),
+            "--oracle",
+            "--no-rerun",
+            "--token",
+            f"{TOKEN}=submit,review",
         ],
         env=env,
         stdout=subprocess.DEVNULL,

@@ -203,7 +203,8 @@ def failures(run: Run, n: int) -> list[str]:
                 worst += [(np.inf, tok, e, None) for e in g]
                 continue
             cd = chamfer_matrix(
-                resample_elements(p, canonical_order=True), resample_elements(g, canonical_order=True)
+                resample_elements(p, canonical_order=True),
+                resample_elements(g, canonical_order=True),
             )  # [P, G]
             for j, e in enumerate(g):
                 i = int(np.argmin(cd[:, j]))

@@ -30,12 +30,17 @@ def main() -> None:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
-        log = write_straight_road_log(d / "road.mcap", seconds=args.seconds, points_per_sweep=args.points)
+        log = write_straight_road_log(
+            d / "road.mcap", seconds=args.seconds, points_per_sweep=args.points
+        )
         runs = {}
         for write in (False, True):
             t0 = time.perf_counter()
             res = label_scene(
-                log, model=None, config=LabelConfig(oracle=True, write_recording=write), out_dir=d / f"out-{write}"
+                log,
+                model=None,
+                config=LabelConfig(oracle=True, write_recording=write),
+                out_dir=d / f"out-{write}",
             )
             runs[write] = (time.perf_counter() - t0, res)
         (t_off, _), (t_on, res) = runs[False], runs[True]
@@ -44,8 +49,12 @@ def main() -> None:
         print(f"scene: {args.seconds:.0f} s, {args.points} points/sweep, {n} keyframes")
         print(f"label_scene without recording: {t_off:.2f} s; with: {t_on:.2f} s "
               f"(+{t_on - t_off:.2f} s, {(t_on - t_off) / n * 1000:.0f} ms/keyframe)")  # fmt: skip
-        print(f"recording stage (summary timings_s.recording): {res.summary['timings_s'].get('recording', 0):.2f} s")
-        print(f"recording.rrd: {rrd.stat().st_size / 1e6:.1f} MB ({rrd.stat().st_size / n / 1e3:.0f} kB/keyframe)")
+        print(
+            f"recording stage (summary timings_s.recording): {res.summary['timings_s'].get('recording', 0):.2f} s"
+        )
+        print(
+            f"recording.rrd: {rrd.stat().st_size / 1e6:.1f} MB ({rrd.stat().st_size / n / 1e3:.0f} kB/keyframe)"
+        )
         states = {e.element_id: "accepted" for e in res.scene_map}
         t0 = time.perf_counter()
         relog_review(rrd, d / "reviewed.rrd", res.scene_map, states)

@@ -50,19 +50,45 @@ def _row(name: str, protocol: str, n: int, ap: dict) -> str:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("logs", type=Path, nargs="+", help="MCAP scene logs with GT, or folders of them")
+    ap.add_argument(
+        "logs", type=Path, nargs="+", help="MCAP scene logs with GT, or folders of them"
+    )
     who = ap.add_mutually_exclusive_group()
     who.add_argument("--model", type=Path, help="checkpoint (default: the shipped LiDAR model)")
-    who.add_argument("--oracle", action="store_true", help="the logs' rasterized GT instead of a model")
-    ap.add_argument("--keyframe-hz", type=float, default=2.0, help="keyframes per second (label's default 2)")
-    ap.add_argument("--fusion-threshold", type=float, help="fused probability that makes an instance cell (default FusionConfig's)")
-    ap.add_argument("--range-scale", type=float, help="fusion vote weight 1 / (1 + (d / M)^2) by distance d from the ego (default FusionConfig's)")
-    ap.add_argument("--tracked", help="classes fused per instance, comma-separated names or 'none' (default FusionConfig's)")
-    ap.add_argument("--fusion", action="append", default=[], metavar="FIELD=VALUE",
-                    help="set any FusionConfig field (numbers only; repeatable), e.g. --fusion boundary_seam_share=0")
+    who.add_argument(
+        "--oracle", action="store_true", help="the logs' rasterized GT instead of a model"
+    )
+    ap.add_argument(
+        "--keyframe-hz", type=float, default=2.0, help="keyframes per second (label's default 2)"
+    )
+    ap.add_argument(
+        "--fusion-threshold",
+        type=float,
+        help="fused probability that makes an instance cell (default FusionConfig's)",
+    )
+    ap.add_argument(
+        "--range-scale",
+        type=float,
+        help="fusion vote weight 1 / (1 + (d / M)^2) by distance d from the ego (default FusionConfig's)",
+    )
+    ap.add_argument(
+        "--tracked",
+        help="classes fused per instance, comma-separated names or 'none' (default FusionConfig's)",
+    )
+    ap.add_argument(
+        "--fusion",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="set any FusionConfig field (numbers only; repeatable), e.g. --fusion boundary_seam_share=0",
+    )
     add_bev_arguments(ap)  # --window S, --moving drop|keep: label's
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--flip-tta", action="store_true", help="label with the test-time flip (LabelConfig.flip_tta)")
+    ap.add_argument(
+        "--flip-tta",
+        action="store_true",
+        help="label with the test-time flip (LabelConfig.flip_tta)",
+    )
     ap.add_argument("--per-log", action="store_true", help="also each log's figures apart")
     ap.add_argument("--json", type=Path, help="also write the figures here")
     args = ap.parse_args()
@@ -76,15 +102,22 @@ def main() -> int:
 
     torch.set_num_threads(args.threads)
     logs = _logs(args.logs)
-    cfg = LabelConfig(write_recording=False, keyframe_hz=args.keyframe_hz, oracle=args.oracle, bev=bev_config(args),
-                      flip_tta=args.flip_tta)
+    cfg = LabelConfig(
+        write_recording=False,
+        keyframe_hz=args.keyframe_hz,
+        oracle=args.oracle,
+        bev=bev_config(args),
+        flip_tta=args.flip_tta,
+    )
     if args.fusion_threshold is not None:
         cfg = replace(cfg, fusion=replace(cfg.fusion, threshold=args.fusion_threshold))
     if args.tracked is not None:
         from autolabel.grid import class_id
 
         names = [] if args.tracked == "none" else args.tracked.split(",")
-        cfg = replace(cfg, fusion=replace(cfg.fusion, tracked_classes=tuple(class_id(n) for n in names)))
+        cfg = replace(
+            cfg, fusion=replace(cfg.fusion, tracked_classes=tuple(class_id(n) for n in names))
+        )
     if args.range_scale is not None:
         cfg = replace(cfg, fusion=replace(cfg.fusion, range_scale_m=args.range_scale))
     for item in args.fusion:
@@ -97,7 +130,10 @@ def main() -> int:
     if not args.oracle:
         loaded = load_checkpoint(args.model or ROOT / "autolabel" / "assets" / "polymap_default.pt")
     who_label = "oracle" if args.oracle else f"model {loaded.version}"
-    print(f"{who_label}, {len(logs)} logs, keyframes at {cfg.keyframe_hz} Hz, window +-{cfg.bev.window_s} s{', moving objects dropped' if cfg.bev.drop_moving else ''}, fusion threshold {cfg.fusion.threshold}, range scale {cfg.fusion.range_scale_m} m, tracked classes {cfg.fusion.tracked_classes}" + "".join(f", {a}" for a in args.fusion))
+    print(
+        f"{who_label}, {len(logs)} logs, keyframes at {cfg.keyframe_hz} Hz, window +-{cfg.bev.window_s} s{', moving objects dropped' if cfg.bev.drop_moving else ''}, fusion threshold {cfg.fusion.threshold}, range scale {cfg.fusion.range_scale_m} m, tracked classes {cfg.fusion.tracked_classes}"
+        + "".join(f", {a}" for a in args.fusion)
+    )
 
     per_frame: tuple[dict, dict] = ({}, {})
     fused: tuple[dict, dict] = ({}, {})
@@ -112,30 +148,62 @@ def main() -> int:
         name = res.scene_id
         if name in logs_out:
             name = f"{name}@{log}"
-        pf = ({f"{name}/{t}": v for t, v in res.frames.items()},
-              {f"{name}/{t}": v for t, v in res.gt_frames.items()})
+        pf = (
+            {f"{name}/{t}": v for t, v in res.frames.items()},
+            {f"{name}/{t}": v for t, v in res.gt_frames.items()},
+        )
         fp, fg = scene_patches(res.scene_map, gt_map, res.keyframe_poses, cfg.grid)
         fu = ({f"{name}/{t}": v for t, v in fp.items()}, {f"{name}/{t}": v for t, v in fg.items()})
         for pool, part in ((per_frame, pf), (fused, fu)):
             pool[0].update(part[0])
             pool[1].update(part[1])
-        logs_out[name] = {"log": str(log), "keyframes": len(res.frames), "seconds": round(time.perf_counter() - t0, 1),
-                          "per_frame": chamfer_ap(*pf, canonical_order=True).to_dict(),
-                          "fused": chamfer_ap(*fu, canonical_order=True).to_dict()}
-        print(f"  {name}: {len(res.frames)} keyframes, {len(res.scene_map)} fused elements, {logs_out[name]['seconds']} s")
+        logs_out[name] = {
+            "log": str(log),
+            "keyframes": len(res.frames),
+            "seconds": round(time.perf_counter() - t0, 1),
+            "per_frame": chamfer_ap(*pf, canonical_order=True).to_dict(),
+            "fused": chamfer_ap(*fu, canonical_order=True).to_dict(),
+        }
+        print(
+            f"  {name}: {len(res.frames)} keyframes, {len(res.scene_map)} fused elements, {logs_out[name]['seconds']} s"
+        )
 
-    out = {"who": who_label, "keyframe_hz": cfg.keyframe_hz, "fusion": cfg.fusion.__dict__,
-           "per_frame": chamfer_ap(*per_frame, canonical_order=True).to_dict(),
-           "fused": chamfer_ap(*fused, canonical_order=True).to_dict()}
+    out = {
+        "who": who_label,
+        "keyframe_hz": cfg.keyframe_hz,
+        "fusion": cfg.fusion.__dict__,
+        "per_frame": chamfer_ap(*per_frame, canonical_order=True).to_dict(),
+        "fused": chamfer_ap(*fused, canonical_order=True).to_dict(),
+    }
     if args.per_log:
         out["per_log"] = logs_out
-    print(f"\n{'logs':<24}{'protocol':<11}{'frames':>7}" + "".join(f"{'mAP@{' + s + '}':>18}" for s in SETS) + "   AP divider / crossing / boundary {" + SETS[0] + "}")
+    print(
+        f"\n{'logs':<24}{'protocol':<11}{'frames':>7}"
+        + "".join(f"{'mAP@{' + s + '}':>18}" for s in SETS)
+        + "   AP divider / crossing / boundary {"
+        + SETS[0]
+        + "}"
+    )
     rows = [("all", out)] + (list(logs_out.items()) if args.per_log else [])
     for name, r in rows:
         short = name.removeprefix("av2-")
         short = short if len(short) <= 22 else f"{short[:14]}..{short[-6:]}"  # keep the seed
-        print(_row(short, "per frame", len([t for t in per_frame[0] if name == "all" or t.startswith(name + "/")]), r["per_frame"]))
-        print(_row(short, "fused", len([t for t in fused[0] if name == "all" or t.startswith(name + "/")]), r["fused"]))
+        print(
+            _row(
+                short,
+                "per frame",
+                len([t for t in per_frame[0] if name == "all" or t.startswith(name + "/")]),
+                r["per_frame"],
+            )
+        )
+        print(
+            _row(
+                short,
+                "fused",
+                len([t for t in fused[0] if name == "all" or t.startswith(name + "/")]),
+                r["fused"],
+            )
+        )
     from autolabel.metrics import AP_ROW_LEGEND, ap_row_cells
 
     if any("*" in ap_row_cells(r[p], SETS)[0][0] for _, r in rows for p in ("per_frame", "fused")):

@@ -50,7 +50,9 @@ def boundary_points(elements, grid, step_m: float = 0.3) -> tuple[np.ndarray, np
     return np.concatenate(pts), np.concatenate(nrm)
 
 
-def steps_at(bev: np.ndarray, channels: list[str], grid, pts: np.ndarray, nrm: np.ndarray) -> np.ndarray:
+def steps_at(
+    bev: np.ndarray, channels: list[str], grid, pts: np.ndarray, nrm: np.ndarray
+) -> np.ndarray:
     """Height step in metres across each point (nan where a side has no observed cell)."""
     from autolabel.bev import HEIGHT_SCALE_M
 
@@ -84,7 +86,9 @@ def main() -> int:
     from autolabel.tracing.vectorize import vectorize_instances
 
     ap = val_arguments(__doc__.split("\n")[0])
-    ap.add_argument("--step", type=float, default=0.08, help="height step in m that counts as a curb")
+    ap.add_argument(
+        "--step", type=float, default=0.08, help="height step in m that counts as a curb"
+    )
     args = ap.parse_args()
     warnings.filterwarnings("ignore", "All-NaN slice")
     loaded, options, grid, samples, tiles = predict_val(args)
@@ -95,18 +99,29 @@ def main() -> int:
         if not len(pts):
             continue
         step = steps_at(s.bev, channels, grid, pts, nrm)
-        pred = [LineString(e.points[:, :2]) for e in vectorize_instances(t.masks, t.class_ids, t.scores, grid, options=options)
-                if e.class_id == BOUNDARY and len(e.points) > 1]
+        pred = [
+            LineString(e.points[:, :2])
+            for e in vectorize_instances(t.masks, t.class_ids, t.scores, grid, options=options)
+            if e.class_id == BOUNDARY and len(e.points) > 1
+        ]
         if pred:
             tree = STRtree(pred)
-            near = np.array([tree.query_nearest(Point(p), max_distance=NEAR_M).size > 0 for p in pts])
+            near = np.array(
+                [tree.query_nearest(Point(p), max_distance=NEAR_M).size > 0 for p in pts]
+            )
         else:
             near = np.zeros(len(pts), bool)
-        groups.setdefault(s.token.split("/")[0], []).append(np.stack([step, near.astype(float)], axis=1))
-    print(f"model {loaded.version}; GT boundary points every 0.3 m; step = |median height_min 0.6-1.5 m either side|; "
-          f"recall = a predicted boundary piece within {NEAR_M} m")
-    print(f"{'source':<44}{'points':>8}{'both sides seen':>16}{'step >= ' + str(args.step) + ' m':>14}"
-          f"{'recall (step)':>15}{'recall (no step)':>18}{'recall (unseen)':>17}")
+        groups.setdefault(s.token.split("/")[0], []).append(
+            np.stack([step, near.astype(float)], axis=1)
+        )
+    print(
+        f"model {loaded.version}; GT boundary points every 0.3 m; step = |median height_min 0.6-1.5 m either side|; "
+        f"recall = a predicted boundary piece within {NEAR_M} m"
+    )
+    print(
+        f"{'source':<44}{'points':>8}{'both sides seen':>16}{'step >= ' + str(args.step) + ' m':>14}"
+        f"{'recall (step)':>15}{'recall (no step)':>18}{'recall (unseen)':>17}"
+    )
     for name, parts in sorted(groups.items()):
         a = np.concatenate(parts)
         seen = ~np.isnan(a[:, 0])
@@ -116,8 +131,10 @@ def main() -> int:
         def rec(m: np.ndarray, a: np.ndarray = a) -> str:
             return f"{a[m, 1].mean():.2f}" if m.any() else "-"
 
-        print(f"{name[:44]:<44}{len(a):>8}{seen.mean():>16.2f}{has.sum() / max(seen.sum(), 1):>14.2f}"
-              f"{rec(has):>15}{rec(flat):>18}{rec(~seen):>17}")
+        print(
+            f"{name[:44]:<44}{len(a):>8}{seen.mean():>16.2f}{has.sum() / max(seen.sum(), 1):>14.2f}"
+            f"{rec(has):>15}{rec(flat):>18}{rec(~seen):>17}"
+        )
     return 0
 
 

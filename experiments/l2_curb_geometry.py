@@ -22,10 +22,16 @@ def main() -> int:
     for spec in sys.argv[1:]:
         world = load_world(spec)
         edge = shapely.boundary(world.surface.raised).buffer(NEAR_M)
-        lines = [LineString(e.points[:, :2]) for e in world.gt if e.class_id == BOUNDARY and len(e.points) > 1]
+        lines = [
+            LineString(e.points[:, :2])
+            for e in world.gt
+            if e.class_id == BOUNDARY and len(e.points) > 1
+        ]
         total = sum(ln.length for ln in lines)
         near = sum(ln.intersection(edge).length for ln in lines)
-        print(f"{spec}: GT boundary {total / 1000:.2f} km, {near / max(total, 1e-9):.2f} of it within {NEAR_M} m of a kerb edge")
+        print(
+            f"{spec}: GT boundary {total / 1000:.2f} km, {near / max(total, 1e-9):.2f} of it within {NEAR_M} m of a kerb edge"
+        )
         if spec.startswith("lanelet2:"):
             import numpy as np
 
@@ -39,11 +45,16 @@ def main() -> int:
             pts = to_local(ll[:, 0], ll[:, 1], origin=centroid_origin(ll[:, 0], ll[:, 1]))
             xy = dict(zip(ids, pts, strict=True))
             for kind in sorted(BOUNDARY_TYPES):
-                ways = [LineString([xy[n] for n in w.node_ids]) for w in osm.ways.values()
-                        if w.tags.get("type") == kind and len(w.node_ids) > 1]
+                ways = [
+                    LineString([xy[n] for n in w.node_ids])
+                    for w in osm.ways.values()
+                    if w.tags.get("type") == kind and len(w.node_ids) > 1
+                ]
                 t = sum(w.length for w in ways)
                 n = sum(w.intersection(edge).length for w in ways)
-                print(f"  {kind}: {t / 1000:.2f} km, {n / max(t, 1e-9):.2f} within {NEAR_M} m of a kerb edge")
+                print(
+                    f"  {kind}: {t / 1000:.2f} km, {n / max(t, 1e-9):.2f} within {NEAR_M} m of a kerb edge"
+                )
     return 0
 
 

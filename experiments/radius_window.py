@@ -26,9 +26,15 @@ SETS = ("0.5,1.0,1.5", "0.2,0.5,1.0")
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("logs", type=Path, nargs="+", help="scene logs with GT, or folders of them")
-    ap.add_argument("--window", type=float, action="append", help="time windows in s (default 2 and 6)")
-    ap.add_argument("--radius", type=float, action="append", help="sweep-origin radii in m (default 10, 20, 30)")
-    ap.add_argument("--model", type=Path, default=ROOT / "autolabel" / "assets" / "polymap_default.pt")
+    ap.add_argument(
+        "--window", type=float, action="append", help="time windows in s (default 2 and 6)"
+    )
+    ap.add_argument(
+        "--radius", type=float, action="append", help="sweep-origin radii in m (default 10, 20, 30)"
+    )
+    ap.add_argument(
+        "--model", type=Path, default=ROOT / "autolabel" / "assets" / "polymap_default.pt"
+    )
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
 
@@ -72,17 +78,25 @@ def main() -> int:
                 if w is not None:  # SweepWindow's own rule: |t - keyframe| <= window
                     keep = np.abs(times_a - kt) <= int(w * 1e9)
                 else:
-                    keep = np.linalg.norm(origins_a - kpose.translation[:2], axis=1) <= float(v.split()[0])
+                    keep = np.linalg.norm(origins_a - kpose.translation[:2], axis=1) <= float(
+                        v.split()[0]
+                    )
                 sweeps_used[v].append(int(keep.sum()))
                 rot, trans = held._to_ego(kpose)
-                sel = [(p, li, rot, trans) for (_t, p, li), k in zip(held._buf, keep, strict=True) if k]
+                sel = [
+                    (p, li, rot, trans) for (_t, p, li), k in zip(held._buf, keep, strict=True) if k
+                ]
                 bev = _features(sel, grid, cfg)
                 inst = predict_instances(loaded.model, bev[None])[0]
                 pred[v][token] = vectorize_instances(inst.masks, inst.class_ids, inst.scores, grid)
                 gt[token] = list(clip_to_patch(gt_map, kpose, grid))
         print(f"{log}: {len(keyframes)} keyframes, {len(times)} sweeps", flush=True)
-    print(f"\nmodel {loaded.version}, {len(gt)} keyframes of {len(logs)} logs, moving objects dropped")
-    print(f"{'sweeps':<10}{'median n':>9}{'mAP A':>8}{'mAP B':>8}   AP divider / crossing / boundary {{{SETS[0]}}}")
+    print(
+        f"\nmodel {loaded.version}, {len(gt)} keyframes of {len(logs)} logs, moving objects dropped"
+    )
+    print(
+        f"{'sweeps':<10}{'median n':>9}{'mAP A':>8}{'mAP B':>8}   AP divider / crossing / boundary {{{SETS[0]}}}"
+    )
     for v in variants:
         res = chamfer_ap(pred[v], gt).to_dict()
         maps, cls = ap_row_cells(res, SETS)

@@ -27,7 +27,14 @@ SETS = ("0.5,1.0,1.5", "0.2,0.5,1.0")
 
 
 def keyframe_row(
-    log: Path, t_target: int | None, window_s: float, loaded, grid, *, drop_moving: bool, index: int = 0,
+    log: Path,
+    t_target: int | None,
+    window_s: float,
+    loaded,
+    grid,
+    *,
+    drop_moving: bool,
+    index: int = 0,
     draw: Path | None = None,
 ) -> tuple[int, int, object, dict]:
     """(keyframe time, sweeps in the window, ego pose, chamfer_ap dict) for the sweep of `log`
@@ -46,9 +53,15 @@ def keyframe_row(
         pose = reader.pose_at(t)
         n_sweeps = int((np.abs(times - t) <= window_s * 1e9 + 1).sum())
         cfg = replace(BevConfig(), window_s=window_s, drop_moving=drop_moving)
-        (_, _, _, bev), = list(
-            stream_keyframe_inputs("lidar", [(t, pose)], grid=grid, sweeps=log_sweeps(reader),
-                                   pose_at=reader.pose_at, bev_cfg=cfg)
+        ((_, _, _, bev),) = list(
+            stream_keyframe_inputs(
+                "lidar",
+                [(t, pose)],
+                grid=grid,
+                sweeps=log_sweeps(reader),
+                pose_at=reader.pose_at,
+                bev_cfg=cfg,
+            )
         )
         gt_map = reader.gt_map()
     if gt_map is None:
@@ -85,13 +98,40 @@ def _draw(path: Path, bev: np.ndarray, els, gt, grid, scale: int = 3) -> None:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--real", type=Path, required=True, help="real scene log (autolabel import av2)")
-    ap.add_argument("--sim", type=Path, action="append", default=[], help="simulated log of the same drive (repeatable)")
-    ap.add_argument("--window", type=float, action="append", help="LiDAR window in s (repeatable; default 0 and 2)")
-    ap.add_argument("--model", type=Path, default=ROOT / "autolabel" / "assets" / "polymap_default.pt")
-    ap.add_argument("--real-index", type=int, default=0, help="which real sweep is the keyframe (default 0: the first)")
-    ap.add_argument("--moving", choices=("drop", "keep"), default="drop", help="moving objects (label's default: drop)")
-    ap.add_argument("--draw", type=Path, help="also write each row's BEV and pieces as a PNG into this folder")
+    ap.add_argument(
+        "--real", type=Path, required=True, help="real scene log (autolabel import av2)"
+    )
+    ap.add_argument(
+        "--sim",
+        type=Path,
+        action="append",
+        default=[],
+        help="simulated log of the same drive (repeatable)",
+    )
+    ap.add_argument(
+        "--window",
+        type=float,
+        action="append",
+        help="LiDAR window in s (repeatable; default 0 and 2)",
+    )
+    ap.add_argument(
+        "--model", type=Path, default=ROOT / "autolabel" / "assets" / "polymap_default.pt"
+    )
+    ap.add_argument(
+        "--real-index",
+        type=int,
+        default=0,
+        help="which real sweep is the keyframe (default 0: the first)",
+    )
+    ap.add_argument(
+        "--moving",
+        choices=("drop", "keep"),
+        default="drop",
+        help="moving objects (label's default: drop)",
+    )
+    ap.add_argument(
+        "--draw", type=Path, help="also write each row's BEV and pieces as a PNG into this folder"
+    )
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
 
@@ -104,21 +144,38 @@ def main() -> int:
     grid = BevGrid()
     loaded = load_checkpoint(args.model)
     windows = args.window or [0.0, 2.0]
-    print(f"moving objects {args.moving}; model {loaded.version}; mAP {{{SETS[0]}}} / {{{SETS[1]}}}, AP divider / crossing / boundary {{{SETS[0]}}}")
-    print(f"{'log':<34}{'window':>7}{'sweeps':>7}{'offset m':>9}{'mAP A':>8}{'mAP B':>8}   div / ped / bnd   GT / pred per class")
+    print(
+        f"moving objects {args.moving}; model {loaded.version}; mAP {{{SETS[0]}}} / {{{SETS[1]}}}, AP divider / crossing / boundary {{{SETS[0]}}}"
+    )
+    print(
+        f"{'log':<34}{'window':>7}{'sweeps':>7}{'offset m':>9}{'mAP A':>8}{'mAP B':>8}   div / ped / bnd   GT / pred per class"
+    )
     t_real = None
     real_pose = None
     for log in [args.real, *args.sim]:
         for w in windows:
-            t, n, pose, res = keyframe_row(log, t_real, w, loaded, grid, drop_moving=args.moving == "drop", index=args.real_index,
-                                       draw=None if args.draw is None else args.draw / f"{log.stem[:24]}_w{w:g}.png")
+            t, n, pose, res = keyframe_row(
+                log,
+                t_real,
+                w,
+                loaded,
+                grid,
+                drop_moving=args.moving == "drop",
+                index=args.real_index,
+                draw=None if args.draw is None else args.draw / f"{log.stem[:24]}_w{w:g}.png",
+            )
             if log == args.real and t_real is None:
                 t_real, real_pose = t, pose
             off = float(np.linalg.norm(pose.translation[:2] - real_pose.translation[:2]))
             cls = res["class_ap"][SETS[0]]
-            counts = " ".join(f"{res['counts']['gt'].get(c, 0)}/{res['counts']['pred'].get(c, 0)}" for c in cls)
-            print(f"{str(log)[-34:]:<34}{w:>7.2f}{n:>7}{off:>9.2f}{res['mAP'][SETS[0]]:>8.3f}{res['mAP'][SETS[1]]:>8.3f}   "
-                  + " / ".join(f"{v:.3f}" for v in cls.values()) + f"   {counts}")
+            counts = " ".join(
+                f"{res['counts']['gt'].get(c, 0)}/{res['counts']['pred'].get(c, 0)}" for c in cls
+            )
+            print(
+                f"{str(log)[-34:]:<34}{w:>7.2f}{n:>7}{off:>9.2f}{res['mAP'][SETS[0]]:>8.3f}{res['mAP'][SETS[1]]:>8.3f}   "
+                + " / ".join(f"{v:.3f}" for v in cls.values())
+                + f"   {counts}"
+            )
     return 0
 
 

@@ -40,7 +40,9 @@ def main() -> int:
     state = {}
     for name, t in payloads[0]["state_dict"].items():
         if t.is_floating_point():
-            state[name] = sum(w * p["state_dict"][name].double() for w, p in zip(weights, payloads, strict=True)).to(t.dtype)
+            state[name] = sum(
+                w * p["state_dict"][name].double() for w, p in zip(weights, payloads, strict=True)
+            ).to(t.dtype)
         else:
             state[name] = t.clone()
     model = build_model(cfg)

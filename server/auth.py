@@ -45,5 +45,7 @@ def authenticate(header: str | None, tokens: dict[str, list[str]]) -> Principal:
 
 def require_scope(principal: Principal, scope: str) -> Principal:
     if not principal.has(scope):
-        raise Forbidden(f"token lacks the '{scope}' scope (has: {sorted(principal.scopes) or 'none'})")
+        raise Forbidden(
+            f"token lacks the '{scope}' scope (has: {sorted(principal.scopes) or 'none'})"
+        )
     return principal

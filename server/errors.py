@@ -83,24 +83,32 @@ def install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(_: Request, exc: RequestValidationError) -> JSONResponse:
-        return JSONResponse(_body("invalid_request", describe_errors(exc.errors())), status_code=422)
+        return JSONResponse(
+            _body("invalid_request", describe_errors(exc.errors())), status_code=422
+        )
 
     @app.exception_handler(DataError)
     async def data_error(_: Request, exc: DataError) -> JSONResponse:
         # A request value PostgreSQL cannot hold (an id past int4, found by fuzzing): the
         # caller's mistake, not a server fault. The driver's first line names the problem.
         reason = str(exc.orig).splitlines()[0] if exc.orig is not None else "invalid value"
-        return JSONResponse(_body("invalid_input", f"value not accepted: {reason}"), status_code=422)
+        return JSONResponse(
+            _body("invalid_input", f"value not accepted: {reason}"), status_code=422
+        )
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
-        code = {413: "too_large", 404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, "http_error")
+        code = {413: "too_large", 404: "not_found", 405: "method_not_allowed"}.get(
+            exc.status_code, "http_error"
+        )
         headers = dict(exc.headers or {})
         if exc.status_code == 405:  # every method of the path, not only the first route's
             from server.http_methods import allowed_methods
 
             headers["Allow"] = ", ".join(allowed_methods(request.scope))
-        return JSONResponse(_body(code, str(exc.detail)), status_code=exc.status_code, headers=headers or None)
+        return JSONResponse(
+            _body(code, str(exc.detail)), status_code=exc.status_code, headers=headers or None
+        )
 
     @app.exception_handler(Exception)
     async def internal_error(request: Request, exc: Exception) -> JSONResponse:

@@ -37,7 +37,13 @@ class HeadAndOptions:
         if method == "OPTIONS":
             allow = allowed_methods(scope)
             if allow:
-                await send({"type": "http.response.start", "status": 204, "headers": [(b"allow", ", ".join(allow).encode())]})
+                await send(
+                    {
+                        "type": "http.response.start",
+                        "status": 204,
+                        "headers": [(b"allow", ", ".join(allow).encode())],
+                    }
+                )
                 await send({"type": "http.response.body", "body": b""})
                 return
         if method == "HEAD" and "GET" in allowed_methods(scope):

@@ -62,7 +62,9 @@ def check_mcap(path: Path, *, name: str) -> LogCheck:
         try:
             summary = reader.get_summary()
         except Exception as exc:  # the mcap library raises many types for broken files
-            raise InvalidLog(f"{name}: corrupt MCAP summary ({type(exc).__name__}: {exc})") from None
+            raise InvalidLog(
+                f"{name}: corrupt MCAP summary ({type(exc).__name__}: {exc})"
+            ) from None
         meta: dict[str, str] = {}
         if summary is not None and summary.metadata_indexes:
             try:
@@ -71,7 +73,9 @@ def check_mcap(path: Path, *, name: str) -> LogCheck:
                         meta = dict(record.metadata)
                         break
             except Exception as exc:
-                raise InvalidLog(f"{name}: unreadable metadata ({type(exc).__name__}: {exc})") from None
+                raise InvalidLog(
+                    f"{name}: unreadable metadata ({type(exc).__name__}: {exc})"
+                ) from None
     if summary is None or summary.statistics is None:
         raise InvalidLog(f"{name}: MCAP without a summary section; re-write it with a summary")
     counts = summary.statistics.channel_message_counts

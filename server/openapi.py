@@ -59,7 +59,10 @@ _ERROR_REF = {"$ref": "#/components/schemas/ErrorPublic"}
 def errors(*codes: int) -> dict[int | str, dict[str, Any]]:
     """`responses=` entries for the error answers a route gives besides 401/403/422."""
     return {
-        code: {"description": ERROR_DESCRIPTIONS[code], "content": {"application/json": {"schema": _ERROR_REF}}}
+        code: {
+            "description": ERROR_DESCRIPTIONS[code],
+            "content": {"application/json": {"schema": _ERROR_REF}},
+        }
         for code in codes
     }
 
@@ -127,4 +130,7 @@ def _patch_operation(op: dict[str, Any], *, scope: str | None, guarded: bool) ->
         op["security"] = [{BEARER: []}]
         responses["401"] = error[401]
     if scope is not None and "403" not in responses:
-        responses["403"] = {**error[403], "description": f"the token lacks the '{scope}' scope (admin implies it)"}
+        responses["403"] = {
+            **error[403],
+            "description": f"the token lacks the '{scope}' scope (admin implies it)",
+        }

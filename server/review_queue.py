@@ -44,7 +44,9 @@ class QueueItem:
 
 
 def _line(geometry: dict) -> shapely.Geometry:
-    coords = np.asarray(geometry["coordinates"][0] if geometry["type"] == "Polygon" else geometry["coordinates"])[:, :2]
+    coords = np.asarray(
+        geometry["coordinates"][0] if geometry["type"] == "Polygon" else geometry["coordinates"]
+    )[:, :2]
     return shapely.LineString(coords)
 
 
@@ -87,7 +89,10 @@ def version_queue(session: Session, version: LabelVersion) -> list[QueueItem]:
                 dup_of, dup_m = other.element.id, d
             if cross_of is None and (
                 shapely.crosses(line, lines[j])
-                or (el.class_id == CLASSES.index("ped_crossing") and shapely.intersects(line, lines[j]))
+                or (
+                    el.class_id == CLASSES.index("ped_crossing")
+                    and shapely.intersects(line, lines[j])
+                )
             ):
                 cross_of = other.element.id
         if dup_of is not None:
@@ -97,7 +102,9 @@ def version_queue(session: Session, version: LabelVersion) -> list[QueueItem]:
             risk += W_CROSSING
             reasons.append(f"crosses element {cross_of}")
         c = line.centroid
-        out.append(QueueItem(s, el.scene_id, round(risk, 4), tuple(reasons), (float(c.x), float(c.y))))
+        out.append(
+            QueueItem(s, el.scene_id, round(risk, 4), tuple(reasons), (float(c.x), float(c.y)))
+        )
     return out
 
 
@@ -108,9 +115,11 @@ def ranked(items: list[QueueItem]) -> list[QueueItem]:
 
 def latest_versions(session: Session) -> list[LabelVersion]:
     """Every scene's latest label version (the queue across scenes reads these)."""
-    last = select(LabelVersion.scene_id, func.max(LabelVersion.number).label("n")).group_by(
-        LabelVersion.scene_id
-    ).subquery()
+    last = (
+        select(LabelVersion.scene_id, func.max(LabelVersion.number).label("n"))
+        .group_by(LabelVersion.scene_id)
+        .subquery()
+    )
     q = select(LabelVersion).join(
         last, (LabelVersion.scene_id == last.c.scene_id) & (LabelVersion.number == last.c.n)
     )

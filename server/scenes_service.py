@@ -74,8 +74,8 @@ def enqueue_label_job(
         job_id = job.id
     lock = scene_lock(scene_id)
     try:
-        queue_job_id = queue.tasks[LABEL_TASK].configure(lock=lock, queueing_lock=lock).defer(
-            job_id=job_id
+        queue_job_id = (
+            queue.tasks[LABEL_TASK].configure(lock=lock, queueing_lock=lock).defer(job_id=job_id)
         )
     except AlreadyEnqueued:
         _mark(sessions, job_id, JobStatus.failed, "a job for this scene is already queued")
@@ -106,8 +106,10 @@ def cancel_job(sessions: sessionmaker[Session], queue: procrastinate.App, *, job
         if job.status in FINAL_JOB_STATUSES:
             raise Conflict(f"job {job_id} is already {job.status}")
         manager = queue.job_manager
-        if job.queue_job_id is not None and job.status == JobStatus.queued and manager.cancel_job_by_id(
-            job.queue_job_id
+        if (
+            job.queue_job_id is not None
+            and job.status == JobStatus.queued
+            and manager.cancel_job_by_id(job.queue_job_id)
         ):
             job.status = JobStatus.cancelled
             job.stage = "cancelled before it started"

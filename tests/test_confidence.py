@@ -79,8 +79,13 @@ def test_auroc_and_ece_by_hand():
     assert auroc(np.array([0.1, 0.2, 0.8, 0.9]), r) == 1.0
     assert auroc(np.array([0.9, 0.8, 0.2, 0.1]), r) == 0.0
     assert auroc(np.full(4, 0.5), r) == 0.5
-    assert expected_calibration_error(np.array([0.25, 0.25, 0.25, 0.25]), np.array([1, 0, 0, 0])) == 0.0
-    assert expected_calibration_error(np.array([0.95] * 4), np.array([0, 0, 0, 0])) == pytest.approx(0.95)
+    assert (
+        expected_calibration_error(np.array([0.25, 0.25, 0.25, 0.25]), np.array([1, 0, 0, 0]))
+        == 0.0
+    )
+    assert expected_calibration_error(
+        np.array([0.95] * 4), np.array([0, 0, 0, 0])
+    ) == pytest.approx(0.95)
 
 
 def _calibrator(version: str = "v-test"):  # type: ignore[no-untyped-def]
@@ -102,7 +107,9 @@ def test_calibrator_file_round_trips_and_refuses_another_model(tmp_path):
     for level in LEVELS:
         for c in range(len(CLASSES)):
             feats = x if level == "fused" else _synthetic(50, 9, len(FRAME_FEATURES))[0]
-            np.testing.assert_allclose(back.predict(level, c, feats), cal.predict(level, c, feats), atol=1e-9)
+            np.testing.assert_allclose(
+                back.predict(level, c, feats), cal.predict(level, c, feats), atol=1e-9
+            )
     assert back.thresholds("fused", 0.9) == cal.thresholds("fused", 0.9)
     with pytest.raises(ValueError, match="fitted for model v-test, not v-other: refit it"):
         load_calibrator(path, model_version="v-other")
@@ -112,7 +119,9 @@ def test_calibrator_file_round_trips_and_refuses_another_model(tmp_path):
     path.write_text(json.dumps({"format": "something else"}))
     with pytest.raises(ValueError, match="not a calibrator file"):
         load_calibrator(path)
-    assert calibrator_path(Path("a/b/polymap_default.pt")) == Path("a/b/polymap_default.calibrator.json")
+    assert calibrator_path(Path("a/b/polymap_default.pt")) == Path(
+        "a/b/polymap_default.calibrator.json"
+    )
 
 
 def test_match_flags_follow_the_ap_matching():
@@ -137,7 +146,9 @@ def test_match_flags_follow_the_ap_matching():
 def oracle(tmp_path_factory):  # type: ignore[no-untyped-def]
     d = tmp_path_factory.mktemp("conf")
     log = write_straight_road_log(d / "road.mcap", seconds=3.0, points_per_sweep=1500)
-    return label_scene(log, model=None, config=LabelConfig(oracle=True, write_recording=False), out_dir=d / "out")
+    return label_scene(
+        log, model=None, config=LabelConfig(oracle=True, write_recording=False), out_dir=d / "out"
+    )
 
 
 def test_without_a_calibrator_the_raw_score_stays_and_summary_says_so(oracle):
@@ -146,7 +157,9 @@ def test_without_a_calibrator_the_raw_score_stays_and_summary_says_so(oracle):
     assert "oracle" in s["confidence"]["source"]
     assert s["auto_accept"]["enabled"] is False
     assert s["auto_accept"]["threshold"] == dict.fromkeys(CLASSES)
-    assert s["auto_accept"]["accepted"] == 0 and s["auto_accept"]["pending"] == len(oracle.scene_map)
+    assert s["auto_accept"]["accepted"] == 0 and s["auto_accept"]["pending"] == len(
+        oracle.scene_map
+    )
     fc = json.loads(oracle.files["geojson"].read_text())
     for f in fc["features"]:
         p = f["properties"]
@@ -158,9 +171,18 @@ def test_a_calibrator_sets_confidence_and_review_states(oracle):
     cal = _calibrator()
     raw = {e.element_id: e.attrs["raw_score"] for e in oracle.scene_map}
     # the pipeline's output as input again: its scores are the raw ones (no calibrator)
-    frames = {t: [replace(e, score=float(e.attrs["raw_score"])) for e in els] for t, els in oracle.frames.items()}
+    frames = {
+        t: [replace(e, score=float(e.attrs["raw_score"])) for e in els]
+        for t, els in oracle.frames.items()
+    }
     out = assign_confidence(
-        frames, oracle.scene_map, oracle.keyframe_poses, LabelConfig().grid, calibrator=cal, source="test", precision_target=0.6
+        frames,
+        oracle.scene_map,
+        oracle.keyframe_poses,
+        LabelConfig().grid,
+        calibrator=cal,
+        source="test",
+        precision_target=0.6,
     )
     th = out.auto_accept["threshold"]
     assert out.confidence["calibrated"] and out.auto_accept["enabled"]
@@ -168,14 +190,22 @@ def test_a_calibrator_sets_confidence_and_review_states(oracle):
     for e in out.scene_map:
         assert e.attrs["raw_score"] == raw[e.element_id]
         t = th[e.class_name]
-        assert e.attrs["review_state"] == (AUTO_ACCEPTED if t is not None and e.score >= t else PENDING)
+        assert e.attrs["review_state"] == (
+            AUTO_ACCEPTED if t is not None and e.score >= t else PENDING
+        )
     n = sum(e.attrs["review_state"] == AUTO_ACCEPTED for e in out.scene_map)
     assert out.auto_accept["accepted"] == n and out.auto_accept["pending"] == len(out.scene_map) - n
     scores = [e.score for els in out.frames.values() for e in els]
     assert scores != [e.score for els in frames.values() for e in els]
     assert all(0 <= s <= 1 for s in scores)
     off = assign_confidence(
-        frames, oracle.scene_map, oracle.keyframe_poses, LabelConfig().grid, calibrator=cal, source="test", precision_target=None
+        frames,
+        oracle.scene_map,
+        oracle.keyframe_poses,
+        LabelConfig().grid,
+        calibrator=cal,
+        source="test",
+        precision_target=None,
     )
     assert off.auto_accept["accepted"] == 0 and not off.auto_accept["enabled"]
 
@@ -201,7 +231,9 @@ def test_shipped_model_labels_with_calibrated_confidence(tmp_path):
     torch.set_num_threads(1)
     log = write_straight_road_log(tmp_path / "road.mcap", seconds=2.0, points_per_sweep=3000)
     model = load_checkpoint(DEFAULT_MODEL)
-    r = label_scene(log, model=model, config=LabelConfig(write_recording=False), out_dir=tmp_path / "o")
+    r = label_scene(
+        log, model=model, config=LabelConfig(write_recording=False), out_dir=tmp_path / "o"
+    )
     s = r.summary
     assert s["confidence"]["calibrated"] is True
     aa = s["auto_accept"]
@@ -210,14 +242,18 @@ def test_shipped_model_labels_with_calibrated_confidence(tmp_path):
     frames = json.loads(r.files["frames"].read_text())["results"]
     got = [v["confidence_level"] for t in sorted(frames) for v in frames[t]]
     assert got == pytest.approx([e.score for t in sorted(r.frames) for e in r.frames[t]])
-    assert any(abs(e.score - float(e.attrs["raw_score"])) > 1e-3 for els in r.frames.values() for e in els)
+    assert any(
+        abs(e.score - float(e.attrs["raw_score"])) > 1e-3 for els in r.frames.values() for e in els
+    )
     fc = json.loads(r.files["geojson"].read_text())
     states = {f["properties"]["review_state"] for f in fc["features"]}
     assert states <= {AUTO_ACCEPTED, PENDING}
     # another model's checkpoint beside a calibrator fitted for this one is refused
     other = tmp_path / "other.pt"
     other.write_bytes(DEFAULT_MODEL.read_bytes())
-    calibrator_path(other).write_text(calibrator_path(DEFAULT_MODEL).read_text().replace(model.version, "0123456789ab"))
+    calibrator_path(other).write_text(
+        calibrator_path(DEFAULT_MODEL).read_text().replace(model.version, "0123456789ab")
+    )
     with pytest.raises(ValueError, match="fitted for model 0123456789ab"):
         calibrator_for(load_checkpoint(other))
 
@@ -242,7 +278,9 @@ def test_calibrate_cli_refits_beside_the_checkpoint_and_names_bad_drives(tmp_pat
     empty.mkdir()
     assert main(["calibrate", str(empty), "--model", str(ckpt)]) == 2
     assert "no scene log (*.mcap)" in capsys.readouterr().err
-    nogt = write_straight_road_log(tmp_path / "nogt.mcap", seconds=1.0, points_per_sweep=500, with_gt=False)
+    nogt = write_straight_road_log(
+        tmp_path / "nogt.mcap", seconds=1.0, points_per_sweep=500, with_gt=False
+    )
     assert main(["calibrate", str(nogt), "--model", str(ckpt), "--cache", str(cache)]) == 2
     assert "needs a log with a ground-truth map" in capsys.readouterr().err
 

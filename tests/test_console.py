@@ -35,4 +35,7 @@ def test_routine_library_lines_are_held_back_unless_verbose() -> None:
 )
 def test_verbose_before_or_after_the_subcommand(argv: list[str]) -> None:
     assert build_parser().parse_args(argv).verbose is True
-    assert build_parser().parse_args([argv[-1] if argv[0].startswith("-") else argv[0]]).verbose is False
+    assert (
+        build_parser().parse_args([argv[-1] if argv[0].startswith("-") else argv[0]]).verbose
+        is False
+    )

@@ -214,7 +214,16 @@ def test_an_observer_sees_each_keyframe_once_in_order_and_changes_nothing(oracle
     for key in ("frames", "geojson"):
         assert result.files[key].read_bytes() == first.files[key].read_bytes()
     timings = result.summary["timings_s"]
-    stages = {"decode", "bev", "rasterize_gt", "vectorize", "fusion", "confidence", "recording", "evaluate"}
+    stages = {
+        "decode",
+        "bev",
+        "rasterize_gt",
+        "vectorize",
+        "fusion",
+        "confidence",
+        "recording",
+        "evaluate",
+    }
     assert stages | {"write"} == set(timings)
     assert sum(timings.values()) <= result.summary["total_s"]
 

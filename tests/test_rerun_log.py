@@ -289,24 +289,41 @@ def test_every_review_colour_stands_out_from_the_lidar_and_the_gt():
 def test_top_down_view_holds_the_map_over_the_lidar(oracle_recording):
     result, path = oracle_recording
     _, chunks, ents = _entities(path)
-    assert {"/top/lidar", "/top/trajectory", "/top/map/divider", "/top/map/boundary", "/top/gt/divider"} <= ents
+    assert {
+        "/top/lidar",
+        "/top/trajectory",
+        "/top/map/divider",
+        "/top/map/boundary",
+        "/top/gt/divider",
+    } <= ents
     top = _rows(chunks, "/top/map/divider")
     strips = top["LineStrips2D:strips"][-1]
     want = [e.closed_points() for e in result.scene_map.of_class(0)]
     assert len(strips) == len(want)
     for got, w in zip(strips, want, strict=True):
         # map frame (x, y) drawn at (x, -y): north up on screen
-        np.testing.assert_allclose(np.asarray(got, float), np.column_stack([w[:, 0], -w[:, 1]]), atol=1e-4)
+        np.testing.assert_allclose(
+            np.asarray(got, float), np.column_stack([w[:, 0], -w[:, 1]]), atol=1e-4
+        )
     assert top["LineStrips2D:show_labels"][-1] in (False, [False])  # labels off by default
     order = {
         e: _rows(chunks, e)[f"{kind}:draw_order"][-1]
-        for e, kind in (("/top/lidar", "Points2D"), ("/top/gt/divider", "LineStrips2D"), ("/top/map/divider", "LineStrips2D"))
+        for e, kind in (
+            ("/top/lidar", "Points2D"),
+            ("/top/gt/divider", "LineStrips2D"),
+            ("/top/map/divider", "LineStrips2D"),
+        )
     }
     flat = {k: (v[0] if isinstance(v, list) else v) for k, v in order.items()}
     assert flat["/top/lidar"] < flat["/top/gt/divider"] < flat["/top/map/divider"]
-    assert sum(c.num_rows for c in chunks if str(c.entity_path) == "/top/lidar") == result.summary["keyframes"]
+    assert (
+        sum(c.num_rows for c in chunks if str(c.entity_path) == "/top/lidar")
+        == result.summary["keyframes"]
+    )
     # rerun's own reader loads it, blueprint included
-    done = subprocess.run([rerun_binary(), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [rerun_binary(), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120
+    )
     assert done.returncode == 0, done.stdout + done.stderr
 
 
@@ -317,8 +334,16 @@ def test_pipeline_review_states_colour_the_map(tmp_path):
     rec = open_recording("s", 1, path=path, bounds_m=(0.0, -10.0, 40.0, 10.0))
     scene = VectorMap(
         (
-            MapElement(0, [[0, 2], [40, 2]], score=0.99, element_id="a", attrs={"review_state": "auto_accepted"}),
-            MapElement(0, [[0, -2], [40, -2]], score=0.4, element_id="p", attrs={"review_state": "pending"}),
+            MapElement(
+                0,
+                [[0, 2], [40, 2]],
+                score=0.99,
+                element_id="a",
+                attrs={"review_state": "auto_accepted"},
+            ),
+            MapElement(
+                0, [[0, -2], [40, -2]], score=0.4, element_id="p", attrs={"review_state": "pending"}
+            ),
         )
     )
     log_scene_map(rec, scene)
@@ -327,7 +352,10 @@ def test_pipeline_review_states_colour_the_map(tmp_path):
     _, chunks, _ = _entities(path)
     r, g, b, a = REVIEW_COLORS["auto_accepted"]
     auto = (r << 24) | (g << 16) | (b << 8) | a
-    for entity, kind in (("/world/map/divider", "LineStrips3D"), ("/top/map/divider", "LineStrips2D")):
+    for entity, kind in (
+        ("/world/map/divider", "LineStrips3D"),
+        ("/top/map/divider", "LineStrips2D"),
+    ):
         rows = _rows(chunks, entity)
         assert rows[f"{kind}:colors"][-1][0] == auto
         assert rows[f"{kind}:colors"][-1][1] != auto

@@ -22,9 +22,13 @@ if TYPE_CHECKING:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("drives", type=Path, nargs="+", help="scene logs (MCAP with GT) or directories of them")
+    p.add_argument(
+        "drives", type=Path, nargs="+", help="scene logs (MCAP with GT) or directories of them"
+    )
     p.add_argument("--model", type=Path, required=True, help="checkpoint to calibrate")
-    p.add_argument("-o", "--out", type=Path, help="calibrator file (default: beside the checkpoint)")
+    p.add_argument(
+        "-o", "--out", type=Path, help="calibrator file (default: beside the checkpoint)"
+    )
     p.add_argument(
         "--cache",
         type=Path,
@@ -51,7 +55,9 @@ def labeled_drive(log_path: Path, model, *, cache_dir: Path | None = None) -> La
     LoadedModel), cached per (log, model version) under `cache_dir` (a pickle of our own
     labels: the cache is this machine's, never shipped)."""
     log_path = Path(log_path)
-    cached = cache_dir / f"{log_path.stem}-{_key(log_path, model.version)}.pkl" if cache_dir else None
+    cached = (
+        cache_dir / f"{log_path.stem}-{_key(log_path, model.version)}.pkl" if cache_dir else None
+    )
     if cached is not None and cached.exists():
         with cached.open("rb") as f:
             return pickle.load(f)  # noqa: S301 (our own cache file)
@@ -66,7 +72,12 @@ def labeled_drive(log_path: Path, model, *, cache_dir: Path | None = None) -> La
     if gt_map is None or result.gt_frames is None:
         raise ValueError(f"{log_path}: calibration needs a log with a ground-truth map")
     drive = LabeledDrive(
-        log_path.stem, result.frames, result.gt_frames, result.scene_map, gt_map, result.keyframe_poses
+        log_path.stem,
+        result.frames,
+        result.gt_frames,
+        result.scene_map,
+        gt_map,
+        result.keyframe_poses,
     )
     if cached is not None:
         cached.parent.mkdir(parents=True, exist_ok=True)

@@ -118,7 +118,9 @@ def assign_confidence(
     x = fused_features(scene_map, frames, poses, grid)
     if calibrator is None:
         f_conf = np.array([e.score for e in fused], np.float64)
-        frames_out = {t: _scored(els, np.array([e.score for e in els]), None) for t, els in frames.items()}
+        frames_out = {
+            t: _scored(els, np.array([e.score for e in els]), None) for t, els in frames.items()
+        }
         thresholds: dict[str, float | None] = dict.fromkeys(CLASSES)
     else:
         frames_out = {}

@@ -74,9 +74,13 @@ class ClassModel:
 
     @staticmethod
     def from_json(obj: Mapping[str, Any]) -> ClassModel:
-        arr = {k: np.asarray(obj[k], np.float64) for k in ("mean", "std", "weights", "iso_x", "iso_y")}
+        arr = {
+            k: np.asarray(obj[k], np.float64) for k in ("mean", "std", "weights", "iso_x", "iso_y")
+        }
         return ClassModel(
-            bias=float(obj["bias"]), curve=np.asarray(obj["curve"], np.float64).reshape(-1, 3), **arr
+            bias=float(obj["bias"]),
+            curve=np.asarray(obj["curve"], np.float64).reshape(-1, 3),
+            **arr,
         )
 
 
@@ -165,7 +169,9 @@ def load_calibrator(path: Path, *, model_version: str | None = None) -> Calibrat
 # ----------------------------------------------------------------------------- fitting
 
 
-def fit_logistic(x: np.ndarray, y: np.ndarray, *, l2: float = L2, iters: int = 50) -> tuple[np.ndarray, float]:
+def fit_logistic(
+    x: np.ndarray, y: np.ndarray, *, l2: float = L2, iters: int = 50
+) -> tuple[np.ndarray, float]:
     """Weights and bias of an L2-penalised logistic regression (Newton's method) on x [N, F]
     (standardised), y [N] in {0, 1}; the bias is not penalised."""
     n, f = x.shape
@@ -173,6 +179,7 @@ def fit_logistic(x: np.ndarray, y: np.ndarray, *, l2: float = L2, iters: int = 5
     w = np.zeros(f + 1)
     pen = np.full(f + 1, l2 * n)
     pen[-1] = 0.0
+
     def loss(v: np.ndarray) -> float:
         z = xb @ v
         return float(np.sum(np.logaddexp(0.0, z) - y * z) + 0.5 * np.sum(pen * v * v))
@@ -230,7 +237,9 @@ def precision_curve(conf: np.ndarray, right: np.ndarray) -> np.ndarray:
     return out[::-1]
 
 
-def threshold_from_curve(curve: np.ndarray, precision: float, *, min_accepted: int = MIN_ACCEPTED) -> float | None:
+def threshold_from_curve(
+    curve: np.ndarray, precision: float, *, min_accepted: int = MIN_ACCEPTED
+) -> float | None:
     """The lowest confidence t such that the elements at or above every confidence >= t
     (among those leaving at least `min_accepted` above them) are right at >= `precision`;
     None when no confidence qualifies."""
@@ -249,7 +258,9 @@ def threshold_from_curve(curve: np.ndarray, precision: float, *, min_accepted: i
     return float(rows[start, 0])
 
 
-def fit_class_model(x: np.ndarray, y: np.ndarray, groups: np.ndarray) -> tuple[ClassModel, np.ndarray]:
+def fit_class_model(
+    x: np.ndarray, y: np.ndarray, groups: np.ndarray
+) -> tuple[ClassModel, np.ndarray]:
     """A (level, class) model on features x [N, F], labels y [N] and each row's drive
     `groups` [N]. Returns the model and the leave-one-drive-out confidences [N] (each row's
     from a regression and isotonic map fitted without its drive)."""
@@ -328,7 +339,9 @@ def auroc(score: np.ndarray, right: np.ndarray) -> float:
     return float((ranks[right].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
 
 
-def reliability(conf: np.ndarray, right: np.ndarray, *, bins: int = 10) -> list[tuple[float, float, int]]:
+def reliability(
+    conf: np.ndarray, right: np.ndarray, *, bins: int = 10
+) -> list[tuple[float, float, int]]:
     """Per non-empty bin: (mean confidence, accuracy, count)."""
     conf = np.asarray(conf, np.float64)
     right = np.asarray(right, np.float64)

@@ -85,8 +85,12 @@ def drive_rows(drive: LabeledDrive, grid: BevGrid | None = None) -> DriveRows:
     index = {e.element_id: k for k, e in enumerate(scene_map)}
     pred, gt = scene_patches(scene_map, drive.gt_map, poses, grid)
     p_right, _ = match_flags(pred, gt, threshold_m=1.0, canonical_order=True)
-    elem = np.array([_element_of(e.element_id, index) for t in sorted(pred) for e in pred[t]], np.int64)
-    n_gt_fused = np.bincount([e.class_id for els in gt.values() for e in els], minlength=NUM_CLASSES)
+    elem = np.array(
+        [_element_of(e.element_id, index) for t in sorted(pred) for e in pred[t]], np.int64
+    )
+    n_gt_fused = np.bincount(
+        [e.class_id for els in gt.values() for e in els], minlength=NUM_CLASSES
+    )
     fused = Rows(
         x=ex[elem] if len(elem) else np.zeros((0, len(FUSED_FEATURES))),
         class_ids=np.array([e.class_id for t in sorted(pred) for e in pred[t]], np.int64),

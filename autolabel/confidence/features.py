@@ -99,8 +99,22 @@ FUSED_SUBSETS: dict[str, tuple[str, ...]] = {
     "base rate": (),
     "score": ("score", "score_sq"),
     "score+keyframes": ("score", "score_sq", "agreement", "log_frames"),
-    "score+keyframes+paint": ("score", "score_sq", "agreement", "log_frames", "paint_contrast", "paint_seen"),
-    "score+keyframes+geometry": ("score", "score_sq", "agreement", "log_frames", "log_length", "log_covering"),
+    "score+keyframes+paint": (
+        "score",
+        "score_sq",
+        "agreement",
+        "log_frames",
+        "paint_contrast",
+        "paint_seen",
+    ),
+    "score+keyframes+geometry": (
+        "score",
+        "score_sq",
+        "agreement",
+        "log_frames",
+        "log_length",
+        "log_covering",
+    ),
     "all": FUSED_FEATURES,
 }
 
@@ -131,9 +145,14 @@ def paint_contrast(element: MapElement, bev: np.ndarray, grid: BevGrid) -> float
     return float(np.clip(value, -MAX_CONTRAST, MAX_CONTRAST))
 
 
-def with_paint_contrast(elements: Sequence[MapElement], bev: np.ndarray, grid: BevGrid) -> list[MapElement]:
+def with_paint_contrast(
+    elements: Sequence[MapElement], bev: np.ndarray, grid: BevGrid
+) -> list[MapElement]:
     """The keyframe's elements with `attrs[PAINT]` (paint_contrast on the keyframe's BEV)."""
-    return [replace(e, attrs={**e.attrs, PAINT: f"{paint_contrast(e, bev, grid):.3f}"}) for e in elements]
+    return [
+        replace(e, attrs={**e.attrs, PAINT: f"{paint_contrast(e, bev, grid):.3f}"})
+        for e in elements
+    ]
 
 
 def _paint(e: MapElement) -> tuple[float, float]:
@@ -250,7 +269,9 @@ def fused_features(
     }
     frame_lines = {t: [_lines(by_c) for by_c in frame_els[t]] for t in tokens}
     ego_xy = np.array([poses[t].translation[:2] for t in tokens])
-    reach = float(np.hypot(max(abs(grid.x_min_m), grid.x_max_m), max(abs(grid.y_min_m), grid.y_max_m)))
+    reach = float(
+        np.hypot(max(abs(grid.x_min_m), grid.x_max_m), max(abs(grid.y_min_m), grid.y_max_m))
+    )
     lines = _lines(els)
     dup = np.full(len(els), FAR_M)
     cross = np.zeros(len(els))

@@ -51,9 +51,9 @@ def ensure_roles(admin_url: str) -> None:
             # another process may create it between the check and here
             with contextlib.suppress(psycopg.errors.DuplicateObject):
                 conn.execute(
-                    sql.SQL("CREATE ROLE {} LOGIN NOSUPERUSER NOCREATEDB NOCREATEROLE NOBYPASSRLS").format(
-                        sql.Identifier(role)
-                    )
+                    sql.SQL(
+                        "CREATE ROLE {} LOGIN NOSUPERUSER NOCREATEDB NOCREATEROLE NOBYPASSRLS"
+                    ).format(sql.Identifier(role))
                 )
 
 
@@ -62,14 +62,24 @@ def prepare_database(admin_url: str, database: str) -> DatabaseUrls:
     `public` schema the owner's and nobody else allowed to create in it. Returns its URLs."""
     ensure_roles(admin_url)
     with psycopg.connect(admin_url, autocommit=True) as conn:
-        exists = conn.execute("SELECT 1 FROM pg_database WHERE datname = %s", (database,)).fetchone()
+        exists = conn.execute(
+            "SELECT 1 FROM pg_database WHERE datname = %s", (database,)
+        ).fetchone()
         db = sql.Identifier(database)
         if not exists:
             with contextlib.suppress(psycopg.errors.DuplicateDatabase):
-                conn.execute(sql.SQL("CREATE DATABASE {} OWNER {}").format(db, sql.Identifier(OWNER_ROLE)))
-        conn.execute(sql.SQL("ALTER DATABASE {} OWNER TO {}").format(db, sql.Identifier(OWNER_ROLE)))
+                conn.execute(
+                    sql.SQL("CREATE DATABASE {} OWNER {}").format(db, sql.Identifier(OWNER_ROLE))
+                )
+        conn.execute(
+            sql.SQL("ALTER DATABASE {} OWNER TO {}").format(db, sql.Identifier(OWNER_ROLE))
+        )
         conn.execute(sql.SQL("REVOKE ALL ON DATABASE {} FROM PUBLIC").format(db))
-        conn.execute(sql.SQL("GRANT CONNECT, TEMPORARY ON DATABASE {} TO {}").format(db, sql.Identifier(APP_ROLE)))
+        conn.execute(
+            sql.SQL("GRANT CONNECT, TEMPORARY ON DATABASE {} TO {}").format(
+                db, sql.Identifier(APP_ROLE)
+            )
+        )
     with psycopg.connect(with_database(admin_url, database), autocommit=True) as conn:
         conn.execute(sql.SQL("ALTER SCHEMA public OWNER TO {}").format(sql.Identifier(OWNER_ROLE)))
         conn.execute("REVOKE CREATE ON SCHEMA public FROM PUBLIC")
@@ -81,15 +91,27 @@ def prepare_database(admin_url: str, database: str) -> DatabaseUrls:
 # What `public` holds that another role may own, and how to give it away.
 _OWNED = (
     # tables first: their serial sequences follow them
-    ("TABLE", "SELECT quote_ident(c.relname) FROM pg_class c JOIN pg_namespace n ON n.oid = c.relnamespace"
-     " WHERE n.nspname = 'public' AND c.relkind IN ('r', 'p') AND c.relowner <> %s::regrole"),
-    ("SEQUENCE", "SELECT quote_ident(c.relname) FROM pg_class c JOIN pg_namespace n ON n.oid = c.relnamespace"
-     " WHERE n.nspname = 'public' AND c.relkind = 'S' AND c.relowner <> %s::regrole"),
-    ("FUNCTION", "SELECT p.oid::regprocedure::text FROM pg_proc p JOIN pg_namespace n ON n.oid = p.pronamespace"
-     " WHERE n.nspname = 'public' AND p.proowner <> %s::regrole"),
-    ("TYPE", "SELECT quote_ident(t.typname) FROM pg_type t JOIN pg_namespace n ON n.oid = t.typnamespace"
-     " WHERE n.nspname = 'public' AND t.typowner <> %s::regrole AND (t.typtype IN ('e', 'd')"
-     " OR (t.typtype = 'c' AND (SELECT c.relkind FROM pg_class c WHERE c.oid = t.typrelid) = 'c'))"),
+    (
+        "TABLE",
+        "SELECT quote_ident(c.relname) FROM pg_class c JOIN pg_namespace n ON n.oid = c.relnamespace"
+        " WHERE n.nspname = 'public' AND c.relkind IN ('r', 'p') AND c.relowner <> %s::regrole",
+    ),
+    (
+        "SEQUENCE",
+        "SELECT quote_ident(c.relname) FROM pg_class c JOIN pg_namespace n ON n.oid = c.relnamespace"
+        " WHERE n.nspname = 'public' AND c.relkind = 'S' AND c.relowner <> %s::regrole",
+    ),
+    (
+        "FUNCTION",
+        "SELECT p.oid::regprocedure::text FROM pg_proc p JOIN pg_namespace n ON n.oid = p.pronamespace"
+        " WHERE n.nspname = 'public' AND p.proowner <> %s::regrole",
+    ),
+    (
+        "TYPE",
+        "SELECT quote_ident(t.typname) FROM pg_type t JOIN pg_namespace n ON n.oid = t.typnamespace"
+        " WHERE n.nspname = 'public' AND t.typowner <> %s::regrole AND (t.typtype IN ('e', 'd')"
+        " OR (t.typtype = 'c' AND (SELECT c.relkind FROM pg_class c WHERE c.oid = t.typrelid) = 'c'))",
+    ),
 )
 
 
@@ -99,4 +121,6 @@ def _hand_over(conn: psycopg.Connection) -> None:
     owner = sql.Identifier(OWNER_ROLE)
     for kind, query in _OWNED:
         for (name,) in conn.execute(query, (OWNER_ROLE,)).fetchall():
-            conn.execute(sql.SQL("ALTER {} {} OWNER TO {}").format(sql.SQL(kind), sql.SQL(name), owner))
+            conn.execute(
+                sql.SQL("ALTER {} {} OWNER TO {}").format(sql.SQL(kind), sql.SQL(name), owner)
+            )

@@ -283,7 +283,9 @@ def test_db_dockerfile_runs_postgres_as_its_user() -> None:
     assert ("STOPSIGNAL", "SIGINT") in steps
     assert ("VOLUME", "/var/lib/postgresql/data") in steps  # where the compose volume mounts
     install = " ".join(a for i, a in steps if i == "RUN")
-    assert "postgresql-${PG_MAJOR}-postgis-3" in install and "create_main_cluster = false" in install
+    assert (
+        "postgresql-${PG_MAJOR}-postgis-3" in install and "create_main_cluster = false" in install
+    )
 
 
 def test_worker_image_torch_pin_matches_pyproject() -> None:
@@ -339,7 +341,9 @@ def test_install_script_worker_takes_torch_from_the_wheelhouse_or_the_index_firs
     assert wheel[wheel.index("--find-links") + 1] == f"{REPO}/docker/build-inputs/wheels"
     assert cmds[1][-2] == "-r" and cmds[2][-2:] == ["pip", "check"]
     listed = [ln[2:] for ln in lines if ln.startswith("# ")]
-    assert {str(r) for r in map(Requirement, listed)} == {str(r) for r in _pyproject_deps().values()}
+    assert {str(r) for r in map(Requirement, listed)} == {
+        str(r) for r in _pyproject_deps().values()
+    }
     # GPU: torch from the given index, the wheelhouse unused
     cmds = _dry_run(
         "worker", TORCH_VERSION=version, TORCH_INDEX_URL="https://example.invalid/cu128"
@@ -394,12 +398,17 @@ def test_entrypoint_reads_secret_files_into_the_environment(tmp_path: Path) -> N
     assert r.returncode == 2 and "AUTOLABEL_TOKENS_FILE" in r.stderr
 
 
-@pytest.mark.skipif(shutil.which("docker-compose") is None, reason="docker-compose 1.29 not installed")
+@pytest.mark.skipif(
+    shutil.which("docker-compose") is None, reason="docker-compose 1.29 not installed"
+)
 def test_compose_file_is_read_by_docker_compose_1_29(tmp_path: Path) -> None:
     (tmp_path / "pw").write_text("x")
     (tmp_path / "tokens").write_text("{}")
     env = {k: v for k, v in os.environ.items() if not k.startswith(("AUTOLABEL_", "PIP_"))}
-    env.update(AUTOLABEL_DB_PASSWORD_FILE=str(tmp_path / "pw"), AUTOLABEL_API_TOKENS_FILE=str(tmp_path / "tokens"))
+    env.update(
+        AUTOLABEL_DB_PASSWORD_FILE=str(tmp_path / "pw"),
+        AUTOLABEL_API_TOKENS_FILE=str(tmp_path / "tokens"),
+    )
     for files in (["compose.yaml"], ["compose.yaml", "compose.gpu.yaml"]):
         argv = ["docker-compose", "-p", "autolabel"]
         for f in files:
@@ -407,7 +416,10 @@ def test_compose_file_is_read_by_docker_compose_1_29(tmp_path: Path) -> None:
         r = subprocess.run([*argv, "config"], env=env, capture_output=True, text=True)
         assert r.returncode == 0, r.stderr
         resolved = yaml.safe_load(r.stdout)
-        assert resolved["services"]["worker"]["build"]["args"]["WHEELHOUSE"] == "docker/build-inputs/wheels"
+        assert (
+            resolved["services"]["worker"]["build"]["args"]["WHEELHOUSE"]
+            == "docker/build-inputs/wheels"
+        )
         assert resolved["services"]["api"]["ports"][0].startswith("127.0.0.1:8000:8000")
 
 

@@ -15,7 +15,9 @@ from autolabel.model.checkpoint import load_checkpoint, save_checkpoint
 from autolabel.model.polymap import build_model, tiny_config
 
 ROOT = Path(__file__).resolve().parents[2]
-_spec = importlib.util.spec_from_file_location("grow_decoder", ROOT / "experiments" / "grow_decoder.py")
+_spec = importlib.util.spec_from_file_location(
+    "grow_decoder", ROOT / "experiments" / "grow_decoder.py"
+)
 grow = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(grow)
 

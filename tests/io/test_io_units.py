@@ -192,7 +192,9 @@ def test_reading_names_the_file_topic_and_what_failed() -> None:
 
     with (
         pytest.raises(PointCloudFormatError, match=r"^a.mcap: bad point cloud: too short; see"),
-        reading("a.mcap", "bad point cloud", error=PointCloudFormatError, with_class=False, hint="see"),
+        reading(
+            "a.mcap", "bad point cloud", error=PointCloudFormatError, with_class=False, hint="see"
+        ),
     ):
         raise ValueError("too short")
 

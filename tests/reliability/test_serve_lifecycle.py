@@ -52,7 +52,8 @@ class Served:
 
     def workers(self) -> list[psutil.Process]:
         return [
-            p for p in psutil.Process(self.proc.pid).children(recursive=True)
+            p
+            for p in psutil.Process(self.proc.pid).children(recursive=True)
             if "worker" in p.cmdline()
         ]
 
@@ -63,9 +64,21 @@ def start(data: Path, *args: str, env: dict[str, str] | None = None, name: str =
     base_env = {k: v for k, v in os.environ.items() if not k.startswith("AUTOLABEL_")}
     base_env.update(PYTHONUNBUFFERED="1", **(env or {}))
     proc = subprocess.Popen(
-        [sys.executable, "-m", "autolabel.cli", "serve", "--data-dir", str(data),
-         "--port", str(port), f"--token={TOKEN}=submit,review", *args],
-        env=base_env, cwd=fx.REPO, stdout=subprocess.DEVNULL,
+        [
+            sys.executable,
+            "-m",
+            "autolabel.cli",
+            "serve",
+            "--data-dir",
+            str(data),
+            "--port",
+            str(port),
+            f"--token={TOKEN}=submit,review",
+            *args,
+        ],
+        env=base_env,
+        cwd=fx.REPO,
+        stdout=subprocess.DEVNULL,
         stderr=open(log, "wb"),  # noqa: SIM115
     )
     return Served(proc, port, data, log)
@@ -90,8 +103,11 @@ def postgres_of(pgdata: Path) -> list[psutil.Process]:
     out = []
     for p in psutil.process_iter(["name", "cmdline", "status"]):
         cmd = p.info["cmdline"] or []
-        if p.info["status"] != psutil.STATUS_ZOMBIE and "postgres" in (p.info["name"] or "") \
-                and str(pgdata) in cmd:
+        if (
+            p.info["status"] != psutil.STATUS_ZOMBIE
+            and "postgres" in (p.info["name"] or "")
+            and str(pgdata) in cmd
+        ):
             out.append(p)
     return out
 
@@ -111,8 +127,10 @@ def kill_all(s: Served) -> None:
 def submit(s: Served, path: Path) -> dict:  # type: ignore[type-arg]
     with open(path, "rb") as f:
         r = httpx.post(
-            f"{s.base}/scenes", files={"file": (path.name, f, "application/octet-stream")},
-            headers=AUTH, timeout=60,
+            f"{s.base}/scenes",
+            files={"file": (path.name, f, "application/octet-stream")},
+            headers=AUTH,
+            timeout=60,
         )
     assert r.status_code == 202, r.text
     return dict(r.json())
@@ -147,8 +165,14 @@ def guarded(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
     root = tmp_path_factory.mktemp("guarded")
     root.chmod(0o755)  # the embedded PostgreSQL runs as its own user when we are root
     s = start(
-        root / "data", "--workers", "2", "--oracle",
-        "--rerun-port", str(free_port()), "--rerun-web-port", str(free_port()),
+        root / "data",
+        "--workers",
+        "2",
+        "--oracle",
+        "--rerun-port",
+        str(free_port()),
+        "--rerun-web-port",
+        str(free_port()),
         env={"AUTOLABEL_READ_REQUIRES_TOKEN": "true", "AUTOLABEL_SLOW_DOWN_S": "0.3"},
         name="guarded",
     )
@@ -163,7 +187,7 @@ def guarded(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
 def test_idle_console_is_quiet(guarded: Served) -> None:
     started = guarded.lines()
     time.sleep(20)
-    idle = guarded.lines()[len(started):]
+    idle = guarded.lines()[len(started) :]
     print(f"\nstartup: {len(started)} lines; idle 20 s: {len(idle)} lines")
     print("\n".join(started))
     assert len(started) <= 10, started
@@ -192,7 +216,9 @@ def test_a_cancel_and_a_bad_input_log_their_outcome_without_a_traceback(
     wait_progress(guarded, cancel_id)
     r = httpx.post(f"{guarded.base}/jobs/{cancel_id}/cancel", headers=AUTH, timeout=10)
     assert r.status_code in (200, 202), r.text
-    assert wait_job(guarded, cancel_id, ("cancelled", "succeeded", "failed"))["status"] == "cancelled"
+    assert (
+        wait_job(guarded, cancel_id, ("cancelled", "succeeded", "failed"))["status"] == "cancelled"
+    )
 
     no_gt = submit(guarded, fx.write_scene(tmp_path / "no-gt.mcap", with_gt=False))
     failed_id = no_gt["job"]["id"]
@@ -218,9 +244,21 @@ def test_a_cancel_and_a_bad_input_log_their_outcome_without_a_traceback(
 def test_submit_refused_does_not_show_a_full_upload(guarded: Served, tmp_path: Path) -> None:
     log = fx.write_scene(tmp_path / "refused.mcap")
     r = subprocess.run(
-        [sys.executable, "-m", "autolabel.cli", "submit", str(log), "--server", guarded.base,
-         "--token", "wrong"],
-        capture_output=True, text=True, timeout=60, cwd=fx.REPO,
+        [
+            sys.executable,
+            "-m",
+            "autolabel.cli",
+            "submit",
+            str(log),
+            "--server",
+            guarded.base,
+            "--token",
+            "wrong",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=fx.REPO,
     )
     assert r.returncode == 2 and "401" in r.stderr, r.stderr
     assert "100%" not in r.stderr, r.stderr
@@ -269,8 +307,12 @@ def test_sigkill_takes_the_workers_and_a_restart_stops_what_was_left(tmp_path: P
 
         # a worker an earlier serve left running (one without PR_SET_PDEATHSIG, say)
         stale = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(300)"])
-        entry = {"name": "worker-0", "up": True, "pid": stale.pid,
-                 "create_time": psutil.Process(stale.pid).create_time()}
+        entry = {
+            "name": "worker-0",
+            "up": True,
+            "pid": stale.pid,
+            "create_time": psutil.Process(stale.pid).create_time(),
+        }
         (data / "workers.json").write_text(json.dumps({"workers": [entry]}))
 
         second = start(data, "--workers", "1", "--oracle", "--no-rerun", name="second")
@@ -298,8 +340,15 @@ def test_sigkill_takes_the_workers_and_a_restart_stops_what_was_left(tmp_path: P
 @pytest.mark.slow
 def test_the_only_worker_killed_mid_job_is_restarted_and_its_job_finishes(tmp_path: Path) -> None:
     tmp_path.chmod(0o755)
-    s = start(tmp_path / "data", "--workers", "1", "--oracle", "--no-rerun",
-              env={"AUTOLABEL_SLOW_DOWN_S": "0.3"}, name="one")
+    s = start(
+        tmp_path / "data",
+        "--workers",
+        "1",
+        "--oracle",
+        "--no-rerun",
+        env={"AUTOLABEL_SLOW_DOWN_S": "0.3"},
+        name="one",
+    )
     try:
         wait_workers(s, 1)
         body = submit(s, fx.write_scene(tmp_path / "victim.mcap", seconds=4.0))
@@ -323,8 +372,10 @@ def test_the_only_worker_killed_mid_job_is_restarted_and_its_job_finishes(tmp_pa
                 rerun_at = time.monotonic() - t0
             time.sleep(0.2)
         done_s = time.monotonic() - t0
-        print(f"\nonly worker SIGKILLed: /healthz degraded after {degraded_at} s, job running "
-              f"again after {rerun_at} s, succeeded after {done_s:.1f} s")
+        print(
+            f"\nonly worker SIGKILLed: /healthz degraded after {degraded_at} s, job running "
+            f"again after {rerun_at} s, succeeded after {done_s:.1f} s"
+        )
         assert degraded_at is not None, "nothing reported the dead worker"
         assert j["attempts"] == 2 and j["worker"] == "worker-0"
         assert "exited with signal SIGKILL; restarting it" in s.text()

@@ -107,7 +107,12 @@ class Browser:
     def press(self, key: str) -> None:
         """One key typed into the focused element: a printable character or "Enter"."""
         if key == "Enter":
-            down: dict[str, Any] = {"key": "Enter", "code": "Enter", "text": "\r", "windowsVirtualKeyCode": 13}
+            down: dict[str, Any] = {
+                "key": "Enter",
+                "code": "Enter",
+                "text": "\r",
+                "windowsVirtualKeyCode": 13,
+            }
         elif len(key) == 1:
             down = {"key": key, "text": key}
             if key.isascii() and key.isalpha():

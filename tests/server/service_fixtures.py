@@ -35,7 +35,12 @@ from server.settings import Settings
 
 REPO = Path(__file__).resolve().parents[2]
 ORIGIN = GeoOrigin(49.0, 8.4, 115.0)
-TOKENS = {"sub-token": ["submit"], "rev-token": ["review"], "adm-token": ["admin"], "read-token": []}
+TOKENS = {
+    "sub-token": ["submit"],
+    "rev-token": ["review"],
+    "adm-token": ["admin"],
+    "read-token": [],
+}
 SUBMIT = {"Authorization": "Bearer sub-token"}
 REVIEW = {"Authorization": "Bearer rev-token"}
 ADMIN = {"Authorization": "Bearer adm-token"}
@@ -105,7 +110,9 @@ def straight_road_gt() -> VectorMap:
         MapElement(0, np.column_stack([xs, [-1.75, -1.75]]), element_id="div-right"),
         MapElement(2, np.column_stack([xs, [5.25, 5.25]]), element_id="curb-left"),
         MapElement(2, np.column_stack([xs, [-5.25, -5.25]]), element_id="curb-right"),
-        MapElement(1, [[40.0, -5.25], [44.0, -5.25], [44.0, 5.25], [40.0, 5.25]], element_id="xing"),
+        MapElement(
+            1, [[40.0, -5.25], [44.0, -5.25], [44.0, 5.25], [40.0, 5.25]], element_id="xing"
+        ),
     ]
     return VectorMap(tuple(els), frame="map", origin=ORIGIN)
 
@@ -126,10 +133,18 @@ def distance_to_gt_m(class_id: int, points_m: np.ndarray) -> float:
     class (map metres): how far the label strays from the truth."""
     import shapely
 
-    gts = [shapely.MultiPoint(e.closed_points()).convex_hull if e.is_polygon else e.geometry()
-           for e in straight_road_gt() if e.class_id == class_id]
+    gts = [
+        shapely.MultiPoint(e.closed_points()).convex_hull if e.is_polygon else e.geometry()
+        for e in straight_road_gt()
+        if e.class_id == class_id
+    ]
     pts = shapely.points(np.asarray(points_m)[:, :2])
-    return float(max(min(shapely.distance(g.boundary if g.geom_type == "Polygon" else g, p) for g in gts) for p in pts))
+    return float(
+        max(
+            min(shapely.distance(g.boundary if g.geom_type == "Polygon" else g, p) for g in gts)
+            for p in pts
+        )
+    )
 
 
 def write_scene(
@@ -181,7 +196,9 @@ class WorkerThread:
 
         def main() -> None:
             asyncio.set_event_loop(self.loop)
-            self._task = self.loop.create_task(run_worker_async(settings, database_url=url, name=name))
+            self._task = self.loop.create_task(
+                run_worker_async(settings, database_url=url, name=name)
+            )
             started.set()
             self.loop.run_until_complete(self._task)
             self.loop.close()
@@ -250,14 +267,22 @@ class Service:
                 headers=SUBMIT if headers is None else headers,
             )
 
-    def wait_job(self, job_id: int, *, timeout_s: float = 180.0, until: tuple[str, ...] = ("succeeded", "failed", "cancelled")) -> dict[str, Any]:
+    def wait_job(
+        self,
+        job_id: int,
+        *,
+        timeout_s: float = 180.0,
+        until: tuple[str, ...] = ("succeeded", "failed", "cancelled"),
+    ) -> dict[str, Any]:
         deadline = time.monotonic() + timeout_s
         while True:
             job = self.client.get(f"/jobs/{job_id}").json()
             if job["status"] in until:
                 return job
             if time.monotonic() > deadline:
-                raise AssertionError(f"job {job_id} still {job['status']} after {timeout_s} s: {job}")
+                raise AssertionError(
+                    f"job {job_id} still {job['status']} after {timeout_s} s: {job}"
+                )
             time.sleep(0.1)
 
     def sql(self, query: str, *args: Any) -> list[tuple[Any, ...]]:

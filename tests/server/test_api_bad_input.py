@@ -21,14 +21,18 @@ fx = sys.modules["autolabel_service_fixtures"]
 
 
 def _state(service) -> tuple:  # type: ignore[no-untyped-def]
-    rows = service.sql("SELECT (SELECT count(*) FROM scenes), (SELECT count(*) FROM jobs), (SELECT count(*) FROM procrastinate_jobs WHERE task_name = 'label_scene')")[0]
+    rows = service.sql(
+        "SELECT (SELECT count(*) FROM scenes), (SELECT count(*) FROM jobs), (SELECT count(*) FROM procrastinate_jobs WHERE task_name = 'label_scene')"
+    )[0]
     up = service.settings.upload_dir
     files = sorted(p.name for p in up.iterdir()) if up.exists() else []
     return rows, files
 
 
 def _only_tf(path: Path) -> Path:
-    with SceneLogWriter(path, info=SceneInfo(name="x", origin=fx.ORIGIN), sensor_to_ego=Pose.identity()) as w:
+    with SceneLogWriter(
+        path, info=SceneInfo(name="x", origin=fx.ORIGIN), sensor_to_ego=Pose.identity()
+    ) as w:
         for k in range(3):
             w.write_pose(Pose.from_xy_yaw(k, 0, 0, timestamp_ns=k * 10**8))
     return path
@@ -38,7 +42,12 @@ def _only_lidar(path: Path) -> Path:
     with open(path, "wb") as f:
         w = ProtoWriter(f)
         for k in range(3):
-            w.write_message("/lidar_top", PointCloud(frame_id="lidar_top", point_stride=20), log_time=k * 10**8, publish_time=k * 10**8)
+            w.write_message(
+                "/lidar_top",
+                PointCloud(frame_id="lidar_top", point_stride=20),
+                log_time=k * 10**8,
+                publish_time=k * 10**8,
+            )
         w.finish()
     return path
 
@@ -64,7 +73,11 @@ def _truncated(service, path: Path) -> Path:  # type: ignore[no-untyped-def]
 
 
 CASES = {
-    "not_mcap": (lambda s, p: (p.write_bytes(b"PK\x03\x04 this is a zip, not a log" * 10), p)[1], 422, "not an MCAP"),
+    "not_mcap": (
+        lambda s, p: (p.write_bytes(b"PK\x03\x04 this is a zip, not a log" * 10), p)[1],
+        422,
+        "not an MCAP",
+    ),
     "truncated": (_truncated, 422, "truncated"),
     "no_lidar": (lambda s, p: _only_tf(p), 422, "no LiDAR"),
     "no_poses": (lambda s, p: _only_lidar(p), 422, "no poses"),
@@ -105,12 +118,22 @@ def test_uri_outside_allowed_roots_is_403(service, tmp_path) -> None:  # type: i
     resp = service.client.post("/scenes", json={"uri": str(outside)}, headers=fx.SUBMIT)
     assert resp.status_code == 403 and "outside the allowed roots" in resp.json()["message"]
     sneaky = service.settings.allowed_roots[0] / ".." / "logs" / outside.name
-    assert service.client.post("/scenes", json={"uri": str(sneaky)}, headers=fx.SUBMIT).status_code == 403
+    assert (
+        service.client.post("/scenes", json={"uri": str(sneaky)}, headers=fx.SUBMIT).status_code
+        == 403
+    )
     link = service.settings.allowed_roots[0] / "link.mcap"
     link.symlink_to(outside)
-    assert service.client.post("/scenes", json={"uri": str(link)}, headers=fx.SUBMIT).status_code == 403
+    assert (
+        service.client.post("/scenes", json={"uri": str(link)}, headers=fx.SUBMIT).status_code
+        == 403
+    )
     link.unlink()
-    for uri, needle in (("relative/x.mcap", "absolute"), ("s3://bucket/x.mcap", "scheme"), (str(service.settings.allowed_roots[0] / "nope.mcap"), "no such file")):
+    for uri, needle in (
+        ("relative/x.mcap", "absolute"),
+        ("s3://bucket/x.mcap", "scheme"),
+        (str(service.settings.allowed_roots[0] / "nope.mcap"), "no such file"),
+    ):
         r = service.client.post("/scenes", json={"uri": uri}, headers=fx.SUBMIT)
         assert r.status_code == 422 and needle in r.json()["message"], r.text
     assert _state(service) == before
@@ -119,14 +142,27 @@ def test_uri_outside_allowed_roots_is_403(service, tmp_path) -> None:  # type: i
 def test_uri_under_allowed_root_is_labeled_in_place(service) -> None:  # type: ignore[no-untyped-def]
     root = service.settings.allowed_roots[0]
     log = fx.write_scene(root / "in_place.mcap")
-    resp = service.client.post("/scenes", json={"uri": f"file://{log}", "origin": {"lat_deg": 48.0, "lon_deg": 11.0}}, headers=fx.SUBMIT)
+    resp = service.client.post(
+        "/scenes",
+        json={"uri": f"file://{log}", "origin": {"lat_deg": 48.0, "lon_deg": 11.0}},
+        headers=fx.SUBMIT,
+    )
     assert resp.status_code == 202, resp.text
     scene = resp.json()["scene"]
-    assert scene["source"] == "uri" and scene["origin"]["lat_deg"] == 48.0 and scene["origin_source"] == "request"
+    assert (
+        scene["source"] == "uri"
+        and scene["origin"]["lat_deg"] == 48.0
+        and scene["origin_source"] == "request"
+    )
     assert service.wait_job(resp.json()["job"]["id"])["status"] == "succeeded"
     fc = service.client.get(f"/scenes/{scene['id']}/map.geojson").json()
     assert fc["autolabel"]["origin"]["lat_deg"] == 48.0  # the override wins over the log's
-    lons = [c[0] for f in fc["features"] if f["geometry"]["type"] == "LineString" for c in f["geometry"]["coordinates"]]
+    lons = [
+        c[0]
+        for f in fc["features"]
+        if f["geometry"]["type"] == "LineString"
+        for c in f["geometry"]["coordinates"]
+    ]
     assert all(10.99 < lon < 11.01 for lon in lons)
 
 
@@ -135,9 +171,13 @@ def test_auth_and_malformed_requests(service) -> None:  # type: ignore[no-untype
     before = _state(service)
     assert service.submit(log, headers={}).status_code == 401
     assert service.submit(log, headers=fx.REVIEW).status_code == 403
-    r = service.client.post("/scenes", content=b"hello", headers={**fx.SUBMIT, "content-type": "text/plain"})
+    r = service.client.post(
+        "/scenes", content=b"hello", headers={**fx.SUBMIT, "content-type": "text/plain"}
+    )
     assert r.status_code == 415 and "content type" in r.json()["message"]
-    r = service.client.post("/scenes", content=b"{not json", headers={**fx.SUBMIT, "content-type": "application/json"})
+    r = service.client.post(
+        "/scenes", content=b"{not json", headers={**fx.SUBMIT, "content-type": "application/json"}
+    )
     assert r.status_code == 422 and "JSON" in r.json()["message"]
     r = service.client.post("/scenes", files={"other": ("x", b"abc")}, headers=fx.SUBMIT)
     assert r.status_code == 422 and "'file'" in r.json()["message"]
@@ -155,7 +195,9 @@ def test_failing_job_says_why_and_server_keeps_serving(service) -> None:  # type
     assert "ground-truth" in job["error"] and ".mcap" in job["error"]
     scene_id = resp.json()["scene"]["id"]
     assert service.client.get(f"/scenes/{scene_id}/map").status_code == 404
-    assert not (service.settings.artifact_dir / "scenes" / str(scene_id) / "runs" / f"job-{job['id']}").exists()
+    assert not (
+        service.settings.artifact_dir / "scenes" / str(scene_id) / "runs" / f"job-{job['id']}"
+    ).exists()
     assert service.client.get("/healthz").status_code == 200
     ok = service.submit(service.scene("after"))
     assert service.wait_job(ok.json()["job"]["id"])["status"] == "succeeded"
@@ -164,9 +206,14 @@ def test_failing_job_says_why_and_server_keeps_serving(service) -> None:  # type
 def test_raw_body_upload(service, tmp_path) -> None:  # type: ignore[no-untyped-def]
     log = service.scene("raw")
     headers = {**fx.SUBMIT, "content-type": "application/octet-stream"}
-    r = service.client.post("/scenes", content=log.read_bytes(), params={"name": "raw-one"}, headers=headers)
+    r = service.client.post(
+        "/scenes", content=log.read_bytes(), params={"name": "raw-one"}, headers=headers
+    )
     assert r.status_code == 202, r.text
-    assert r.json()["scene"]["name"] == "raw-one" and r.json()["scene"]["size_bytes"] == log.stat().st_size
+    assert (
+        r.json()["scene"]["name"] == "raw-one"
+        and r.json()["scene"]["size_bytes"] == log.stat().st_size
+    )
     assert service.wait_job(r.json()["job"]["id"])["status"] == "succeeded"
     before = _state(service)
     bad = service.client.post("/scenes", content=log.read_bytes()[:-100], headers=headers)

@@ -25,7 +25,10 @@ def test_job_error_and_version_summary_name_no_server_path(service) -> None:  # 
     # the row keeps the full message for the operator
     (stored,) = service.sql("SELECT error FROM jobs WHERE id = %s", job["id"])[0]
     assert str(service.settings.upload_dir.resolve()) in stored
-    for listing in (service.client.get("/jobs").text, service.client.get(f"/jobs/{job['id']}").text):
+    for listing in (
+        service.client.get("/jobs").text,
+        service.client.get(f"/jobs/{job['id']}").text,
+    ):
         _no_server_paths(service, listing)
 
     ok = service.submit(service.scene("paths")).json()
@@ -37,24 +40,44 @@ def test_job_error_and_version_summary_name_no_server_path(service) -> None:  # 
 
 def test_bad_origin_message_has_no_pydantic_links(service) -> None:  # type: ignore[no-untyped-def]
     log = service.scene("origin")
-    for origin in ({"lat_deg": 123, "lon_deg": 0}, {"lon_deg": 0}, {"lat_deg": "north", "lon_deg": 0}):
+    for origin in (
+        {"lat_deg": 123, "lon_deg": 0},
+        {"lon_deg": 0},
+        {"lat_deg": "north", "lon_deg": 0},
+    ):
         r = service.submit(log, origin=json.dumps(origin))
         message = r.json()["message"]
         assert r.status_code == 422 and "origin." in message, message
         assert "http" not in message and "pydantic" not in message and "\n" not in message, message
     r = service.submit(log, origin="{not json")
     assert r.status_code == 422 and "origin must be JSON" in r.json()["message"]
-    r = service.client.post("/scenes", json={"uri": "/x.mcap", "origin": {"lat_deg": 91, "lon_deg": 0}}, headers=fx.SUBMIT)
-    assert r.status_code == 422 and "origin.lat_deg" in r.json()["message"] and "http" not in r.json()["message"]
+    r = service.client.post(
+        "/scenes",
+        json={"uri": "/x.mcap", "origin": {"lat_deg": 91, "lon_deg": 0}},
+        headers=fx.SUBMIT,
+    )
+    assert (
+        r.status_code == 422
+        and "origin.lat_deg" in r.json()["message"]
+        and "http" not in r.json()["message"]
+    )
 
 
 def test_submit_answer_shows_the_logs_own_origin(service) -> None:  # type: ignore[no-untyped-def]
     body = service.submit(service.scene("own-origin")).json()
     scene = body["scene"]
     assert scene["origin_source"] == "log", scene
-    assert scene["origin"]["lat_deg"] == fx.ORIGIN.lat_deg and scene["origin"]["lon_deg"] == fx.ORIGIN.lon_deg
-    override = service.submit(service.scene("override"), origin=json.dumps({"lat_deg": 10.0, "lon_deg": 20.0})).json()
-    assert override["scene"]["origin_source"] == "request" and override["scene"]["origin"]["lat_deg"] == 10.0
+    assert (
+        scene["origin"]["lat_deg"] == fx.ORIGIN.lat_deg
+        and scene["origin"]["lon_deg"] == fx.ORIGIN.lon_deg
+    )
+    override = service.submit(
+        service.scene("override"), origin=json.dumps({"lat_deg": 10.0, "lon_deg": 20.0})
+    ).json()
+    assert (
+        override["scene"]["origin_source"] == "request"
+        and override["scene"]["origin"]["lat_deg"] == 10.0
+    )
     for b in (body, override):
         service.wait_job(b["job"]["id"])
 
@@ -62,13 +85,17 @@ def test_submit_answer_shows_the_logs_own_origin(service) -> None:  # type: igno
 def test_no_version_message_reads_plainly(service) -> None:  # type: ignore[no-untyped-def]
     scene_id = service.submit(service.scene("noversion", with_gt=False)).json()["scene"]["id"]
     r = service.client.get(f"/scenes/{scene_id}/map")
-    assert r.status_code == 404 and r.json()["message"] == f"scene {scene_id} has no label version yet"
+    assert (
+        r.status_code == 404 and r.json()["message"] == f"scene {scene_id} has no label version yet"
+    )
 
 
 def test_unsupported_content_type_is_415(service) -> None:  # type: ignore[no-untyped-def]
     before = service.sql("SELECT count(*) FROM scenes")
     for ctype in ("text/plain", "application/xml", "image/png"):
-        r = service.client.post("/scenes", content=b"hello", headers={**fx.SUBMIT, "content-type": ctype})
+        r = service.client.post(
+            "/scenes", content=b"hello", headers={**fx.SUBMIT, "content-type": ctype}
+        )
         assert r.status_code == 415 and r.json()["code"] == "unsupported_media_type", r.text
         assert ctype in r.json()["message"] and "multipart/form-data" in r.json()["message"]
     r = service.client.post("/scenes", headers=fx.SUBMIT)  # no body, no content type
@@ -82,13 +109,18 @@ def test_head_options_and_405_agree_with_cors_and_the_routes(service) -> None:  
     url = f"/scenes/{body['scene']['id']}/map.geojson"
     get, head = service.client.get(url), service.client.head(url)
     assert head.status_code == 200 and head.content == b""
-    assert head.headers["etag"] == get.headers["etag"] and head.headers["content-length"] == str(len(get.content))
+    assert head.headers["etag"] == get.headers["etag"] and head.headers["content-length"] == str(
+        len(get.content)
+    )
     assert service.client.head("/scenes/987654/map.geojson").status_code == 404
     opts = service.client.options("/scenes")
     assert opts.status_code == 204 and opts.headers["allow"] == "GET, HEAD, POST, OPTIONS"
     put = service.client.put("/scenes", headers=fx.SUBMIT)
     assert put.status_code == 405 and put.headers["allow"] == "GET, HEAD, POST, OPTIONS"
-    assert service.client.options(f"/jobs/{body['job']['id']}/cancel").headers["allow"] == "POST, OPTIONS"
+    assert (
+        service.client.options(f"/jobs/{body['job']['id']}/cancel").headers["allow"]
+        == "POST, OPTIONS"
+    )
     # a CORS preflight still goes to CORSMiddleware: HEAD granted to a viewer origin
     pre = service.client.options(
         url, headers={"Origin": "https://app.rerun.io", "Access-Control-Request-Method": "HEAD"}
@@ -105,11 +137,17 @@ def test_openapi_documents_auth_errors_and_bounds(service) -> None:  # type: ign
             names = [p["name"].lower() for p in op.get("parameters", [])]
             assert "authorization" not in names, (method, path)
             if method == "post":
-                assert op["security"] == [{"bearer": []}] and {"401", "403"} <= set(op["responses"]), (method, path)
+                assert op["security"] == [{"bearer": []}] and {"401", "403"} <= set(
+                    op["responses"]
+                ), (method, path)
             if "{" in path:
                 assert "404" in op["responses"], (method, path)
     submit = doc["paths"]["/scenes"]["post"]
-    assert set(submit["requestBody"]["content"]) == {"multipart/form-data", "application/octet-stream", "application/json"}
+    assert set(submit["requestBody"]["content"]) == {
+        "multipart/form-data",
+        "application/octet-stream",
+        "application/json",
+    }
     assert {"409", "413", "415", "422"} <= set(submit["responses"])
     scene_id = doc["paths"]["/scenes/{scene_id}"]["get"]["parameters"][0]["schema"]
     assert scene_id["maximum"] == 2**31 - 1
@@ -125,7 +163,11 @@ def test_filters_and_ids_read_as_the_schema_says(service) -> None:  # type: igno
     for route in ("map", "map.geojson"):
         for query in ("class=", "bbox=", "class=divider,"):
             r = service.client.get(f"{base}/{route}?{query}")
-            assert r.status_code == 422 and query.split("=")[0] in r.json()["message"], (route, query, r.text)
+            assert r.status_code == 422 and query.split("=")[0] in r.json()["message"], (
+                route,
+                query,
+                r.text,
+            )
     assert service.client.get(f"{base}/map?review_status=").status_code == 422
     flipped = service.client.get(f"{base}/map", params={"bbox": "43,1,41,-1"}).json()
     assert flipped == service.client.get(f"{base}/map", params={"bbox": "41,-1,43,1"}).json()

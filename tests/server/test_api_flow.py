@@ -73,7 +73,9 @@ def test_geojson_is_rfc7946_wgs84(service, labeled, tmp_path) -> None:  # type: 
 
     scene_id, _ = labeled
     resp = service.client.get(f"/scenes/{scene_id}/map.geojson")
-    assert resp.status_code == 200 and resp.headers["content-type"].startswith("application/geo+json")
+    assert resp.status_code == 200 and resp.headers["content-type"].startswith(
+        "application/geo+json"
+    )
     fc = resp.json()
     assert geojson.loads(resp.text).is_valid
     assert "crs" not in fc and fc["autolabel"]["origin"]["lat_deg"] == fx.ORIGIN.lat_deg
@@ -81,7 +83,11 @@ def test_geojson_is_rfc7946_wgs84(service, labeled, tmp_path) -> None:  # type: 
     for feat in fc["features"]:
         geom = shape(feat["geometry"])
         assert shapely.is_valid(geom)
-        coords = np.asarray(feat["geometry"]["coordinates"][0] if feat["geometry"]["type"] == "Polygon" else feat["geometry"]["coordinates"])
+        coords = np.asarray(
+            feat["geometry"]["coordinates"][0]
+            if feat["geometry"]["type"] == "Polygon"
+            else feat["geometry"]["coordinates"]
+        )
         back = geodesy.to_local(coords[:, 0], coords[:, 1], origin=fx.ORIGIN)
         # oracle labels (GT rasterized at 0.3 m/px, traced, fused) lie on the GT
         assert fx.distance_to_gt_m(feat["properties"]["class_id"], back) < 0.6
@@ -94,7 +100,9 @@ def test_geojson_is_rfc7946_wgs84(service, labeled, tmp_path) -> None:  # type: 
         pytest.skip("GDAL's ogrinfo is not installed (.ci/run installs gdal-bin)")
     path = tmp_path / "map.geojson"
     path.write_text(resp.text)
-    out = subprocess.run(["ogrinfo", "-ro", "-al", "-so", str(path)], capture_output=True, text=True)
+    out = subprocess.run(
+        ["ogrinfo", "-ro", "-al", "-so", str(path)], capture_output=True, text=True
+    )
     assert out.returncode == 0, out.stderr
     assert "Feature Count: 5" in out.stdout
 
@@ -111,7 +119,6 @@ def test_geojson_local_crs(service, labeled) -> None:  # type: ignore[no-untyped
         assert pts[:, 0].min() >= -30.5 and pts[:, 0].max() <= 49.5
 
 
-
 def test_geojson_local_reads_in_gdal_as_the_local_metric_crs(service, labeled, tmp_path) -> None:  # type: ignore[no-untyped-def]
     """?crs=local is not RFC 7946: it names its CRS (a `crs` member GDAL honours) and is not
     served as application/geo+json. GDAL reads the layer in the scene's transverse Mercator
@@ -120,13 +127,17 @@ def test_geojson_local_reads_in_gdal_as_the_local_metric_crs(service, labeled, t
     scene_id, _ = labeled
     local = service.client.get(f"/scenes/{scene_id}/map.geojson", params={"crs": "local"})
     assert local.headers["content-type"].startswith("application/json")
-    assert "crs" in local.json() and "Transverse Mercator" in local.json()["crs"]["properties"]["name"]
+    assert (
+        "crs" in local.json() and "Transverse Mercator" in local.json()["crs"]["properties"]["name"]
+    )
     wgs = service.client.get(f"/scenes/{scene_id}/map.geojson").json()
     if shutil.which("ogrinfo") is None or shutil.which("ogr2ogr") is None:
         pytest.skip("GDAL's ogrinfo is not installed (.ci/run installs gdal-bin)")
     src = tmp_path / "local.geojson"
     src.write_text(local.text)
-    info = subprocess.run(["ogrinfo", "-ro", "-al", "-so", str(src)], capture_output=True, text=True)
+    info = subprocess.run(
+        ["ogrinfo", "-ro", "-al", "-so", str(src)], capture_output=True, text=True
+    )
     assert info.returncode == 0, info.stderr
     srs = info.stdout.split("Layer SRS WKT:", 1)[1]
     assert srs.lstrip().startswith("PROJCRS[") and "Transverse Mercator" in srs, srs[:400]
@@ -134,18 +145,33 @@ def test_geojson_local_reads_in_gdal_as_the_local_metric_crs(service, labeled, t
         assert re.search(rf'"{name} of natural origin",{value:g}\b', srs), srs[:600]
     out = tmp_path / "wgs84.geojson"
     conv = subprocess.run(
-        ["ogr2ogr", "-f", "GeoJSON", "-t_srs", "EPSG:4326", "-lco", "COORDINATE_PRECISION=10", str(out), str(src)],
+        [
+            "ogr2ogr",
+            "-f",
+            "GeoJSON",
+            "-t_srs",
+            "EPSG:4326",
+            "-lco",
+            "COORDINATE_PRECISION=10",
+            str(out),
+            str(src),
+        ],
         capture_output=True,
         text=True,
     )
     assert conv.returncode == 0, conv.stderr
-    by_gdal = {f["properties"]["db_id"]: f["geometry"] for f in json.loads(out.read_text())["features"]}
+    by_gdal = {
+        f["properties"]["db_id"]: f["geometry"] for f in json.loads(out.read_text())["features"]
+    }
     assert len(by_gdal) == len(wgs["features"]) == 5
     for f in wgs["features"]:
         ours, theirs = f["geometry"], by_gdal[f["properties"]["db_id"]]
         a = np.asarray(ours["coordinates"][0] if ours["type"] == "Polygon" else ours["coordinates"])
-        b = np.asarray(theirs["coordinates"][0] if theirs["type"] == "Polygon" else theirs["coordinates"])
+        b = np.asarray(
+            theirs["coordinates"][0] if theirs["type"] == "Polygon" else theirs["coordinates"]
+        )
         assert a.shape == b.shape and np.abs(a - b).max() < 1e-7, (a, b)  # ~1 cm
+
 
 def test_frames_json_maptr_format(service, labeled) -> None:  # type: ignore[no-untyped-def]
     scene_id, _ = labeled
@@ -181,14 +207,27 @@ def test_health_and_metrics(service, labeled) -> None:  # type: ignore[no-untype
 
 def test_openapi_lists_routes(service) -> None:  # type: ignore[no-untyped-def]
     paths = service.client.get("/openapi.json").json()["paths"]
-    for p in ("/scenes", "/scenes/{scene_id}/map.geojson", "/elements/{element_id}/review", "/jobs/{job_id}/cancel"):
+    for p in (
+        "/scenes",
+        "/scenes/{scene_id}/map.geojson",
+        "/elements/{element_id}/review",
+        "/jobs/{job_id}/cancel",
+    ):
         assert p in paths
     json.dumps(paths)
 
 
 def test_recording_served_with_cors(service, labeled) -> None:  # type: ignore[no-untyped-def]
     scene_id, _ = labeled
-    resp = service.client.get(f"/scenes/{scene_id}/recording.rrd", headers={"Origin": "https://app.rerun.io"})
-    assert resp.status_code == 200 and resp.headers["access-control-allow-origin"] == "https://app.rerun.io"
+    resp = service.client.get(
+        f"/scenes/{scene_id}/recording.rrd", headers={"Origin": "https://app.rerun.io"}
+    )
+    assert (
+        resp.status_code == 200
+        and resp.headers["access-control-allow-origin"] == "https://app.rerun.io"
+    )
     assert resp.content[:4] == b"RRF2"  # Rerun's file magic
-    assert service.client.get(f"/scenes/{scene_id}/recording.rrd", params={"version": 7}).status_code == 404
+    assert (
+        service.client.get(f"/scenes/{scene_id}/recording.rrd", params={"version": 7}).status_code
+        == 404
+    )

@@ -25,7 +25,12 @@ def _by_key(service, scene_id: int, **params) -> dict:  # type: ignore[no-untype
 
 def _features_by_name(service, scene_id: int, fc: dict) -> dict:  # type: ignore[no-untyped-def]
     version = fc["autolabel"]["version"]
-    names = {e["id"]: fx.element_name(e) for e in service.client.get(f"/scenes/{scene_id}/map", params={"version": version}).json()["elements"]}
+    names = {
+        e["id"]: fx.element_name(e)
+        for e in service.client.get(f"/scenes/{scene_id}/map", params={"version": version}).json()[
+            "elements"
+        ]
+    }
     return {names[f["properties"]["db_id"]]: f for f in fc["features"]}
 
 
@@ -42,7 +47,12 @@ def test_accept_reject_edit_and_history(service, scene_id) -> None:  # type: ign
     edit = _review(service, els["div-right"]["id"], decision="edit", geometry=new_line, crs="local")
     assert edit.status_code == 201, edit.text
     # a second decision on the same element is appended, never replacing the first
-    assert _review(service, els["div-left"]["id"], decision="reject", comment="on 2nd look").status_code == 201
+    assert (
+        _review(
+            service, els["div-left"]["id"], decision="reject", comment="on 2nd look"
+        ).status_code
+        == 201
+    )
 
     hist = service.client.get(f"/elements/{els['div-left']['id']}/history").json()
     assert [r["decision"] for r in hist["reviews"]] == ["accept", "reject"]
@@ -71,7 +81,12 @@ def test_edit_in_wgs84(service, scene_id) -> None:  # type: ignore[no-untyped-de
 
     lon, lat = geodesy.to_wgs84(np.array(ring_m), origin=fx.ORIGIN)
     ring = [[a, b] for a, b in zip(lon, lat, strict=True)]
-    resp = _review(service, el["id"], decision="edit", geometry={"type": "Polygon", "coordinates": [ring + ring[:1]]})
+    resp = _review(
+        service,
+        el["id"],
+        decision="edit",
+        geometry={"type": "Polygon", "coordinates": [ring + ring[:1]]},
+    )
     assert resp.status_code == 201, resp.text
     stored = shapely.Polygon(resp.json()["geometry"]["coordinates"][0])
     assert stored.symmetric_difference(shapely.Polygon(ring_m)).area < 0.05  # 1e-8 deg ~ 1 mm
@@ -82,13 +97,61 @@ def test_edit_in_wgs84(service, scene_id) -> None:  # type: ignore[no-untyped-de
     ("body", "needle"),
     [
         ({"decision": "edit"}, "geometry: Field required"),
-        ({"decision": "edit", "crs": "local", "geometry": {"type": "Polygon", "coordinates": [[[0, 0], [1, 0], [1, 1], [0, 0]]]}}, "LineString"),
-        ({"decision": "edit", "crs": "local", "geometry": {"type": "LineString", "coordinates": [[0, 0], ["x", 1]]}}, "number"),
-        ({"decision": "edit", "crs": "local", "geometry": {"type": "LineString", "coordinates": [[0, 0]]}}, "at least 2"),
-        ({"decision": "edit", "crs": "local", "geometry": {"type": "LineString", "coordinates": [[0, 0], [1e9, 0]]}}, "extent"),
-        ({"decision": "edit", "crs": "local", "geometry": {"type": "LineString", "coordinates": [[0, 0], [0, 0]]}}, "degenerate"),
-        ({"decision": "edit", "crs": "wgs84", "geometry": {"type": "LineString", "coordinates": [[500, 0], [8.4, 49]]}}, "out of range"),
-        ({"decision": "accept", "geometry": {"type": "LineString", "coordinates": [[0, 0], [1, 0]]}}, "accept.geometry: Extra inputs are not permitted"),
+        (
+            {
+                "decision": "edit",
+                "crs": "local",
+                "geometry": {"type": "Polygon", "coordinates": [[[0, 0], [1, 0], [1, 1], [0, 0]]]},
+            },
+            "LineString",
+        ),
+        (
+            {
+                "decision": "edit",
+                "crs": "local",
+                "geometry": {"type": "LineString", "coordinates": [[0, 0], ["x", 1]]},
+            },
+            "number",
+        ),
+        (
+            {
+                "decision": "edit",
+                "crs": "local",
+                "geometry": {"type": "LineString", "coordinates": [[0, 0]]},
+            },
+            "at least 2",
+        ),
+        (
+            {
+                "decision": "edit",
+                "crs": "local",
+                "geometry": {"type": "LineString", "coordinates": [[0, 0], [1e9, 0]]},
+            },
+            "extent",
+        ),
+        (
+            {
+                "decision": "edit",
+                "crs": "local",
+                "geometry": {"type": "LineString", "coordinates": [[0, 0], [0, 0]]},
+            },
+            "degenerate",
+        ),
+        (
+            {
+                "decision": "edit",
+                "crs": "wgs84",
+                "geometry": {"type": "LineString", "coordinates": [[500, 0], [8.4, 49]]},
+            },
+            "out of range",
+        ),
+        (
+            {
+                "decision": "accept",
+                "geometry": {"type": "LineString", "coordinates": [[0, 0], [1, 0]]},
+            },
+            "accept.geometry: Extra inputs are not permitted",
+        ),
         ({"decision": "approve"}, "decision"),
     ],
 )
@@ -141,10 +204,17 @@ def test_relabel_makes_a_new_version_and_keeps_reviews(service, scene_id) -> Non
     assert {e["review_status"] for e in v2.values()} == {"pending"}
     # version 1 and its reviews are untouched
     again = _by_key(service, scene_id, version=1)
-    assert {k: e["review_status"] for k, e in again.items()} == {k: e["review_status"] for k, e in v1.items()}
+    assert {k: e["review_status"] for k, e in again.items()} == {
+        k: e["review_status"] for k, e in v1.items()
+    }
     assert again["div-right"]["geometry"] == v1["div-right"]["geometry"]
-    assert service.sql("SELECT id, element_id, decision, geometry::text FROM reviews ORDER BY id") == reviews_before
-    fc1 = service.client.get(f"/scenes/{scene_id}/map.geojson", params={"version": 1, "crs": "local"}).json()
+    assert (
+        service.sql("SELECT id, element_id, decision, geometry::text FROM reviews ORDER BY id")
+        == reviews_before
+    )
+    fc1 = service.client.get(
+        f"/scenes/{scene_id}/map.geojson", params={"version": 1, "crs": "local"}
+    ).json()
     assert "curb-left" not in _features_by_name(service, scene_id, fc1)
 
 

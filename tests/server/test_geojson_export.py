@@ -38,7 +38,15 @@ def test_wgs84_feature_collection_is_rfc7946() -> None:
     assert poly["geometry"]["type"] == "Polygon" and shape(poly["geometry"]).exterior.is_ccw
     ring = poly["geometry"]["coordinates"][0]
     assert ring[0] == ring[-1] and len(ring) == 5
-    assert poly["properties"] == {"class": "ped_crossing", "class_id": 1, "score": 0.8, "confidence": 0.8, "element_id": "x1", "frames_seen": 3, "review_status": "pending"}
+    assert poly["properties"] == {
+        "class": "ped_crossing",
+        "class_id": 1,
+        "score": 0.8,
+        "confidence": 0.8,
+        "element_id": "x1",
+        "frames_seen": 3,
+        "review_status": "pending",
+    }
     lon, lat = np.asarray(line["geometry"]["coordinates"]).T
     back = geodesy.to_local(lon, lat, origin=ORIGIN)
     assert np.abs(back - _map().elements[1].points).max() < 2e-3  # 8 decimals of a degree
@@ -58,7 +66,9 @@ def test_local_crs_keeps_metres() -> None:
     assert fc["autolabel"]["crs"] == "local"
     # not RFC 7946: the CRS is named (WKT of the transverse Mercator on the origin)
     wkt = fc["crs"]["properties"]["name"]
-    assert fc["crs"]["type"] == "name" and wkt.startswith("PROJCRS[") and "Transverse Mercator" in wkt
+    assert (
+        fc["crs"]["type"] == "name" and wkt.startswith("PROJCRS[") and "Transverse Mercator" in wkt
+    )
     assert "crs" not in vector_map_to_geojson(_map(), crs="wgs84")
     assert fc["features"][1]["geometry"]["coordinates"] == [[-10.0, 1.0], [50.0, 1.5], [90.0, 3.0]]
     no_origin = VectorMap(_map().elements, origin=None)
@@ -81,19 +91,43 @@ def test_caller_mistakes_name_the_problem() -> None:
 def test_geometry_round_trip_and_validation() -> None:
     fc = vector_map_to_geojson(_map())
     pts = geometry_to_points(fc["features"][0]["geometry"], class_id=1, origin=ORIGIN)
-    assert shapely.Polygon(pts).symmetric_difference(shapely.Polygon(_map().elements[0].points)).area < 1e-2
-    line = geometry_to_points({"type": "LineString", "coordinates": [[0, 0, 5], [1, 1, 5]]}, class_id=0, origin=None, crs="local")
+    assert (
+        shapely.Polygon(pts).symmetric_difference(shapely.Polygon(_map().elements[0].points)).area
+        < 1e-2
+    )
+    line = geometry_to_points(
+        {"type": "LineString", "coordinates": [[0, 0, 5], [1, 1, 5]]},
+        class_id=0,
+        origin=None,
+        crs="local",
+    )
     assert line.tolist() == [[0.0, 0.0], [1.0, 1.0]]
     bad = [
         ({"type": "Point", "coordinates": [0, 0]}, 0, "expected 'LineString'"),
         ({"type": "LineString", "coordinates": [[0, 0], [float("nan"), 1]]}, 0, "NaN"),
-        ({"type": "Polygon", "coordinates": [[[0, 0], [1, 0], [1, 1], [0, 0]], [[0.2, 0.2], [0.3, 0.2], [0.3, 0.3], [0.2, 0.2]]]}, 1, "no holes"),
+        (
+            {
+                "type": "Polygon",
+                "coordinates": [
+                    [[0, 0], [1, 0], [1, 1], [0, 0]],
+                    [[0.2, 0.2], [0.3, 0.2], [0.3, 0.3], [0.2, 0.2]],
+                ],
+            },
+            1,
+            "no holes",
+        ),
         ({"type": "Polygon", "coordinates": [[[0, 0], [1, 0], [0, 0]]]}, 1, "at least 3"),
-        ({"type": "Polygon", "coordinates": [[[0, 0], [2, 2], [2, 0], [0, 2], [0, 0]]]}, 1, "not valid"),
+        (
+            {"type": "Polygon", "coordinates": [[[0, 0], [2, 2], [2, 0], [0, 2], [0, 0]]]},
+            1,
+            "not valid",
+        ),
         ({"type": "LineString", "coordinates": "nope"}, 2, "coordinates"),
     ]
     for geom, cls, needle in bad:
         with pytest.raises(ValueError, match=needle):
             geometry_to_points(geom, class_id=cls, origin=None, crs="local")
     with pytest.raises(ValueError, match="GeoOrigin"):
-        geometry_to_points({"type": "LineString", "coordinates": [[0, 0], [1, 1]]}, class_id=0, origin=None)
+        geometry_to_points(
+            {"type": "LineString", "coordinates": [[0, 0], [1, 1]]}, class_id=0, origin=None
+        )

@@ -18,7 +18,9 @@ from workers.results import write_version
 fx = sys.modules["autolabel_service_fixtures"]
 
 
-def _el(cls: int, pts, conf: float, key: str, *, agree: float = 1.0, state: str = "pending") -> MapElement:  # type: ignore[no-untyped-def]
+def _el(
+    cls: int, pts, conf: float, key: str, *, agree: float = 1.0, state: str = "pending"
+) -> MapElement:  # type: ignore[no-untyped-def]
     attrs = {
         "frames_seen": "10",
         "keyframes_covering": "10",
@@ -37,7 +39,13 @@ def _outcome(prefix: str) -> LabelOutcome:
         _el(0, np.column_stack([x, [0.3, 0.3]]), 0.90, f"{prefix}/C"),
         _el(2, [[0.0, 20.0], [40.0, 30.0]], 0.80, f"{prefix}/D"),  # D and E cross
         _el(2, [[0.0, 30.0], [40.0, 20.0]], 0.85, f"{prefix}/E"),
-        _el(1, [[50.0, -4.0], [54.0, -4.0], [54.0, 4.0], [50.0, 4.0]], 0.99, f"{prefix}/F", state="auto_accepted"),
+        _el(
+            1,
+            [[50.0, -4.0], [54.0, -4.0], [54.0, 4.0], [50.0, 4.0]],
+            0.99,
+            f"{prefix}/F",
+            state="auto_accepted",
+        ),
     ]
     summary = {"auto_accept": {"precision_target": 0.98, "accepted": 1, "pending": 5}}
     return LabelOutcome(
@@ -88,7 +96,9 @@ def test_queue_orders_pending_by_risk_with_reasons(svc, scenes) -> None:  # type
     assert items["B"]["risk"] == pytest.approx(0.65)
     assert "held by 5 of the 10 keyframes that see it" in items["B"]["reasons"]
     assert items["D"]["reasons"][-1] == f"crosses element {items['E']['element_id']}"
-    assert items["A"]["reasons"][-1].startswith(f"near-duplicate of element {items['C']['element_id']} (0.3 m)")
+    assert items["A"]["reasons"][-1].startswith(
+        f"near-duplicate of element {items['C']['element_id']} (0.3 m)"
+    )
     assert items["A"]["reason"].startswith("confidence 0.95; near-duplicate")
     assert items["A"]["centroid_m"] == pytest.approx([20.0, 0.0])
     assert items["A"]["geometry"]["type"] == "LineString" and items["A"]["class_name"] == "divider"
@@ -112,12 +122,17 @@ def test_auto_accept_is_an_auto_review_a_person_can_reverse(svc, scenes) -> None
     assert sum(e["review_status"] == "pending" for e in els) == 5
     hist = svc.client.get(f"/elements/{f['id']}/history").json()
     assert [(r["decision"], r["reviewer"]) for r in hist["reviews"]] == [("accept", AUTO_REVIEWER)]
-    r = svc.client.post(f"/elements/{f['id']}/review", json={"decision": "reject"}, headers=fx.REVIEW)
+    r = svc.client.post(
+        f"/elements/{f['id']}/review", json={"decision": "reject"}, headers=fx.REVIEW
+    )
     assert r.status_code == 201, r.text
     hist = svc.client.get(f"/elements/{f['id']}/history").json()
     assert [r["reviewer"] == AUTO_REVIEWER for r in hist["reviews"]] == [True, False]
     assert hist["element"]["review_status"] == "rejected"
-    rows = svc.sql("SELECT count(*) FROM reviews r JOIN elements e ON e.id = r.element_id WHERE e.scene_id = %s AND r.reviewer = 'auto'", b)
+    rows = svc.sql(
+        "SELECT count(*) FROM reviews r JOIN elements e ON e.id = r.element_id WHERE e.scene_id = %s AND r.reviewer = 'auto'",
+        b,
+    )
     assert rows[0][0] == 1
 
 
@@ -126,7 +141,9 @@ def test_decisions_leave_the_queue_and_the_cross_scene_queue_merges(svc, scenes)
     page = svc.client.get(f"/scenes/{b}/review-queue").json()
     by = dict(zip(_keys(page), page["items"], strict=True))
     # rejecting C: it leaves the queue, and A is no longer anyone's duplicate
-    r = svc.client.post(f"/elements/{by['C']['element_id']}/review", json={"decision": "reject"}, headers=fx.REVIEW)
+    r = svc.client.post(
+        f"/elements/{by['C']['element_id']}/review", json={"decision": "reject"}, headers=fx.REVIEW
+    )
     assert r.status_code == 201
     after = svc.client.get(f"/scenes/{b}/review-queue").json()
     assert _keys(after) == ["B", "D", "E", "A"]
@@ -135,7 +152,10 @@ def test_decisions_leave_the_queue_and_the_cross_scene_queue_merges(svc, scenes)
     every = svc.client.get("/review-queue", params={"limit": 4}).json()
     assert every["total"] == 9
     assert [(it["scene_id"], k) for it, k in zip(every["items"], _keys(every), strict=True)] == [
-        (a, "B"), (b, "B"), (a, "D"), (b, "D")
+        (a, "B"),
+        (b, "B"),
+        (a, "D"),
+        (b, "D"),
     ]
     assert every["next_offset"] == 4
 

@@ -30,7 +30,9 @@ def stair_steps(points_m: np.ndarray, *, min_turn_deg: float = 5.0, max_gap_m: f
         return 0
     d = np.diff(p, axis=0)
     seg = np.hypot(d[:, 0], d[:, 1])
-    turn = np.degrees(np.arctan2(d[:-1, 0] * d[1:, 1] - d[:-1, 1] * d[1:, 0], (d[:-1] * d[1:]).sum(1)))
+    turn = np.degrees(
+        np.arctan2(d[:-1, 0] * d[1:, 1] - d[:-1, 1] * d[1:, 0], (d[:-1] * d[1:]).sum(1))
+    )
     big = np.abs(turn) >= min_turn_deg
     opposite = np.sign(turn[:-1]) != np.sign(turn[1:])
     return int(np.count_nonzero(big[:-1] & big[1:] & opposite & (seg[1:-1] <= max_gap_m)))
@@ -58,7 +60,9 @@ def test_a_figure_eight_ring_keeps_its_larger_lobe_and_stays_closed() -> None:
 
 def test_simple_lines_come_back_unchanged_and_spikes_go() -> None:
     line = np.array([[0, 0], [1, 0], [2, 1]], float)
-    assert without_self_crossings(line) is line or np.array_equal(without_self_crossings(line), line)
+    assert without_self_crossings(line) is line or np.array_equal(
+        without_self_crossings(line), line
+    )
     spike = np.array([[0, 0], [2, 0], [1, 0], [1, 3]], float)
     assert shapely.LineString(without_self_crossings(spike)).is_simple
 
@@ -95,8 +99,14 @@ def test_a_labeled_15_s_drive_has_simple_curbs_and_smooth_dividers(tmp_path: Pat
     model = load_checkpoint(shipped_model_path("lidar"))
     res = label_scene(log, model=model, config=LabelConfig(write_recording=False), out_dir=None)
     fused = [e for e in res.scene_map if e.class_id in (DIVIDER, BOUNDARY)]
-    assert sum(e.class_id == DIVIDER for e in fused) >= 5 and sum(e.class_id == BOUNDARY for e in fused) >= 4
-    for el in [*fused, *(e for vm in res.frames.values() for e in vm if e.class_id in (DIVIDER, BOUNDARY))]:
+    assert (
+        sum(e.class_id == DIVIDER for e in fused) >= 5
+        and sum(e.class_id == BOUNDARY for e in fused) >= 4
+    )
+    for el in [
+        *fused,
+        *(e for vm in res.frames.values() for e in vm if e.class_id in (DIVIDER, BOUNDARY)),
+    ]:
         assert shapely.LineString(el.points).is_simple, (el.class_name, el.points.tolist())
     steps = [stair_steps(e.points) for e in fused if e.class_id == DIVIDER]
     assert max(steps) <= MAX_STEPS, steps

@@ -17,7 +17,9 @@ fx = sys.modules["autolabel_service_fixtures"]
 
 
 @pytest.mark.slow
-def test_cancel_of_a_dead_workers_job_ends_cancelled_and_the_scene_relabels(db_url, tmp_path) -> None:  # type: ignore[no-untyped-def]
+def test_cancel_of_a_dead_workers_job_ends_cancelled_and_the_scene_relabels(
+    db_url, tmp_path
+) -> None:  # type: ignore[no-untyped-def]
     svc = fx.make_service(db_url, tmp_path, slow_down_s=0.4)
     victim = fx.worker_process(svc.settings, db_url, "victim")
     try:
@@ -25,8 +27,10 @@ def test_cancel_of_a_dead_workers_job_ends_cancelled_and_the_scene_relabels(db_u
         assert resp.status_code == 202
         job_id, scene_id = resp.json()["job"]["id"], resp.json()["scene"]["id"]
         deadline = time.monotonic() + 120
-        while not ((j := svc.client.get(f"/jobs/{job_id}").json())["status"] == "running"
-                   and j["progress"] > 0):
+        while not (
+            (j := svc.client.get(f"/jobs/{job_id}").json())["status"] == "running"
+            and j["progress"] > 0
+        ):
             assert time.monotonic() < deadline, j
             time.sleep(0.05)
         victim.send_signal(signal.SIGKILL)
@@ -91,7 +95,9 @@ def test_finished_queue_rows_are_pruned_by_age_per_queue(db_url, tmp_path) -> No
                 (queue, name, f"prune-{name}"),
             ).fetchone()
             if status != "todo":
-                conn.execute("UPDATE procrastinate_jobs SET status = %s WHERE id = %s", (status, qid))
+                conn.execute(
+                    "UPDATE procrastinate_jobs SET status = %s WHERE id = %s", (status, qid)
+                )
             conn.execute(
                 "UPDATE procrastinate_events SET at = now() - make_interval(hours => %s)"
                 " WHERE job_id = %s",
@@ -105,8 +111,11 @@ def test_finished_queue_rows_are_pruned_by_age_per_queue(db_url, tmp_path) -> No
 
     asyncio.run(prune())
     with psycopg.connect(db_url) as conn:
-        left = {r[0] for r in conn.execute(
-            "SELECT task_name FROM procrastinate_jobs WHERE task_name = ANY(%s)", (list(rows),)
-        ).fetchall()}
+        left = {
+            r[0]
+            for r in conn.execute(
+                "SELECT task_name FROM procrastinate_jobs WHERE task_name = ANY(%s)", (list(rows),)
+            ).fetchall()
+        }
     assert left == {"maint-new", "label-recent", "label-doing-old"}
     assert "prune_finished_jobs" in build_queue(db_url, settings=settings).tasks

@@ -30,9 +30,23 @@ def test_serve_submit_wait_and_ctrl_c(tmp_path) -> None:  # type: ignore[no-unty
     data = tmp_path / "data"
     env = {k: v for k, v in os.environ.items() if not k.startswith("AUTOLABEL_")}
     serve = subprocess.Popen(
-        [AUTOLABEL, "serve", "--data-dir", str(data), "--port", str(port),
-         "--workers", "1", "--oracle", "--token", "tok=submit,review"],
-        env=env, cwd=fx.REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        [
+            AUTOLABEL,
+            "serve",
+            "--data-dir",
+            str(data),
+            "--port",
+            str(port),
+            "--workers",
+            "1",
+            "--oracle",
+            "--token",
+            "tok=submit,review",
+        ],
+        env=env,
+        cwd=fx.REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
     )
     try:
         deadline = time.monotonic() + 120
@@ -49,17 +63,45 @@ def test_serve_submit_wait_and_ctrl_c(tmp_path) -> None:  # type: ignore[no-unty
         log = fx.write_scene(tmp_path / "cli.mcap")
         out = tmp_path / "out.geojson"
         sub = subprocess.run(
-            [AUTOLABEL, "submit", str(log), "--server", f"http://127.0.0.1:{port}",
-             "--token", "tok", "--wait", "--timeout", "120", "--out", str(out)],
-            env=env, cwd=fx.REPO, capture_output=True, text=True, timeout=180,
+            [
+                AUTOLABEL,
+                "submit",
+                str(log),
+                "--server",
+                f"http://127.0.0.1:{port}",
+                "--token",
+                "tok",
+                "--wait",
+                "--timeout",
+                "120",
+                "--out",
+                str(out),
+            ],
+            env=env,
+            cwd=fx.REPO,
+            capture_output=True,
+            text=True,
+            timeout=180,
         )
         assert sub.returncode == 0, sub.stderr
         assert "succeeded; GeoJSON: " in sub.stdout and "/map.geojson" in sub.stdout
         fc = json.loads(out.read_text())
         assert len(fc["features"]) == 5
         refused = subprocess.run(
-            [AUTOLABEL, "submit", str(log), "--server", f"http://127.0.0.1:{port}", "--token", "wrong"],
-            env=env, cwd=fx.REPO, capture_output=True, text=True, timeout=60,
+            [
+                AUTOLABEL,
+                "submit",
+                str(log),
+                "--server",
+                f"http://127.0.0.1:{port}",
+                "--token",
+                "wrong",
+            ],
+            env=env,
+            cwd=fx.REPO,
+            capture_output=True,
+            text=True,
+            timeout=60,
         )
         assert refused.returncode == 2 and "401" in refused.stderr
     finally:

@@ -45,7 +45,10 @@ def test_a_log_that_feeds_no_model_is_bad_input(tmp_path: Path) -> None:
 def test_help_names_the_shipped_default_and_the_oracle_flag(command: str) -> None:
     out = subprocess.run(
         [sys.executable, "-m", "autolabel.cli", command, "--help"],
-        capture_output=True, text=True, timeout=60, cwd=fx.REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=fx.REPO,
     ).stdout
     flat = " ".join(out.split())
     assert "--oracle" in flat and "shipped model" in flat

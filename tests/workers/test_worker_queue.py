@@ -33,7 +33,10 @@ def test_cancel_queued_job_never_runs(db_url, tmp_path) -> None:  # type: ignore
         time.sleep(1.5)
         job = svc.client.get(f"/jobs/{job_id}").json()
         assert job["status"] == "cancelled" and job["attempts"] == 0
-        assert svc.sql("SELECT status FROM procrastinate_jobs WHERE id = (SELECT queue_job_id FROM jobs WHERE id = %s)", job_id) == [("cancelled",)]
+        assert svc.sql(
+            "SELECT status FROM procrastinate_jobs WHERE id = (SELECT queue_job_id FROM jobs WHERE id = %s)",
+            job_id,
+        ) == [("cancelled",)]
         again = svc.client.post(f"/jobs/{job_id}/cancel", headers=fx.SUBMIT)
         assert again.status_code == 409 and "already cancelled" in again.json()["message"]
         # the scene can be labeled again after a cancel
@@ -70,7 +73,9 @@ def test_twenty_concurrent_submissions_over_http_all_finish(db_url, tmp_path) ->
     sock = socket.socket()
     sock.bind(("127.0.0.1", 0))
     port = sock.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(create_app(svc.settings, database_url=db_url), log_level="warning"))
+    server = uvicorn.Server(
+        uvicorn.Config(create_app(svc.settings, database_url=db_url), log_level="warning")
+    )
     thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
     thread.start()
     try:
@@ -85,7 +90,9 @@ def test_twenty_concurrent_submissions_over_http_all_finish(db_url, tmp_path) ->
 
         def submit(path):  # type: ignore[no-untyped-def]
             with open(path, "rb") as f:
-                return httpx.post(f"{base}/scenes", files={"file": (path.name, f)}, headers=fx.SUBMIT, timeout=60)
+                return httpx.post(
+                    f"{base}/scenes", files={"file": (path.name, f)}, headers=fx.SUBMIT, timeout=60
+                )
 
         with ThreadPoolExecutor(20) as pool:
             responses = list(pool.map(submit, logs))
@@ -95,9 +102,14 @@ def test_twenty_concurrent_submissions_over_http_all_finish(db_url, tmp_path) ->
         assert [d["status"] for d in done] == ["succeeded"] * 20
         assert {d["worker"] for d in done} <= {"w0", "w1"}
         scene_ids = [r.json()["scene"]["id"] for r in responses]
-        assert svc.sql("SELECT count(*), count(DISTINCT scene_id) FROM label_versions WHERE scene_id = ANY(%s)", scene_ids) == [(20, 20)]
+        assert svc.sql(
+            "SELECT count(*), count(DISTINCT scene_id) FROM label_versions WHERE scene_id = ANY(%s)",
+            scene_ids,
+        ) == [(20, 20)]
         geo = httpx.get(f"{base}/scenes/{scene_ids[-1]}/map.geojson", timeout=10)
-        counts = svc.client.get(f"/scenes/{scene_ids[-1]}/versions").json()["versions"][0]["summary"]["counts"]
+        counts = svc.client.get(f"/scenes/{scene_ids[-1]}/versions").json()["versions"][0][
+            "summary"
+        ]["counts"]
         assert geo.status_code == 200 and len(geo.json()["features"]) == sum(counts.values()) >= 4
     finally:
         server.should_exit = True
@@ -120,12 +132,21 @@ def test_retry_strategy_retries_transient_only(tmp_path) -> None:  # type: ignor
     assert isinstance(strategy, procrastinate.RetryStrategy)
 
     def job(attempts: int) -> pjobs.Job:
-        return pjobs.Job(id=1, queue="label", lock=None, queueing_lock=None, task_name="label_scene", attempts=attempts)
+        return pjobs.Job(
+            id=1,
+            queue="label",
+            lock=None,
+            queueing_lock=None,
+            task_name="label_scene",
+            attempts=attempts,
+        )
 
     first = strategy.get_retry_decision(exception=TransientJobError("db down"), job=job(0))
     second = strategy.get_retry_decision(exception=TransientJobError("db down"), job=job(1))
     assert first is not None and second is not None
-    assert (second.retry_at - first.retry_at).total_seconds() == pytest.approx(2.0, abs=0.5)  # 2 s then 4 s
+    assert (second.retry_at - first.retry_at).total_seconds() == pytest.approx(
+        2.0, abs=0.5
+    )  # 2 s then 4 s
     assert strategy.get_retry_decision(exception=TransientJobError("db down"), job=job(2)) is None
     assert strategy.get_retry_decision(exception=JobFailed("bad log"), job=job(0)) is None
 

@@ -41,7 +41,10 @@ def test_sigkilled_worker_job_finishes_on_another_worker(db_url, tmp_path) -> No
         versions = svc.client.get(f"/scenes/{scene_id}/versions").json()
         assert versions["count"] == 1
         assert svc.sql("SELECT count(*) FROM label_versions WHERE job_id = %s", job_id) == [(1,)]
-        assert svc.sql("SELECT status FROM procrastinate_jobs WHERE id = (SELECT queue_job_id FROM jobs WHERE id = %s)", job_id) == [("succeeded",)]
+        assert svc.sql(
+            "SELECT status FROM procrastinate_jobs WHERE id = (SELECT queue_job_id FROM jobs WHERE id = %s)",
+            job_id,
+        ) == [("succeeded",)]
         assert svc.client.get(f"/scenes/{scene_id}/map").json()["count"] == 5
     finally:
         for p in procs:

@@ -44,6 +44,8 @@ def get_job(job_id: RowId, session: SessionDep, _: ReaderDep) -> JobPublic:
     return JobPublic.model_validate(job)
 
 
-@router.post("/{job_id}/cancel", response_model=JobPublic, status_code=202, responses=errors(404, 409))
+@router.post(
+    "/{job_id}/cancel", response_model=JobPublic, status_code=202, responses=errors(404, 409)
+)
 def cancel_job(job_id: RowId, sessions: SessionsDep, queue: QueueDep, _: SubmitterDep) -> JobPublic:
     return JobPublic.model_validate(scenes_service.cancel_job(sessions, queue, job_id=job_id))

@@ -104,7 +104,13 @@ def recording(
     "/{scene_id}/viewer",
     status_code=307,
     response_class=RedirectResponse,
-    responses={307: {"description": "to the Rerun web viewer", "headers": {"Location": {"schema": {"type": "string"}}}}, **errors(404)},
+    responses={
+        307: {
+            "description": "to the Rerun web viewer",
+            "headers": {"Location": {"schema": {"type": "string"}}},
+        },
+        **errors(404),
+    },
 )
 def viewer(
     scene_id: RowId,

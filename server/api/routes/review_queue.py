@@ -18,7 +18,9 @@ router = APIRouter(tags=["review"])
 MAX_LIMIT = 500
 
 
-def _page(items: list[QueueItem], offset: int, limit: int, class_ids: list[int] | None) -> QueuePublic:
+def _page(
+    items: list[QueueItem], offset: int, limit: int, class_ids: list[int] | None
+) -> QueuePublic:
     if class_ids is not None:
         items = [q for q in items if q.state.element.class_id in class_ids]
     ordered = review_queue.ranked(items)
@@ -78,5 +80,9 @@ def all_queue(
     classes: list[str] | None = FilterClass,
 ) -> QueuePublic:
     """The pending elements of every scene's latest version, riskiest first."""
-    items = [q for v in review_queue.latest_versions(session) for q in review_queue.version_queue(session, v)]
+    items = [
+        q
+        for v in review_queue.latest_versions(session)
+        for q in review_queue.version_queue(session, v)
+    ]
     return _page(items, offset, limit, map_query.parse_classes(classes))

@@ -51,5 +51,7 @@ def downgrade() -> None:
     for table in APPEND_ONLY:
         op.execute(f"DROP TRIGGER IF EXISTS {table}_append_only ON {table}")
     op.execute("DROP FUNCTION IF EXISTS autolabel_append_only()")
-    op.execute("DROP TABLE IF EXISTS procrastinate_jobs, procrastinate_events, "
-               "procrastinate_periodic_defers, procrastinate_workers CASCADE")
+    op.execute(
+        "DROP TABLE IF EXISTS procrastinate_jobs, procrastinate_events, "
+        "procrastinate_periodic_defers, procrastinate_workers CASCADE"
+    )

@@ -32,7 +32,12 @@ log = logging.getLogger(__name__)
 APP_ROLE = "autolabel_app"  # server.db.roles.APP_ROLE (migrations stay importable on their own)
 APPEND_ONLY = ("label_versions", "elements", "reviews")
 READ_WRITE = ("scenes", "jobs")
-QUEUE = ("procrastinate_jobs", "procrastinate_events", "procrastinate_periodic_defers", "procrastinate_workers")
+QUEUE = (
+    "procrastinate_jobs",
+    "procrastinate_events",
+    "procrastinate_periodic_defers",
+    "procrastinate_workers",
+)
 
 
 def upgrade() -> None:
@@ -42,8 +47,13 @@ def upgrade() -> None:
             "FOR EACH STATEMENT EXECUTE FUNCTION autolabel_append_only()"
         )
     bind = op.get_bind()
-    if bind.execute(text("SELECT 1 FROM pg_roles WHERE rolname = :r"), {"r": APP_ROLE}).first() is None:
-        log.warning("no role %s: its grants are skipped (the service runs as the migrating role)", APP_ROLE)
+    if (
+        bind.execute(text("SELECT 1 FROM pg_roles WHERE rolname = :r"), {"r": APP_ROLE}).first()
+        is None
+    ):
+        log.warning(
+            "no role %s: its grants are skipped (the service runs as the migrating role)", APP_ROLE
+        )
         return
     op.execute(f"GRANT USAGE ON SCHEMA public TO {APP_ROLE}")
     op.execute(f"GRANT SELECT ON alembic_version TO {APP_ROLE}")  # `upgrade` at start: a check
@@ -54,7 +64,11 @@ def upgrade() -> None:
 
 
 def downgrade() -> None:
-    if op.get_bind().execute(text("SELECT 1 FROM pg_roles WHERE rolname = :r"), {"r": APP_ROLE}).first():
+    if (
+        op.get_bind()
+        .execute(text("SELECT 1 FROM pg_roles WHERE rolname = :r"), {"r": APP_ROLE})
+        .first()
+    ):
         op.execute(f"REVOKE ALL ON ALL TABLES IN SCHEMA public FROM {APP_ROLE}")
         op.execute(f"REVOKE ALL ON ALL SEQUENCES IN SCHEMA public FROM {APP_ROLE}")
         op.execute(f"REVOKE USAGE ON SCHEMA public FROM {APP_ROLE}")
