@@ -95,6 +95,14 @@ services:
       AUTOLABEL_DEVICE: ${AUTOLABEL_DEVICE:-auto}
       AUTOLABEL_BATCH_SIZE: ${AUTOLABEL_BATCH_SIZE:-8}
       AUTOLABEL_WORKER_PROCESSES: ${AUTOLABEL_WORKER_PROCESSES:-1}
+      # what labels: the shipped model of each log's setting (in the image), a mounted
+      # checkpoint (AUTOLABEL_CHECKPOINT, docs/DEPLOY.md), or with true the log's GT map (oracle
+      # labels, for pipeline demos and tests only)
+      AUTOLABEL_ORACLE: ${AUTOLABEL_ORACLE:-false}
+      # `auto` accepts of confident elements (docs/CONFIDENCE.md); never with oracle labels
+      AUTOLABEL_AUTO_ACCEPT: ${AUTOLABEL_AUTO_ACCEPT:-true}
+      # seconds between each worker's sweeps for stalled jobs (STALLED_AFTER_S above)
+      AUTOLABEL_RECOVERY_EVERY_S: ${AUTOLABEL_RECOVERY_EVERY_S:-5}
       AUTOLABEL_RERUN_GRPC_URL: rerun+http://rerun:9876/proxy
     secrets: [db_password]
     volumes:

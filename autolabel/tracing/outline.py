@@ -13,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-import cv2
 import numpy as np
 
 Backend = Literal["potrace", "opencv"]
@@ -63,6 +62,10 @@ def _outlines_opencv(
     holes) + approxPolyDP(epsilon_px), in pixel-corner coordinates. The contour runs through
     the centres of the region's edge pixels, so it lies half a pixel inside the region that
     Potrace's pixel-edge outline encloses; the per-class rules account for that."""
+    # imported here: `autolabel trace` imports this module for BACKENDS while the CLI builds its
+    # parser, and the API image (docker/Dockerfile.server) has no OpenCV
+    import cv2
+
     contours, hierarchy = cv2.findContours(
         mask.astype(np.uint8), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE
     )

@@ -4,7 +4,9 @@ Builds the base image if it is missing (docker/base-image.sh), the build inputs
 (docker/build-inputs.sh), the database image (docker/Dockerfile.db) and, with docker-compose,
 the API, worker and Rerun images; brings the stack up service by service, waiting for each
 healthcheck, then over HTTP on 127.0.0.1:
-  1. labels 3 simulated scenes with 2 workers: one version each, GeoJSON and recording served;
+  1. labels 3 simulated scenes with 2 workers and the image's shipped model (the default): one
+     version each, by the model with its calibrator, its `auto` accepts recorded as reviews,
+     GeoJSON and recording served;
   2. kills a worker container mid-job (`docker kill`): the job finishes once, on another;
   3. `docker stop`s the API and the workers mid-job: each exits by itself within its stop grace
      period, the running jobs finish, the queued ones wait; `up` again labels them;
@@ -12,9 +14,13 @@ healthcheck, then over HTTP on 127.0.0.1:
   5. stops and starts the database mid-job: the job is retried and labeled once;
   6. the API image has no torch, every container runs as a non-root user, no secret is in
      `docker inspect` or an image's history, no build input is in a final image.
-Across steps 2, 3 and 5 no job may be lost or labeled twice. Whatever happens, it removes what
+Steps 2-5 run with oracle labels (AUTOLABEL_ORACLE=true) and slowed-down workers: a job whose
+length is set by the slow-down, not by the model's compute on a shared CPU, keeps the fault
+windows (caught mid-job, finished inside the stop grace period). Across steps 2, 3 and 5 no job
+may be lost or labeled twice. Whatever happens, it removes what
 it created (containers, volumes, networks, the secrets and scenes; the images stay as cache).
-`--throughput N` also times N scenes through 1 and 2 workers and `autolabel label` on the host.
+`--throughput N` also times N scenes through 1 and 2 workers (the model) and `autolabel label`
+(the same model) on the host.
 """
 
 from __future__ import annotations
@@ -44,9 +50,11 @@ DOCKER = REPO / "docker"
 COMPOSE_FILE = DOCKER / "compose.yaml"
 BASE_TAG = "autolabel-base:bookworm"
 DB_TAG = "autolabel-db:15-3"
-# workers sleep this long at each progress step in the fault steps: a job then runs long enough
-# (about 10 s here) to be caught mid-way, and short enough to finish inside the stop grace period
+# workers sleep this long at each progress step in the fault steps (oracle labels): a job then
+# runs long enough (about 10 s here) to be caught mid-way, and short enough to finish inside the
+# stop grace period
 SLOW_DOWN_S = 1.5
+ORACLE_VERSION = "oracle"  # autolabel.pipeline's model_version of oracle labels
 T0 = time.monotonic()
 
 
@@ -347,10 +355,39 @@ def step_label(stack: Stack, scenes: list[Path]) -> list[int]:
         )
     counts = [stack.check_labeled(s, j) for s, j in subs]
     workers = sorted({j["worker"] for j in jobs})
+    models, auto = check_model_labels(stack, [j for _, j in subs])
     say(
-        f"step 1 ok: {len(subs)} scenes labeled, features {counts}, recordings served; workers {workers}"
+        f"step 1 ok: {len(subs)} scenes labeled by model {models}, features {counts}, "
+        f"`auto` accepts {auto}, recordings served; workers {workers}"
     )
     return [j for _, j in subs]
+
+
+def check_model_labels(stack: Stack, job_ids: Sequence[int]) -> tuple[list[str], list[int]]:
+    """The jobs' versions came from a model (not oracle labels) with a calibrator, and each
+    version's auto-accepted elements have exactly one `auto` accept review each, some at all
+    (the shipped calibrator's thresholds accept boundaries on these drives). Returns the model
+    versions and the `auto` review counts."""
+    ids = ",".join(map(str, job_ids))
+    rows = stack.sql(
+        "SELECT v.job_id, v.model_version, v.summary->'confidence'->>'calibrated', "
+        "v.summary->'auto_accept'->>'accepted', "
+        "(SELECT count(*) FROM reviews r JOIN elements e ON e.id = r.element_id "
+        " WHERE e.version_id = v.id AND r.reviewer = 'auto' AND r.decision = 'accept') "
+        f"FROM label_versions v WHERE v.job_id IN ({ids}) ORDER BY v.job_id"
+    )
+    bad = [
+        r
+        for r in rows
+        if r[1] == ORACLE_VERSION or r[2] != "true" or not r[3] or int(r[3]) != int(r[4])
+    ]
+    auto = [int(r[4]) for r in rows]
+    if len(rows) != len(job_ids) or bad or not sum(auto):
+        raise StackError(
+            "step 1: want model labels with a calibrator and one `auto` review per auto-accepted "
+            f"element (some at all); (job, model, calibrated, accepted, auto reviews): {rows}"
+        )
+    return sorted({r[1] for r in rows}), auto
 
 
 def step_kill_worker(stack: Stack, scene: Path) -> int:
@@ -561,7 +598,6 @@ def throughput(stack: Stack, scenes: list[Path], n: int) -> dict[str, float]:
                     "autolabel.cli",
                     "label",
                     str(p),
-                    "--oracle",
                     "--quiet",
                     "-o",
                     f"{tmp}/{i}",
@@ -572,7 +608,7 @@ def throughput(stack: Stack, scenes: list[Path], n: int) -> dict[str, float]:
         span = time.monotonic() - t
     res["host_label"] = n * 60 / span
     say(
-        f"throughput: `autolabel label --oracle` on the host: {n} scenes in {span:.1f} s = {res['host_label']:.1f} scenes/min"
+        f"throughput: `autolabel label` (the shipped model) on the host: {n} scenes in {span:.1f} s = {res['host_label']:.1f} scenes/min"
     )
     return res
 
@@ -655,6 +691,7 @@ def main(argv: list[str] | None = None) -> int:
         AUTOLABEL_RERUN_WEB_PORT=str(free_port()),
         AUTOLABEL_RERUN_GRPC_PORT=str(free_port()),
         DEPLOY_TEST_SLOW_DOWN_S="0",
+        AUTOLABEL_ORACLE="false",
         PYTHON=sys.executable,
     )
     compose = Compose(args.project, [COMPOSE_FILE, override], env)
@@ -704,7 +741,9 @@ def main(argv: list[str] | None = None) -> int:
         step_label(stack, scenes)
         rates = throughput(stack, scenes, args.throughput) if args.throughput else {}
 
+        # the fault steps: oracle labels, slowed down (the module docstring says why)
         env["DEPLOY_TEST_SLOW_DOWN_S"] = str(SLOW_DOWN_S)
+        env["AUTOLABEL_ORACLE"] = "true"
         stack.up(["worker"], workers=1)
         stack.wait_healthy(["worker"])
         step_scale(stack, scenes)
