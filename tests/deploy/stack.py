@@ -14,10 +14,9 @@ healthcheck, then over HTTP on 127.0.0.1:
   5. stops and starts the database mid-job: the job is retried and labeled once;
   6. the API image has no torch, every container runs as a non-root user, no secret is in
      `docker inspect` or an image's history, no build input is in a final image.
-Steps 2-5 run with oracle labels (AUTOLABEL_ORACLE=true) and slowed-down workers: a job whose
-length is set by the slow-down, not by the model's compute on a shared CPU, keeps the fault
-windows (caught mid-job, finished inside the stop grace period). Across steps 2, 3 and 5 no job
-may be lost or labeled twice. Whatever happens, it removes what
+Every step labels with the shipped model (AUTOLABEL_ORACLE=false, the product default); steps
+2-5 with slowed-down workers, so a job is caught mid-way and still finishes inside the stop
+grace period. Across steps 2, 3 and 5 no job may be lost or labeled twice. Whatever happens, it removes what
 it created (containers, volumes, networks, the secrets and scenes; the images stay as cache).
 `--throughput N` also times N scenes through 1 and 2 workers (the model) and `autolabel label`
 (the same model) on the host.
@@ -50,9 +49,9 @@ DOCKER = REPO / "docker"
 COMPOSE_FILE = DOCKER / "compose.yaml"
 BASE_TAG = "autolabel-base:bookworm"
 DB_TAG = "autolabel-db:15-3"
-# workers sleep this long at each progress step in the fault steps (oracle labels): a job then
-# runs long enough (about 10 s here) to be caught mid-way, and short enough to finish inside the
-# stop grace period
+# workers sleep this long at each progress step in the fault steps: a model job then runs long
+# enough (9-11 s here) to be caught mid-way, and short enough to finish inside the stop grace
+# period (30 s)
 SLOW_DOWN_S = 1.5
 ORACLE_VERSION = "oracle"  # autolabel.pipeline's model_version of oracle labels
 T0 = time.monotonic()
@@ -741,9 +740,7 @@ def main(argv: list[str] | None = None) -> int:
         step_label(stack, scenes)
         rates = throughput(stack, scenes, args.throughput) if args.throughput else {}
 
-        # the fault steps: oracle labels, slowed down (the module docstring says why)
         env["DEPLOY_TEST_SLOW_DOWN_S"] = str(SLOW_DOWN_S)
-        env["AUTOLABEL_ORACLE"] = "true"
         stack.up(["worker"], workers=1)
         stack.wait_healthy(["worker"])
         step_scale(stack, scenes)

@@ -139,6 +139,39 @@ def test_compose_environment_names_are_settings_fields() -> None:
     assert r.stdout.split() == ["auto", "8", "1", "/data", "{'t':", "['submit']}"]
 
 
+def test_compose_workers_label_with_the_shipped_model_by_default() -> None:
+    """What a deployment labels with unless told otherwise: the shipped model (no oracle, no
+    checkpoint), auto-accept on; the image carries the models and the calibrator (package data,
+    checked again in the worker image's build) and warms numba for both label paths."""
+    worker = _compose()["services"]["worker"]["environment"]
+    env = {k: _default(str(v)) for k, v in worker.items()}
+    assert env["AUTOLABEL_ORACLE"] == "false" and "AUTOLABEL_CHECKPOINT" not in env
+    code = (
+        "from server.settings import Settings; s = Settings(); "
+        "print(s.oracle, s.checkpoint, s.auto_accept, s.recovery_every_s == Settings.model_fields['recovery_every_s'].default)"
+    )
+    clean = {k: v for k, v in os.environ.items() if not k.startswith("AUTOLABEL_")}
+    r = subprocess.run(
+        [sys.executable, "-c", code], cwd=REPO, env=clean | env, capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.split() == ["False", "None", "True", "True"]
+    from autolabel.confidence.calibrator import calibrator_path
+    from autolabel.model.shipped import DEFAULT_MODEL, SHIPPED
+
+    globs = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "package-data"
+    ]["autolabel"]
+    for path in [*SHIPPED.values(), calibrator_path(DEFAULT_MODEL)]:
+        rel = path.relative_to(REPO / "autolabel")
+        assert path.is_file() and any(rel.match(g) for g in globs), f"{rel} is not package data"
+    runs = [a for i, a in _dockerfile(DOCKER / "Dockerfile.worker") if i == "RUN"]
+    assert any("calibrator_path(DEFAULT_MODEL)" in a and "SHIPPED" in a for a in runs)
+    (warm,) = [a for a in runs if "autolabel label" in a]
+    labels = [c for c in warm.split("&&") if "autolabel label" in c]
+    assert sorted("--oracle" in c for c in labels) == [False, True]
+
+
 def test_compose_has_no_secret_values() -> None:
     c = _compose()
     for name, svc in c["services"].items():
