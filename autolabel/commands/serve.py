@@ -19,6 +19,8 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from autolabel.commands.model_args import add_model_arguments
+
 if TYPE_CHECKING:
     from autolabel.rerun_hub import RerunHub
     from server.settings import Settings
@@ -54,19 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="TOKEN=SCOPE[,SCOPE]",
         help="a bearer token and its scopes (submit, review, admin); repeatable",
     )
-    model = parser.add_mutually_exclusive_group()
-    model.add_argument(
-        "--checkpoint",
-        type=Path,
-        help="model checkpoint for every log (default: AUTOLABEL_CHECKPOINT, else the shipped "
-        "model of the input setting each log feeds, as `autolabel label` picks it)",
-    )
-    model.add_argument(
-        "--oracle",
-        action="store_true",
-        help="label from each log's own GT map instead of a model (pipeline checks; a log "
-        "without a map fails)",
-    )
+    add_model_arguments(parser)
     parser.add_argument(
         "--allowed-root",
         action="append",

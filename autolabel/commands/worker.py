@@ -13,6 +13,8 @@ import sys
 import time
 from pathlib import Path
 
+from autolabel.commands.model_args import add_model_arguments
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from autolabel.commands.serve import add_verbose
@@ -30,18 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--name", help="worker name shown in job rows (default host:pid; with --processes, NAME-i)"
     )
-    model = parser.add_mutually_exclusive_group()
-    model.add_argument(
-        "--checkpoint",
-        type=Path,
-        help="model checkpoint for every log (default: AUTOLABEL_CHECKPOINT, else the shipped "
-        "model of the input setting each log feeds, as `autolabel label` picks it)",
-    )
-    model.add_argument(
-        "--oracle",
-        action="store_true",
-        help="label from each log's own GT map instead of a model (default: AUTOLABEL_ORACLE)",
-    )
+    add_model_arguments(parser)
     parser.add_argument(
         "--device",
         help="where the model runs: auto (GPU when present, else CPU), cpu, cuda, cuda:N "
