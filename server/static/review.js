@@ -359,6 +359,8 @@ window.addEventListener("blur", () => {
   setTimeout(() => {
     if (document.activeElement !== $("viewer")) return;
     if (pointerOnViewer) $("focus-hint").hidden = false;
+    // an open token form keeps the keys: typed into the panel they would decide
+    else if (!$("token-form").hidden) $("token").focus();
     else $("panel").focus();
   }, 0);
 });
