@@ -12,7 +12,7 @@ Entities (a reviewer toggles them in the viewer):
 Timelines: `frame` (keyframe index) and `sensor_time` (the keyframe's timestamp).
 
 Review states (world/map): pending keeps the class colour, accepted is green, edited magenta,
-rejected grey, thin and translucent; each strip's label reads "<element id> <state> <score>".
+added cyan, rejected grey, thin and translucent; each strip's label reads "<element id> <state> <score>".
 `relog_review` copies a written recording and re-logs the scene map with the current review
 states (same recording id), which is what the server serves after reviews.
 """
@@ -42,6 +42,7 @@ REVIEW_COLORS: dict[str, tuple[int, int, int, int]] = {
     "accepted": (40, 220, 90, 255),
     "edited": (220, 60, 255, 255),
     "rejected": (130, 130, 130, 110),
+    "added": (0, 230, 230, 255),  # drawn by a reviewer
 }
 
 

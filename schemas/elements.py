@@ -7,8 +7,10 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
-ReviewStatus = Literal["pending", "accepted", "rejected", "edited"]
+ReviewStatus = Literal["pending", "accepted", "rejected", "edited", "added"]
 Decision = Literal["accept", "reject", "edit"]
+# what the history holds: the decisions, and "add" for an element a reviewer drew
+HistoryDecision = Literal["accept", "reject", "edit", "add"]
 
 
 class ElementPublic(BaseModel):
@@ -47,7 +49,7 @@ class ReviewCreate(BaseModel):
 class ReviewPublic(BaseModel):
     id: int
     element_id: int
-    decision: Decision
+    decision: HistoryDecision
     geometry: dict[str, Any] | None
     reviewer: str
     comment: str | None

@@ -15,7 +15,7 @@ from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 
 from server import storage
-from server.api.routes import elements, health, jobs, recordings, scenes
+from server.api.routes import elements, health, jobs, recordings, review_complete, scenes
 from server.auth import check_token_config
 from server.body_limit import JsonBodyLimit
 from server.db.engine import build_engine, build_sessionmaker
@@ -92,7 +92,14 @@ def create_app(settings: Settings, *, database_url: str | None = None) -> FastAP
     )
     app.add_middleware(JsonBodyLimit)
     install_error_handlers(app)
-    for router in (scenes.router, recordings.router, jobs.router, elements.router, health.router):
+    for router in (
+        scenes.router,
+        recordings.router,
+        jobs.router,
+        elements.router,
+        review_complete.router,
+        health.router,
+    ):
         app.include_router(router)
     return app
 

@@ -13,10 +13,24 @@ from autolabel.elements import GeoOrigin, MapElement, VectorMap
 from autolabel.geojson_export import Crs, vector_map_to_geojson
 from autolabel.grid import CLASSES
 from schemas.elements import ElementPublic
-from server.db.models import Element, LabelVersion, Review, Scene
+from server.db.models import Element, LabelVersion, Review, ReviewCompletion, Scene
 from server.errors import InvalidInput, NotFound
 
-STATUS_OF_DECISION = {"accept": "accepted", "reject": "rejected", "edit": "edited"}
+STATUS_OF_DECISION = {
+    "accept": "accepted",
+    "reject": "rejected",
+    "edit": "edited",
+    "add": "added",  # drawn by a reviewer (POST /scenes/{id}/elements)
+}
+REVIEW_STATUSES = ("pending", *STATUS_OF_DECISION.values())
+
+
+ADDED_KEY_PREFIX = "added/"  # element_key of an element a reviewer drew
+
+
+def is_added(element: Element) -> bool:
+    """Drawn by a reviewer rather than labeled (its first review is its 'add')."""
+    return (element.element_key or "").startswith(ADDED_KEY_PREFIX)
 
 
 @dataclass(frozen=True)
@@ -71,14 +85,16 @@ def version_or_404(session: Session, scene_id: int, number: int | None) -> Label
     return version
 
 
-def latest_reviews(session: Session, element_ids: list[int]) -> dict[int, Review]:
+def latest_reviews(
+    session: Session, element_ids: list[int], *, as_of: int | None = None
+) -> dict[int, Review]:
+    """element id -> its latest review (with `as_of`: the latest with an id <= as_of)."""
     if not element_ids:
         return {}
-    last = (
-        select(func.max(Review.id))
-        .where(Review.element_id.in_(element_ids))
-        .group_by(Review.element_id)
-    )
+    last = select(func.max(Review.id)).where(Review.element_id.in_(element_ids))
+    if as_of is not None:
+        last = last.where(Review.id <= as_of)
+    last = last.group_by(Review.element_id)
     q = select(Review).where(Review.id.in_(last))
     return {r.element_id: r for r in session.scalars(q)}
 
@@ -91,6 +107,7 @@ class VersionKey:
     number: int
     origin: tuple[float | None, float | None, float | None]
     review_watermark: int
+    completion_watermark: int = 0  # the version's latest review completion id
 
 
 def version_key(session: Session, scene_id: int, number: int | None) -> VersionKey:
@@ -98,6 +115,11 @@ def version_key(session: Session, scene_id: int, number: int | None) -> VersionK
         select(func.coalesce(func.max(Review.id), 0))
         .join(Element, Element.id == Review.element_id)
         .where(Element.version_id == LabelVersion.id)
+        .scalar_subquery()
+    )
+    completion = (
+        select(func.coalesce(func.max(ReviewCompletion.id), 0))
+        .where(ReviewCompletion.version_id == LabelVersion.id)
         .scalar_subquery()
     )
     on = LabelVersion.scene_id == Scene.id
@@ -112,6 +134,7 @@ def version_key(session: Session, scene_id: int, number: int | None) -> VersionK
             LabelVersion.id,
             LabelVersion.number,
             watermark,
+            completion,
         )
         .outerjoin(LabelVersion, on)
         .where(Scene.id == scene_id)
@@ -124,7 +147,9 @@ def version_key(session: Session, scene_id: int, number: int | None) -> VersionK
     if row[4] is None:
         what = f"version {number}" if number is not None else "any label version yet"
         raise NotFound(f"scene {scene_id} has no {what}")
-    return VersionKey(row[4], row[5], (row[1], row[2], row[3]), int(row[6] or 0))
+    return VersionKey(
+        row[4], row[5], (row[1], row[2], row[3]), int(row[6] or 0), int(row[7] or 0)
+    )
 
 
 def parse_bbox(bbox: str | None) -> tuple[float, float, float, float] | None:
@@ -159,7 +184,10 @@ def element_states(
     min_score: float | None = None,
     bbox_m: tuple[float, float, float, float] | None = None,
     statuses: set[str] | None = None,
+    as_of: int | None = None,
 ) -> list[ElementState]:
+    """The version's elements with their review state; with `as_of` (a review id) the states
+    as they stood then, elements a reviewer added after it left out."""
     q = select(Element).where(Element.version_id == version.id)
     if class_ids is not None:
         q = q.where(Element.class_id.in_(class_ids))
@@ -171,17 +199,26 @@ def element_states(
             Element.max_x_m >= x0, Element.min_x_m <= x1, Element.max_y_m >= y0, Element.min_y_m <= y1
         )
     elements = list(session.scalars(q.order_by(Element.id)))
-    reviews = latest_reviews(session, [e.id for e in elements])
+    reviews = latest_reviews(session, [e.id for e in elements], as_of=as_of)
     states = [ElementState(e, version.number, reviews.get(e.id)) for e in elements]
+    if as_of is not None:
+        states = [s for s in states if s.review is not None or not is_added(s.element)]
     if statuses:
         states = [s for s in states if s.status in statuses]
     return states
 
 
 def reviewed_geojson(
-    scene: Scene, version: LabelVersion, states: list[ElementState], *, crs: Crs
+    scene: Scene,
+    version: LabelVersion,
+    states: list[ElementState],
+    *,
+    crs: Crs,
+    completion: ReviewCompletion | None = None,
 ) -> dict[str, Any]:
-    """The exported map: rejected elements out, edits with their new geometry, status in props."""
+    """The exported map: rejected elements out, edits with their new geometry, added elements
+    in, status in props; the collection says whether (and when, by whom) the review of this
+    version was marked complete (`completion`: its latest)."""
     origin = (
         GeoOrigin(scene.origin_lat_deg, scene.origin_lon_deg, scene.origin_alt_m or 0.0)
         if scene.origin_lat_deg is not None and scene.origin_lon_deg is not None
@@ -206,7 +243,22 @@ def reviewed_geojson(
         VectorMap(tuple(elements), frame="map", origin=origin),
         crs=crs,
         properties=props,
-        collection_properties={"scene_id": scene.id, "version": version.number},
+        collection_properties={
+            "scene_id": scene.id,
+            "version": version.number,
+            "review_complete": completion is not None,
+            "review_completed_at": None if completion is None else completion.created_at.isoformat(),
+            "review_completed_by": None if completion is None else completion.reviewer,
+        },
+    )
+
+
+def latest_completion(session: Session, version: LabelVersion) -> ReviewCompletion | None:
+    return session.scalar(
+        select(ReviewCompletion)
+        .where(ReviewCompletion.version_id == version.id)
+        .order_by(ReviewCompletion.id.desc())
+        .limit(1)
     )
 
 

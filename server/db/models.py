@@ -1,4 +1,4 @@
-"""SQLAlchemy 2 models: scenes, jobs, label versions, elements, reviews.
+"""SQLAlchemy 2 models: scenes, jobs, label versions, elements, reviews, review completions.
 
 Guarantees (DESIGN.md): a run writes its version and all its elements in one transaction; a
 re-run makes a new version; versions, elements and reviews are never updated or deleted (the
@@ -51,6 +51,8 @@ class ReviewDecision(enum.StrEnum):
     accept = "accept"
     reject = "reject"
     edit = "edit"
+    # the first entry of an element a reviewer drew (POST /scenes/{id}/elements)
+    add = "add"
 
 
 def _now() -> Mapped[dt.datetime]:
@@ -160,6 +162,24 @@ class Review(Base):
     decision: Mapped[str] = mapped_column(String(16))
     # For "edit": the new GeoJSON geometry in map-frame metres (+ WKB, bbox for filters).
     geometry: Mapped[dict[str, Any] | None] = mapped_column(JSONB)
+    reviewer: Mapped[str] = mapped_column(String(128))
+    comment: Mapped[str | None] = mapped_column(Text)
+    created_at: Mapped[dt.datetime] = _now()
+
+
+class ReviewCompletion(Base):
+    """A reviewer marked a version's review complete (append-only, like reviews).
+
+    `review_watermark` is the latest review id of the version at that moment: the reviewed map
+    a completion stands for is the review states up to it (server/review_export.py), so later
+    reviews never change what an earlier completion exported."""
+
+    __tablename__ = "review_completions"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    scene_id: Mapped[int] = mapped_column(ForeignKey("scenes.id"), index=True)
+    version_id: Mapped[int] = mapped_column(ForeignKey("label_versions.id"), index=True)
+    review_watermark: Mapped[int] = mapped_column(Integer)
     reviewer: Mapped[str] = mapped_column(String(128))
     comment: Mapped[str | None] = mapped_column(Text)
     created_at: Mapped[dt.datetime] = _now()

@@ -219,9 +219,11 @@ def _states(
     statuses = None
     if review_status:
         statuses = {p for s in review_status for p in s.split(",")}
-        bad = statuses - {"pending", "accepted", "rejected", "edited"}
+        bad = statuses - set(map_query.REVIEW_STATUSES)
         if bad:
-            raise InvalidInput(f"unknown review_status {sorted(bad)}; use pending, accepted, rejected, edited")
+            raise InvalidInput(
+                f"unknown review_status {sorted(bad)}; use {', '.join(map_query.REVIEW_STATUSES)}"
+            )
     states = map_query.element_states(
         session,
         ver,
@@ -236,7 +238,7 @@ def _states(
 FilterClass = Query(default=None, alias="class", description="class name(s): divider, ped_crossing, boundary")
 FilterScore = Query(default=None, ge=0.0, le=1.0)
 FilterBbox = Query(default=None, description="min_x,min_y,max_x,max_y in map-frame metres")
-FilterStatus = Query(default=None, description="pending, accepted, rejected, edited")
+FilterStatus = Query(default=None, description="pending, accepted, rejected, edited, added")
 
 
 @router.get("/{scene_id}/map", response_model=MapPublic)
@@ -347,7 +349,10 @@ def _build_geojson(request: Request, scene_id: int, params: tuple[Any, ...]) -> 
         scene, ver, states = _states(
             session, scene_id, vk.number, list(classes), min_score, bbox, None
         )
-        body = json.dumps(map_query.reviewed_geojson(scene, ver, states, crs=crs)).encode()
+        completion = map_query.latest_completion(session, ver)
+        body = json.dumps(
+            map_query.reviewed_geojson(scene, ver, states, crs=crs, completion=completion)
+        ).encode()
     entry = CachedMap.build(body, vk)
     cache.put(scene_id, params, entry, token=token)
     return entry
