@@ -217,7 +217,7 @@ def build_cache(
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     out_dir.mkdir(parents=True, exist_ok=True)
-    _claim_channels(out_dir, cfg.channels, cfg.bev)
+    claim_channels(out_dir, cfg.channels, cfg.bev)
     scenes = [
         _Scene(world, base_seed + k, out_dir / f"{_safe(name)}-{base_seed + k:05d}.npz", cfg)
         for name, world in worlds
@@ -279,7 +279,7 @@ def _run_forked_scene(i: int) -> int:
     return i
 
 
-def _claim_channels(out_dir: Path, channels: tuple[str, ...], bev: BevConfig) -> None:
+def claim_channels(out_dir: Path, channels: tuple[str, ...], bev: BevConfig) -> None:
     """Record the cache's channels and LiDAR input settings, or check them against the
     recorded ones."""
     path = out_dir / CHANNELS_FILE

@@ -11,6 +11,10 @@ npz holding N samples of equal (C, H, W):
   masks       uint8, np.packbits of bool [sum K, H, W]
   el_counts, el_class_ids, el_scores, el_num_points, el_points   optional GT vectors
               (ego frame, metres) for Chamfer AP in validation.
+  ignore      uint8, np.packbits of bool [N, H, W]   optional: cells the losses leave out
+              (reviewed scenes: what no keyframe of the drive observed, autolabel/review_samples.py)
+A cache directory may hold `scenes.json` (SCENES_FILE): the reviewed scene versions its samples
+come from, which a training run records (`cache_scene_versions`).
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ from autolabel.grid import CLASSES, NUM_CLASSES, BevGrid
 SHARD_FORMAT = 1
 SHARD_SUFFIX = ".npz"
 MIX_SUFFIX = ".json"  # a training mix: a list of caches (mix_parts)
+SCENES_FILE = "scenes.json"  # the reviewed scene versions of a cache (cache_scene_versions)
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,6 +49,8 @@ class TrainSample:
     masks: np.ndarray  # bool [K, H, W]
     class_ids: np.ndarray  # int64 [K]
     elements: tuple[MapElement, ...] = field(default=())  # GT vectors, ego frame (optional)
+    # bool [H, W]: cells whose GT is unknown, left out of the losses (None: none)
+    ignore: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         bev = np.asarray(self.bev, dtype=np.float32)
@@ -63,6 +70,11 @@ class TrainSample:
         object.__setattr__(self, "masks", masks)
         object.__setattr__(self, "class_ids", class_ids)
         object.__setattr__(self, "elements", tuple(self.elements))
+        if self.ignore is not None:
+            ignore = np.asarray(self.ignore, dtype=bool)
+            if ignore.shape != bev.shape[1:]:
+                raise ValueError(f"ignore must be {bev.shape[1:]}, got {ignore.shape}")
+            object.__setattr__(self, "ignore", ignore)
 
 
 # ----------------------------------------------------------------------------- shards
@@ -98,6 +110,9 @@ def save_shard(path: str | Path, samples: Sequence[TrainSample]) -> Path:
             np.concatenate([e.points for e in els]) if els else np.zeros((0, 2), np.float64)
         ),
     }
+    if any(s.ignore is not None for s in samples):
+        ignore = np.stack([np.zeros((h, w), bool) if s.ignore is None else s.ignore for s in samples])
+        arrays["ignore"] = np.packbits(ignore.reshape(-1))
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as f:  # a file object: np.savez would append another .npz
@@ -121,6 +136,10 @@ def load_shard(path: str | Path) -> list[TrainSample]:
     total = int(counts.sum())
     masks = np.unpackbits(data["masks"], count=total * h * w).astype(bool).reshape(total, h, w)
     mask_starts = np.concatenate([[0], np.cumsum(counts)])
+    ignore = None
+    if "ignore" in data:
+        n = len(data["tokens"])
+        ignore = np.unpackbits(data["ignore"], count=n * h * w).astype(bool).reshape(n, h, w)
     el_starts = np.concatenate([[0], np.cumsum(data["el_counts"])])
     pt_starts = np.concatenate([[0], np.cumsum(data["el_num_points"])])
     samples = []
@@ -141,6 +160,7 @@ def load_shard(path: str | Path) -> list[TrainSample]:
                 masks=masks[a:b],
                 class_ids=data["class_ids"][a:b],
                 elements=elements,
+                ignore=None if ignore is None or not ignore[i].any() else ignore[i],
             )
         )
     return samples
@@ -204,6 +224,25 @@ def mix_parts(path: str | Path) -> list[tuple[Path, int]]:
     return parts
 
 
+def cache_scene_versions(path: str | Path) -> list[dict[str, Any]]:
+    """The reviewed scene versions the samples of a cache, shard or mix come from (each cache's
+    SCENES_FILE, in mix order; [] for simulated caches). ValueError names a malformed file."""
+    out: list[dict[str, Any]] = []
+    for part, _ in mix_parts(path):
+        f = (part if part.is_dir() else part.parent) / SCENES_FILE
+        if not f.is_file():
+            continue
+        try:
+            spec = json.loads(f.read_text())
+            scenes = spec["scenes"]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ValueError(f"{f} is not a scene list: {exc}") from None
+        if not isinstance(scenes, list) or not all(isinstance(e, dict) for e in scenes):
+            raise ValueError(f'{f} is not a scene list: "scenes" must be a list of objects')
+        out += scenes
+    return out
+
+
 def iter_samples(path: str | Path) -> Iterator[TrainSample]:
     """Every sample of a shard file, a cache directory or a mix (each part as many times as
     the mix repeats it), shard by shard."""
@@ -240,6 +279,7 @@ def select_channels(samples: Sequence[TrainSample], channels: Sequence[int]) -> 
                 masks=s.masks,
                 class_ids=s.class_ids,
                 elements=s.elements,
+                ignore=s.ignore,
             )
         out.append(done[id(s)])
     return out
@@ -308,11 +348,15 @@ def augment_sample(
     # Mirroring y -> -y keeps the ego at the patch centre only on a y-symmetric patch; the
     # boundary GT (the ego's road domain is dropped) depends on the ego cell staying on-road.
     # The mirrored world drives on the other side of the road, a real domain (UK, Japan).
+    ignore = sample.ignore
     if abs(grid.y_min_m + grid.y_max_m) < 1e-9 and rng.random() < aug.flip_y_prob:
         bev, masks = bev[:, :, ::-1].copy(), masks[:, :, ::-1].copy()
+        ignore = None if ignore is None else ignore[:, ::-1].copy()
     if aug.max_rotation_deg > 0:
         angle = float(rng.uniform(-aug.max_rotation_deg, aug.max_rotation_deg))
         bev, masks = _rotate_about_ego(bev, masks, grid, angle)
+        if ignore is not None:
+            ignore = _rotate_ignore(ignore, grid, angle)
         keep = masks.any(axis=(1, 2))
         masks, class_ids = masks[keep], class_ids[keep]
     if aug.intensity_channels:
@@ -334,7 +378,29 @@ def augment_sample(
         # Stands in for dropping sweeps: cells lose all their points, observed flag included.
         dropped = rng.random(bev.shape[1:]) < rng.uniform(0.0, aug.max_cell_dropout)
         bev[:, dropped] = 0.0
-    return TrainSample(token=sample.token, bev=bev, masks=masks, class_ids=class_ids)
+    return TrainSample(
+        token=sample.token, bev=bev, masks=masks, class_ids=class_ids, ignore=ignore
+    )
+
+
+def _rotation_px(grid: BevGrid, angle_deg: float) -> np.ndarray:
+    u, v = grid.to_px(np.zeros((1, 2)))[0] - 0.5  # cv2 puts pixel centres on integers
+    return cv2.getRotationMatrix2D((float(u), float(v)), angle_deg, 1.0)
+
+
+def _rotate_ignore(ignore: np.ndarray, grid: BevGrid, angle_deg: float) -> np.ndarray:
+    """An ignore mask [H, W] rotated as `_rotate_about_ego` rotates masks (nearest); what
+    rotates in from outside the patch is unknown, so ignored."""
+    h, w = ignore.shape
+    out = cv2.warpAffine(
+        ignore.astype(np.uint8),
+        _rotation_px(grid, angle_deg),
+        (w, h),
+        flags=cv2.INTER_NEAREST,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=1,
+    )
+    return out.astype(bool)
 
 
 def _rotate_about_ego(
@@ -342,8 +408,7 @@ def _rotate_about_ego(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rotate bev [C, H, W] (bilinear, unobserved = 0 outside) and masks [K, H, W] (nearest)
     about the ego origin. Pixels are square, so a pixel rotation is a metric one."""
-    u, v = grid.to_px(np.zeros((1, 2)))[0] - 0.5  # cv2 puts pixel centres on integers
-    m = cv2.getRotationMatrix2D((float(u), float(v)), angle_deg, 1.0)
+    m = _rotation_px(grid, angle_deg)
     h, w = bev.shape[1:]
     out_bev = (
         cv2.warpAffine(
@@ -395,7 +460,7 @@ def rasterize_boundaries_as(
                 "to draw them from"
             )
         inst = rasterize_instances(VectorMap(s.elements, frame="ego"), grid, boundary_mode=mode)
-        out.append(TrainSample(s.token, s.bev, inst.masks, inst.class_ids, s.elements))
+        out.append(TrainSample(s.token, s.bev, inst.masks, inst.class_ids, s.elements, s.ignore))
     return out
 
 
@@ -426,7 +491,7 @@ class SampleDataset(Dataset):
     memory (a part that a mix repeats, once).
 
     Item i -> {"token": str, "bev": float32 [C, H, W], "labels": int64 [K], "masks": bool
-    [K, H, W]}. With an Augmentation, item i of epoch e is augmented with a generator seeded by
+    [K, H, W]}, and "ignore" bool [H, W] for a sample with an ignore mask. With an Augmentation, item i of epoch e is augmented with a generator seeded by
     (seed, e, i): the same on every run and in every worker, whatever the load order.
     Divider masks are widened to `divider_width_px` after augmentation (`widen_dividers`).
     `boundary_mode` ("polygon" | "polyline"): draw the GT masks again from the GT vectors in
@@ -480,16 +545,25 @@ class SampleDataset(Dataset):
             rng = np.random.default_rng([self.seed, self.epoch, index])
             sample = augment_sample(sample, self.augmentation, self.grid, rng)
         masks = widen_dividers(sample.masks, sample.class_ids, self.divider_width_px)
-        return {
+        item = {
             "token": sample.token,
             "bev": torch.from_numpy(sample.bev),
             "labels": torch.from_numpy(sample.class_ids),
             "masks": torch.from_numpy(masks),
         }
+        if sample.ignore is not None:
+            item["ignore"] = torch.from_numpy(sample.ignore)
+        return item
 
 
 def collate(items: list[dict]) -> tuple[torch.Tensor, list[dict[str, torch.Tensor]], list[str]]:
-    """Items -> (bev [B, C, H, W], targets as the criterion takes them, tokens)."""
+    """Items -> (bev [B, C, H, W], targets as the criterion takes them, tokens). A target
+    holds "ignore" (bool [H, W]) when its item does."""
     bev = torch.stack([it["bev"] for it in items])
-    targets = [{"labels": it["labels"], "masks": it["masks"]} for it in items]
+    targets = []
+    for it in items:
+        t = {"labels": it["labels"], "masks": it["masks"]}
+        if "ignore" in it:
+            t["ignore"] = it["ignore"]
+        targets.append(t)
     return bev, targets, [it["token"] for it in items]

@@ -2,7 +2,7 @@
 
 Everything a run writes lives in its RUN_DIR:
   config.json     the TrainConfig and ModelConfig of the run (and, training on a mix file, the
-                  caches it listed)
+                  caches it listed; and the reviewed scene versions of its caches' scenes.json)
   last.pt         model + optimizer + schedule + position, rewritten every `checkpoint_every`
                   steps and at each epoch end (atomic rename: a killed run resumes from it)
   epoch-NNN.pt    the model after epoch NNN (no optimizer state), every epoch_checkpoint_every
@@ -32,6 +32,7 @@ from autolabel.dataset import (
     Augmentation,
     SampleDataset,
     TrainSample,
+    cache_scene_versions,
     collate,
     iter_samples,
     mix_parts,
@@ -184,6 +185,8 @@ def train(
     data_mix = None
     if Path(cfg.data).suffix == MIX_SUFFIX:
         data_mix = [[str(part), repeat] for part, repeat in parts]
+    # reviewed scenes (autolabel/review_samples.py): which scene versions the samples come from
+    scene_versions = [str(s.get("scene_version")) for s in cache_scene_versions(cfg.data)]
     kind = cfg.input or input_kind_of_channels(cache)
     channels = INPUT_CHANNELS[kind]
     take = None if channels == cache else channel_indices(cache, kind)
@@ -247,7 +250,13 @@ def train(
         log.info("resumed from %s at step %d", last_path, step)
     (out / "config.json").write_text(
         json.dumps(
-            {"train": cfg.to_dict(), "model": model_cfg.to_dict(), "data_mix": data_mix}, indent=2
+            {
+                "train": cfg.to_dict(),
+                "model": model_cfg.to_dict(),
+                "data_mix": data_mix,
+                "scene_versions": scene_versions,
+            },
+            indent=2,
         )
     )
 
@@ -264,6 +273,7 @@ def train(
             "seed": cfg.seed,
             "data": str(cfg.data),
             "data_mix": data_mix,
+            "scene_versions": scene_versions,
             "dilation_px": cfg.dilation_px,
             "dilation_op": "max",  # the matcher's dilate(); checkpoints without it: summing conv
             "divider_width_px": cfg.divider_width_px,

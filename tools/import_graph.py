@@ -44,7 +44,7 @@ FLOORS: tuple[tuple[str, ...], ...] = (
     ("autolabel.dataset", "autolabel.datagen"),
     ("autolabel.predict", "autolabel.rerun_log", "autolabel.rerun_hub"),
     ("autolabel.fusion",),
-    ("autolabel.pipeline", "autolabel.train"),
+    ("autolabel.pipeline", "autolabel.train", "autolabel.review_samples"),
     ("autolabel.service_process",),
     ("server",),
     ("workers",),

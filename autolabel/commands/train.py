@@ -1,4 +1,10 @@
-"""`autolabel train`: train the segmentation model on a training-sample cache."""
+"""`autolabel train`: train the segmentation model on a training-sample cache.
+
+With `--from-reviews EXPORT...` (what `GET /scenes/{id}/review-export` gives) the reviewed
+scenes become samples first (autolabel/review_samples.py) in RUN_DIR/reviews-cache; with
+`--data` too, the run trains on RUN_DIR/MIX.json: the data once and the reviewed samples
+`--reviews-repeat` times, a mix that `config.json` records with the scene versions.
+"""
 
 from __future__ import annotations
 
@@ -13,9 +19,32 @@ log = logging.getLogger(__name__)
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--data",
-        required=True,
         type=Path,
         help="training-sample cache (dir of .npz shards), or a mix file (*.json) listing caches",
+    )
+    parser.add_argument(
+        "--from-reviews",
+        nargs="+",
+        type=Path,
+        metavar="EXPORT",
+        help="review exports (GET /scenes/{id}/review-export): their scenes' keyframes as "
+        "samples, GT from the reviewed map, unobserved cells left out of the loss",
+    )
+    parser.add_argument(
+        "--reviews-repeat",
+        type=int,
+        default=1,
+        metavar="N",
+        help="with --data and --from-reviews: the reviewed samples N times per epoch in the mix",
+    )
+    parser.add_argument(
+        "--log",
+        action="append",
+        type=Path,
+        default=[],
+        metavar="PATH",
+        help="with --from-reviews: the log of each export in order, where it is not at the "
+        "export's stored path (checked by sha256)",
     )
     parser.add_argument("--out", required=True, type=Path, help="run directory (checkpoints, logs)")
     parser.add_argument(
@@ -84,20 +113,79 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _review_data(args: argparse.Namespace) -> Path:
+    """Build RUN_DIR/reviews-cache from the exports; the path training reads (the cache, or
+    RUN_DIR/MIX.json with --data)."""
+    from autolabel.cli import UserError
+    from autolabel.model_input import input_kind_of_channels
+    from autolabel.review_samples import build_review_cache, load_export, reviewed_scene
+
+    if args.log and len(args.log) != len(args.from_reviews):
+        raise UserError(f"{len(args.log)} --log for {len(args.from_reviews)} exports: one per export")
+    if args.reviews_repeat < 1:
+        raise UserError(f"--reviews-repeat must be >= 1, got {args.reviews_repeat}")
+    kind = args.input
+    if kind is None and args.init is not None:
+        from autolabel.model.checkpoint import read_checkpoint
+
+        channels = read_checkpoint(args.init).get("meta", {}).get("channels")
+        kind = input_kind_of_channels(channels) if channels else None
+    if kind is None and args.data is not None:
+        from autolabel.datagen import cache_channels
+
+        kind = input_kind_of_channels(cache_channels(args.data))
+    kind = kind or "lidar"
+    scenes = []
+    for i, export_path in enumerate(args.from_reviews):
+        try:
+            export = load_export(export_path)
+            scenes.append(
+                reviewed_scene(
+                    export,
+                    log_path=args.log[i] if args.log else None,
+                    base_dir=export_path.parent,
+                )
+            )
+        except (ValueError, FileNotFoundError) as exc:
+            raise UserError(str(exc)) from None
+    cache = args.out / "reviews-cache"
+    try:
+        build_review_cache(scenes, cache, kind=kind)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    log.info("%d reviewed scenes -> %s (%s input)", len(scenes), cache, kind)
+    if args.data is None:
+        return cache
+    mix = args.out / "MIX.json"
+    parts = [
+        {"path": str(args.data.resolve())},
+        {"path": cache.name, "repeat": args.reviews_repeat},
+    ]
+    mix.write_text(json.dumps({"caches": parts}, indent=2) + "\n")
+    return mix
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
     from tqdm import tqdm
 
+    from autolabel.cli import UserError
     from autolabel.model.polymap import ModelConfig
     from autolabel.train import TrainConfig, train
 
     if args.threads:
         torch.set_num_threads(args.threads)
+    if args.data is None and not args.from_reviews:
+        raise UserError("give the training data: --data CACHE, --from-reviews EXPORT, or both")
+    data = args.data
+    if args.from_reviews:
+        args.out.mkdir(parents=True, exist_ok=True)
+        data = _review_data(args)
     model_cfg = None
     if args.model_config is not None:
         model_cfg = ModelConfig.from_dict(json.loads(args.model_config.read_text()))
     cfg = TrainConfig(
-        data=args.data,
+        data=data,
         out=args.out,
         val=args.val,
         epochs=args.epochs,

@@ -9,6 +9,10 @@ Mask2Former's random point sampling would rarely land on a 1-px divider.
 When the model has a semantic head, its per-class logits get a dense BCE + dice loss against the
 union of each class's GT masks (`loss_semantic`): a training aid, not part of the paper, that
 gives every pixel of the mask features a target from the first step.
+
+A target may hold "ignore" (bool [H, W]): cells whose GT is unknown (a reviewed scene's cells
+that no keyframe observed). Every loss and the matching leave them out, so what a prediction
+or a target holds there changes no gradient (tests/model/test_ignore_mask.py).
 """
 
 from __future__ import annotations
@@ -20,18 +24,47 @@ from torch import nn
 from autolabel.model.matcher import HungarianMatcher
 
 
-def dice_loss(pred_logits: torch.Tensor, tgt: torch.Tensor, num_masks: float) -> torch.Tensor:
-    """pred_logits [N, P], tgt [N, P] in {0, 1} -> scalar sum over masks / num_masks."""
+def dice_loss(
+    pred_logits: torch.Tensor,
+    tgt: torch.Tensor,
+    num_masks: float,
+    valid: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """pred_logits [N, P], tgt [N, P] in {0, 1} -> scalar sum over masks / num_masks; with
+    `valid` [N, P] in {0, 1} only the valid pixels count."""
     p = pred_logits.sigmoid()
+    if valid is not None:
+        p, tgt = p * valid, tgt * valid
     numerator = 2 * (p * tgt).sum(-1)
     denominator = p.sum(-1) + tgt.sum(-1)
     return (1 - (numerator + 1) / (denominator + 1)).sum() / num_masks
 
 
-def bce_loss(pred_logits: torch.Tensor, tgt: torch.Tensor, num_masks: float) -> torch.Tensor:
-    """pred_logits [N, P], tgt [N, P] -> scalar: per-mask mean BCE, summed / num_masks."""
+def bce_loss(
+    pred_logits: torch.Tensor,
+    tgt: torch.Tensor,
+    num_masks: float,
+    valid: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """pred_logits [N, P], tgt [N, P] -> scalar: per-mask mean BCE, summed / num_masks; with
+    `valid` [N, P] in {0, 1} the mean is over each mask's valid pixels."""
     loss = F.binary_cross_entropy_with_logits(pred_logits, tgt, reduction="none")
-    return loss.mean(1).sum() / num_masks
+    if valid is None:
+        return loss.mean(1).sum() / num_masks
+    per_mask = (loss * valid).sum(1) / valid.sum(1).clamp(min=1.0)
+    return per_mask.sum() / num_masks
+
+
+def valid_masks(targets, shape: tuple[int, int], like: torch.Tensor) -> torch.Tensor | None:
+    """[B, H, W] of 1 where a target's pixel counts, 0 where it holds "ignore"; None when no
+    target of the batch ignores anything (the losses then run as without the mask)."""
+    if not any("ignore" in t for t in targets):
+        return None
+    out = like.new_ones((len(targets), *shape))
+    for b, t in enumerate(targets):
+        if "ignore" in t:
+            out[b] = (~t["ignore"].to(device=like.device, dtype=torch.bool)).to(like.dtype)
+    return out
 
 
 class SetCriterion(nn.Module):
@@ -100,7 +133,10 @@ class SetCriterion(nn.Module):
         logits = F.interpolate(sem_logits, size=(h, w), mode="bilinear", align_corners=False)
         src, tgt = logits.flatten(2).flatten(0, 1), union.flatten(2).flatten(0, 1)
         n = float(len(src))
-        return bce_loss(src, tgt, n) + dice_loss(src, tgt, n)
+        valid = valid_masks(targets, (h, w), sem_logits)
+        if valid is not None:
+            valid = valid[:, None].expand(-1, self.num_classes, -1, -1).flatten(2).flatten(0, 1)
+        return bce_loss(src, tgt, n, valid) + dice_loss(src, tgt, n, valid)
 
     def loss_class(self, pred, targets, indices) -> torch.Tensor:
         logits = pred["pred_logits"]  # [B, Q, C + 1]
@@ -113,12 +149,13 @@ class SetCriterion(nn.Module):
 
     def loss_masks(self, pred, targets, indices, num_masks) -> tuple[torch.Tensor, torch.Tensor]:
         masks = pred["pred_masks"]  # [B, Q, h, w]
-        src, tgt = [], []
+        src, tgt, img = [], [], []
         for b, (i, j) in enumerate(indices):
             if len(i) == 0:
                 continue
             src.append(masks[b, i])
             tgt.append(targets[b]["masks"][j])
+            img += [b] * len(i)
         if not src:
             zero = masks.sum() * 0.0  # keeps the graph connected when no image has a GT
             return zero, zero
@@ -128,7 +165,13 @@ class SetCriterion(nn.Module):
             torch.cat(src)[:, None], size=tgt_masks.shape[-2:], mode="bilinear", align_corners=False
         )[:, 0]
         src_flat, tgt_flat = src_masks.flatten(1), tgt_masks.flatten(1)
-        return bce_loss(src_flat, tgt_flat, num_masks), dice_loss(src_flat, tgt_flat, num_masks)
+        valid = valid_masks(targets, tuple(tgt_masks.shape[-2:]), masks)
+        if valid is not None:
+            valid = valid[torch.as_tensor(img, device=masks.device)].flatten(1)
+        return (
+            bce_loss(src_flat, tgt_flat, num_masks, valid),
+            dice_loss(src_flat, tgt_flat, num_masks, valid),
+        )
 
 
 def build_criterion(

@@ -118,7 +118,9 @@ class HungarianMatcher(nn.Module):
             raise ValueError(f"{len(targets)} targets for a batch of {pred_logits.shape[0]}")
         indices = []
         for b, tgt in enumerate(targets):
-            cost = self.cost_matrix(pred_logits[b], pred_masks[b], tgt["labels"], tgt["masks"])
+            cost = self.cost_matrix(
+                pred_logits[b], pred_masks[b], tgt["labels"], tgt["masks"], tgt.get("ignore")
+            )
             i, j = linear_sum_assignment(cost.cpu().numpy())
             indices.append(
                 (torch.as_tensor(i, dtype=torch.int64), torch.as_tensor(j, dtype=torch.int64))
@@ -131,9 +133,12 @@ class HungarianMatcher(nn.Module):
         pred_masks: torch.Tensor,
         tgt_labels: torch.Tensor,
         tgt_masks: torch.Tensor,
+        ignore: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """One image: pred_logits [Q, C + 1], pred_masks [Q, h, w], tgt_labels [K],
-        tgt_masks [K, H, W] -> cost [Q, K] (float32)."""
+        tgt_masks [K, H, W] -> cost [Q, K] (float32). `ignore` bool [H, W]: cells left out
+        (zero in prediction and GT before and after the dilation); a cell at the prediction's
+        resolution counts when any of its GT pixels does."""
         q = pred_logits.shape[0]
         if tgt_labels.numel() == 0:
             return torch.zeros(q, 0)
@@ -144,8 +149,17 @@ class HungarianMatcher(nn.Module):
         tgt = tgt_masks.float()
         if tgt.shape[-2:] != (h, w):
             tgt = F.adaptive_max_pool2d(tgt[:, None], (h, w))[:, 0]
-        pred = dilate(pred_masks.float().sigmoid(), self.kernel).flatten(1)
-        tgt = dilate(tgt, self.kernel).flatten(1)
+        mask_prob = pred_masks.float().sigmoid()
+        if ignore is not None:
+            valid = (~ignore.to(device=tgt.device, dtype=torch.bool)).float()[None]
+            if valid.shape[-2:] != (h, w):
+                valid = F.adaptive_max_pool2d(valid[:, None], (h, w))[:, 0]
+            valid = valid.to(prob.device)
+            pred = (dilate(mask_prob * valid, self.kernel) * valid).flatten(1)
+            tgt = (dilate(tgt * valid, self.kernel) * valid).flatten(1)
+        else:
+            pred = dilate(mask_prob, self.kernel).flatten(1)
+            tgt = dilate(tgt, self.kernel).flatten(1)
         cost = (
             self.cost_class * cost_class
             + self.cost_mask * batch_bce_cost(pred, tgt)

@@ -162,6 +162,18 @@ def test_complete_then_export(service, scene_id, tmp_path: Path) -> None:  # typ
     edited = next(x for x in e["elements"] if x["status"] == "edited")
     assert edited["geometry"]["coordinates"] == [[-20.0, -2.0], [40.0, -2.0]]
 
+    # the export is training data as it stands (autolabel/review_samples.py)
+    from autolabel.review_samples import load_export, reviewed_samples, reviewed_scene
+
+    (tmp_path / "export.json").write_text(exp.text)
+    scene = reviewed_scene(load_export(tmp_path / "export.json"))
+    samples = reviewed_samples(scene)
+    version = service.client.get(f"/scenes/{scene_id}/versions").json()["versions"][0]
+    assert len(samples) == version["summary"]["keyframes"]
+    assert samples[0].token.startswith(f"scene-{scene_id}:v1:c{c['id']}/")
+    boundaries = [x for s in samples for x in s.elements if x.class_id == 2]
+    assert boundaries and max(x.points[:, 1].mean() for x in boundaries) < 0  # rejected left curb
+
     # later reviews and additions do not change what this completion exported
     later = service.client.post(review.format(by_name["div-left"]["id"]), json={"decision": "reject"}, headers=fx.REVIEW)
     assert later.status_code == 201
