@@ -14,7 +14,8 @@ class JobPublic(BaseModel):
     model_config = ConfigDict(from_attributes=True)
 
     id: int
-    scene_id: int
+    scene_id: int | None  # None for a fine-tune job
+    kind: str = "label"  # label | finetune
     status: JobStatusName
     progress: float
     stage: str

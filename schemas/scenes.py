@@ -27,6 +27,7 @@ class VersionPublic(BaseModel):
     job_id: int
     number: int
     model_version: str
+    model_id: int | None = Field(default=None, description="the registered model that labeled it")
     config: dict[str, Any]
     timings: dict[str, Any]
     metrics: dict[str, Any]

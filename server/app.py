@@ -15,7 +15,15 @@ from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 
 from server import storage
-from server.api.routes import elements, health, jobs, recordings, review_complete, scenes
+from server.api.routes import (
+    elements,
+    health,
+    jobs,
+    models,
+    recordings,
+    review_complete,
+    scenes,
+)
 from server.auth import check_token_config
 from server.body_limit import JsonBodyLimit
 from server.db.engine import build_engine, build_sessionmaker
@@ -98,6 +106,7 @@ def create_app(settings: Settings, *, database_url: str | None = None) -> FastAP
         jobs.router,
         elements.router,
         review_complete.router,
+        models.router,
         health.router,
     ):
         app.include_router(router)

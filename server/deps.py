@@ -59,4 +59,5 @@ async def reader(
 
 SubmitterDep = Annotated[Principal, Depends(scope("submit"))]
 ReviewerDep = Annotated[Principal, Depends(scope("review"))]
+AdminDep = Annotated[Principal, Depends(scope("admin"))]
 ReaderDep = Annotated[Principal | None, Depends(reader)]

@@ -38,6 +38,11 @@ class Settings(BaseSettings):
     recovery_cron: str = "* * * * * */5"
     # Labeling: a checkpoint for the model, or None for oracle labels from the log's GT map.
     checkpoint: Path | None = None
+    # Fine-tunes (POST /models, workers/finetune.py): a simulated sample cache or mix that each
+    # fine-tune mixes in once per epoch beside the reviewed samples (None: reviewed samples
+    # only), and the fixed evaluation caches every candidate is scored on.
+    finetune_sim_data: Path | None = None
+    finetune_eval_sets: list[Path] = Field(default_factory=list)
     # API processes (`autolabel serve --api-workers`), each with its own pool and GeoJSON cache.
     api_workers: int = Field(default=1, ge=1)
     # Pooled database connections per API process (one per threadpool thread: anyio's 40).
@@ -73,7 +78,9 @@ class Settings(BaseSettings):
         ]
     )
 
-    @field_validator("database_url", "checkpoint", "rerun_grpc_url", mode="before")
+    @field_validator(
+        "database_url", "checkpoint", "rerun_grpc_url", "finetune_sim_data", mode="before"
+    )
     @classmethod
     def _empty_is_unset(cls, v: object) -> object:
         # AUTOLABEL_CHECKPOINT= (set but empty) means "none", not Path("") == Path(".").

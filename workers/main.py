@@ -18,6 +18,8 @@ from procrastinate.exceptions import ConnectorException
 from server.db.engine import build_engine, build_sessionmaker
 from server.settings import Settings
 from workers import labeling
+from workers.finetune import FinetuneRunner
+from workers.model_registry import ActiveModel, register_checkpoint
 from workers.queue import LABEL_QUEUE, MAINTENANCE_QUEUE, build_queue
 from workers.runner import JobRunner
 
@@ -36,10 +38,22 @@ def build_worker(
     model = labeling.load_model(
         settings.checkpoint, device=settings.device, index=settings.worker_index
     )
+    sessions = build_sessionmaker(engine)
+    model_id = None
+    if model is not None and settings.checkpoint is not None:
+        model_id = register_checkpoint(sessions, settings.checkpoint, model, by="config")
+    active = ActiveModel(
+        sessions,
+        configured=model,
+        configured_id=model_id,
+        device=settings.device,
+        index=settings.worker_index,
+    )
     runner = JobRunner(
-        sessions=build_sessionmaker(engine),
+        sessions=sessions,
         artifact_dir=settings.artifact_dir,
         model=model,
+        active=active,
         worker_name=name,
         max_attempts=settings.job_max_attempts,
         slow_down_s=settings.slow_down_s,
@@ -51,7 +65,18 @@ def build_worker(
         "name": name,
         # Labeling is CPU-bound and synchronous: one job at a time per process.
         "concurrency": 1,
-        "additional_context": {"runner": runner},
+        "additional_context": {
+            "runner": runner,
+            "finetuner": FinetuneRunner(
+                sessions=sessions,
+                artifact_dir=settings.artifact_dir,
+                worker_name=name,
+                max_attempts=settings.job_max_attempts,
+                sim_data=settings.finetune_sim_data,
+                eval_sets=settings.finetune_eval_sets,
+                slow_down_s=settings.slow_down_s,
+            ),
+        },
         "update_heartbeat_interval": settings.worker_heartbeat_s,
         "stalled_worker_timeout": settings.stalled_after_s,
         "fetch_job_polling_interval": 1.0,

@@ -23,6 +23,9 @@ log = logging.getLogger(__name__)
 LABEL_QUEUE = "label"
 MAINTENANCE_QUEUE = "maintenance"
 LABEL_TASK = "label_scene"
+# a fine-tune (workers/finetune.py) runs on the label queue: any worker takes it, one job at a
+# time, so the others keep labeling
+FINETUNE_TASK = "finetune_model"
 
 
 def scene_lock(scene_id: int) -> str:
@@ -59,6 +62,19 @@ def build_queue(conninfo: str, *, settings: Settings, sync: bool = False) -> pro
         except JobFailed:
             raise
 
+    @app.task(name=FINETUNE_TASK, queue=LABEL_QUEUE, pass_context=True, retry=retry)
+    def finetune_model(context: procrastinate.JobContext, job_id: int) -> str:
+        runner = context.additional_context["finetuner"]
+        assert context.job is not None
+        try:
+            return str(
+                runner.run(
+                    job_id, attempt=context.job.attempts + 1, should_abort=context.should_abort
+                )
+            )
+        except JobCancelled as exc:
+            raise JobAborted(str(exc)) from exc
+
     @app.periodic(cron=settings.recovery_cron, periodic_id="recover_stalled")
     @app.task(
         name="recover_stalled_jobs",
@@ -68,10 +84,11 @@ def build_queue(conninfo: str, *, settings: Settings, sync: bool = False) -> pro
     )
     async def recover_stalled_jobs(context: procrastinate.JobContext, timestamp: int) -> int:
         manager = context.app.job_manager
-        stalled = await manager.get_stalled_jobs(
-            seconds_since_heartbeat=settings.stalled_after_s, task_name=LABEL_TASK
-        )
-        stalled = list(stalled)
+        stalled: list[Any] = []
+        for task in (LABEL_TASK, FINETUNE_TASK):
+            stalled += await manager.get_stalled_jobs(
+                seconds_since_heartbeat=settings.stalled_after_s, task_name=task
+            )
         for job in stalled:
             log.warning("job %s (lock %s) stalled: its worker stopped heartbeating; requeued", job.id, job.lock)
             await manager.retry_job(job)

@@ -35,7 +35,9 @@ def element_row(el: MapElement, *, index: int) -> dict[str, Any]:
     }
 
 
-def write_version(session: Session, *, job_id: int, outcome: LabelOutcome) -> LabelVersion:
+def write_version(
+    session: Session, *, job_id: int, outcome: LabelOutcome, model_id: int | None = None
+) -> LabelVersion:
     """Insert the version and its elements and mark the job succeeded; the caller commits.
 
     Idempotent per job: a job re-executed after its worker died finds its version (the
@@ -67,6 +69,7 @@ def write_version(session: Session, *, job_id: int, outcome: LabelOutcome) -> La
         job_id=job_id,
         number=number,
         model_version=outcome.model_version,
+        model_id=model_id,
         config=outcome.config,
         timings=dict(summary.get("timings_s", {})),
         metrics={k: summary[k] for k in ("scene", "per_frame") if k in summary},

@@ -25,6 +25,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from server.db.models import Job, JobStatus, LabelVersion, Scene
 from workers import labeling
 from workers.errors import JobCancelled, JobFailed, TransientJobError
+from workers.model_registry import ActiveModel
 from workers.results import write_version
 
 log = logging.getLogger(__name__)
@@ -72,6 +73,7 @@ class JobRunner:
         slow_down_s: float = 0.0,
         batch_size: int = 8,
         rerun_grpc_url: str | None = None,
+        active: ActiveModel | None = None,
     ) -> None:
         self.sessions = sessions
         self.artifact_dir = Path(artifact_dir)
@@ -81,6 +83,8 @@ class JobRunner:
         self.slow_down_s = slow_down_s
         self.batch_size = batch_size
         self.rerun_grpc_url = rerun_grpc_url  # the live review hub (docs/REVIEW.md), or None
+        # the registered active model, read per job (None: always `model`)
+        self.active = active
 
     def run(self, job_id: int, *, attempt: int, should_abort: Callable[[], bool]) -> str:
         """Execute job `job_id` (attempt 1, 2...). Returns the final status it recorded.
@@ -122,9 +126,10 @@ class JobRunner:
         shutil.rmtree(out_dir, ignore_errors=True)  # a dead attempt's partial files
         progress = self._progress_writer(job_id, should_abort)
         try:
+            model_id, model = self.active.current() if self.active else (None, self.model)
             outcome = labeling.label_log(
                 log_path,
-                model=self.model,
+                model=model,
                 out_dir=out_dir,
                 progress=progress,
                 batch_size=self.batch_size,
@@ -135,7 +140,7 @@ class JobRunner:
             if should_abort():
                 raise JobCancelled(f"job {job_id} cancelled")
             with self.sessions.begin() as s:
-                write_version(s, job_id=job_id, outcome=outcome)
+                write_version(s, job_id=job_id, outcome=outcome, model_id=model_id)
         except JobCancelled:
             shutil.rmtree(out_dir, ignore_errors=True)
             self._finish(job_id, JobStatus.cancelled, error=None, kind=None)

@@ -31,7 +31,7 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 
 class Base(DeclarativeBase):
-    type_annotation_map = {dict[str, Any]: JSONB}
+    type_annotation_map = {dict[str, Any]: JSONB, list[Any]: JSONB}
 
 
 class JobStatus(enum.StrEnum):
@@ -84,7 +84,11 @@ class Job(Base):
     __tablename__ = "jobs"
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
-    scene_id: Mapped[int] = mapped_column(ForeignKey("scenes.id"), index=True)
+    # the scene a labeling job labels; None for a fine-tune job (kind "finetune")
+    scene_id: Mapped[int | None] = mapped_column(ForeignKey("scenes.id"), index=True)
+    kind: Mapped[str] = mapped_column(String(16), default="label", server_default="label")
+    # a fine-tune job's request (server/models_service.py)
+    params: Mapped[dict[str, Any]] = mapped_column(JSONB, default=dict, server_default="{}")
     # The procrastinate_jobs row that executes it (set right after deferring).
     queue_job_id: Mapped[int | None] = mapped_column(BigInteger, unique=True)
     status: Mapped[str] = mapped_column(String(16), default=JobStatus.queued, index=True)
@@ -100,7 +104,7 @@ class Job(Base):
     finished_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True))
     heartbeat_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True))
 
-    scene: Mapped[Scene] = relationship(back_populates="jobs")
+    scene: Mapped[Scene | None] = relationship(back_populates="jobs")
 
 
 class LabelVersion(Base):
@@ -113,6 +117,8 @@ class LabelVersion(Base):
     job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id"), unique=True)
     number: Mapped[int] = mapped_column(Integer)
     model_version: Mapped[str] = mapped_column(String(256))
+    # the registered model that labeled it (models.id); None: oracle or an unregistered one
+    model_id: Mapped[int | None] = mapped_column(ForeignKey("models.id"))
     config: Mapped[dict[str, Any]] = mapped_column(JSONB, default=dict)
     timings: Mapped[dict[str, Any]] = mapped_column(JSONB, default=dict)
     metrics: Mapped[dict[str, Any]] = mapped_column(JSONB, default=dict)
@@ -182,4 +188,36 @@ class ReviewCompletion(Base):
     review_watermark: Mapped[int] = mapped_column(Integer)
     reviewer: Mapped[str] = mapped_column(String(128))
     comment: Mapped[str | None] = mapped_column(Text)
+    created_at: Mapped[dt.datetime] = _now()
+
+
+class ModelStatus(enum.StrEnum):
+    candidate = "candidate"
+    active = "active"  # what workers label new jobs with (at most one)
+    retired = "retired"
+
+
+class ModelVersion(Base):
+    """A registered model: a worker's configured checkpoint, or a fine-tune's result."""
+
+    __tablename__ = "models"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    parent_id: Mapped[int | None] = mapped_column(ForeignKey("models.id"))
+    status: Mapped[str] = mapped_column(String(16), default=ModelStatus.candidate)
+    input_kind: Mapped[str] = mapped_column(String(16))  # lidar | camera | fused
+    checkpoint_path: Mapped[str] = mapped_column(Text)
+    checkpoint_sha256: Mapped[str] = mapped_column(String(64), unique=True)
+    # the model's version string (autolabel.model.checkpoint: a hash of its weights)
+    model_version: Mapped[str] = mapped_column(String(256))
+    calibrator_path: Mapped[str | None] = mapped_column(Text)
+    calibrator_sha256: Mapped[str | None] = mapped_column(String(64))
+    # the reviewed scene versions and the simulated caches (path, repeat) it was tuned on
+    scene_versions: Mapped[list[Any]] = mapped_column(JSONB, default=list)
+    sim_mix: Mapped[list[Any]] = mapped_column(JSONB, default=list)
+    train: Mapped[dict[str, Any]] = mapped_column(JSONB, default=dict)
+    figures: Mapped[dict[str, Any]] = mapped_column(JSONB, default=dict)
+    job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id"), unique=True)
+    promoted_by: Mapped[str | None] = mapped_column(String(128))
+    promoted_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True))
     created_at: Mapped[dt.datetime] = _now()
