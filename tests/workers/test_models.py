@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from autolabel.elements import MapElement
 from autolabel.model.checkpoint import save_checkpoint
 from autolabel.model.polymap import build_model, tiny_config
 from autolabel.model_input import INPUT_CHANNELS
@@ -29,7 +30,22 @@ def svc(db_url: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[objec
     cfg = tiny_config(in_channels=8)
     ckpt = d / "tiny.pt"
     save_checkpoint(ckpt, build_model(cfg), cfg, channels=INPUT_CHANNELS["lidar"])
-    service = fx.make_service(db_url, d / "svc", checkpoint=ckpt)
+    # a fixed evaluation set: two keyframes of a reviewed-looking straight road
+    import numpy as np
+
+    from autolabel.dataset import TrainSample, save_shard
+    from autolabel.grid import BevGrid
+
+    h, w = BevGrid().shape
+    masks = np.zeros((1, h, w), bool)
+    masks[0, 20:180, 44:45] = True
+    line = MapElement(0, np.array([[24.0, 1.8], [-24.0, 1.8]]))
+    evalset = d / "eval-straight"
+    save_shard(evalset / "a", [
+        TrainSample(f"e{i}", np.random.default_rng(i).random((8, h, w)).astype(np.float32), masks, [0], (line,))
+        for i in range(2)
+    ])  # fmt: skip
+    service = fx.make_service(db_url, d / "svc", checkpoint=ckpt, finetune_eval_sets=[evalset])
     service.start_worker()
     service.ckpt = ckpt  # type: ignore[attr-defined]
     yield service
@@ -116,7 +132,10 @@ def test_finetune_promote_and_label_with_the_candidate(svc, scenes) -> None:  # 
     assert cand["input_kind"] == "lidar" and cand["train"]["steps"] == 2
     assert cand["scene_versions"] == [f"scene-{scenes['tune']}:v1:c{scenes['tune_completion']}"]
     held = f"held_out:scene-{scenes['held']}:v1:c{scenes['held_completion']}"
-    assert set(cand["figures"]) == {held} and "iou" in cand["figures"][held]
+    assert set(cand["figures"]) == {held, "eval:eval-straight"}
+    assert "iou" in cand["figures"][held]
+    assert cand["figures"]["eval:eval-straight"]["num_samples"] == 2
+    assert "chamfer_ap" in cand["figures"]["eval:eval-straight"]
     [path] = svc.sql("SELECT checkpoint_path FROM models WHERE id = %s", cand["id"])[0]
     assert file_sha256(Path(path)) == cand["checkpoint_sha256"] != base["checkpoint_sha256"]
     assert not (svc.settings.artifact_dir / "finetune" / f"job-{job['id']}").exists()
@@ -150,3 +169,42 @@ def test_a_cancelled_finetune_leaves_no_model(svc, scenes) -> None:  # type: ign
     assert len(_models(svc)) == before
     assert not (svc.settings.artifact_dir / "finetune" / f"job-{job_id}").exists()
     assert not (svc.settings.artifact_dir / "models" / f"model-job-{job_id}.pt").exists()
+
+
+def test_a_finetune_killed_mid_run_resumes_from_its_last_checkpoint(svc, scenes) -> None:  # type: ignore[no-untyped-def]
+    """A worker dying mid-training (SystemExit escapes every handler, as a kill would) leaves
+    no model; the retried job continues from the run directory's last.pt."""
+    from server.db.engine import build_engine, build_sessionmaker
+    from workers.finetune import FinetuneRunner
+
+    active = next(m for m in _models(svc) if m["status"] == "active")
+    [(job_id,)] = svc.sql(
+        "INSERT INTO jobs (kind, params, status, progress, stage, attempts) SELECT 'finetune', "
+        "params || jsonb_build_object('max_steps', 6, 'base_model', %s::int), 'queued', 0, 'queued', 0 "
+        "FROM jobs WHERE kind = 'finetune' AND status = 'succeeded' LIMIT 1 RETURNING id",
+        active["id"],
+    )
+    engine = build_engine(svc.url, pool_size=1)
+    runner = FinetuneRunner(sessions=build_sessionmaker(engine), artifact_dir=svc.settings.artifact_dir,
+                            worker_name="test", max_attempts=3)  # fmt: skip
+    calls = [0]
+
+    def killed_at_step_3() -> bool:
+        calls[0] += 1
+        if calls[0] == 4:  # the samples, then steps 1-3 (last.pt is written at every step)
+            raise SystemExit("killed")
+        return False
+
+    with pytest.raises(SystemExit):
+        runner.run(job_id, attempt=1, should_abort=killed_at_step_3)
+    run_dir = svc.settings.artifact_dir / "finetune" / f"job-{job_id}"
+    assert (run_dir / "train" / "last.pt").is_file()
+    assert svc.sql("SELECT count(*) FROM models WHERE job_id = %s", job_id)[0][0] == 0
+
+    calls[0] = 0
+    assert runner.run(job_id, attempt=2, should_abort=lambda: bool(calls.__setitem__(0, calls[0] + 1))) == "succeeded"
+    # the samples, steps 4-6 only, the scoring
+    assert calls[0] == 5
+    [(steps,)] = svc.sql("SELECT train->'steps' FROM models WHERE job_id = %s", job_id)
+    assert steps == 6 and not run_dir.exists()
+    engine.dispose()
