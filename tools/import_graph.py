@@ -43,7 +43,7 @@ FLOORS: tuple[tuple[str, ...], ...] = (
     ("autolabel.model",),
     ("autolabel.dataset", "autolabel.datagen"),
     ("autolabel.predict", "autolabel.rerun_log", "autolabel.rerun_hub"),
-    ("autolabel.fusion",),
+    ("autolabel.fusion", "autolabel.label_observers"),
     ("autolabel.pipeline", "autolabel.train", "autolabel.review_samples"),
     ("autolabel.service_process",),
     ("server",),
