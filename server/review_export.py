@@ -43,6 +43,8 @@ def add_element(
     """Insert the element (map-frame `geometry`, already validated) and its `add` review; the
     caller commits."""
     shape = shapely.geometry.shape(geometry)
+    # the version row locked: two reviewers adding at once get distinct keys
+    session.scalar(select(LabelVersion.id).where(LabelVersion.id == version.id).with_for_update())
     n_added = session.scalar(
         select(func.count())
         .select_from(Element)
