@@ -189,7 +189,7 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=20.0, help="seconds per drive")
     ap.add_argument("--steps", type=int, default=300, help="fine-tune optimizer steps")
     ap.add_argument("--batch", type=int, default=2)
-    ap.add_argument("--lr", type=float, default=1e-4)
+    ap.add_argument("--lr", type=float, default=3e-5, help="the shipped models' fine-tune rate")
     ap.add_argument("--accept-m", type=float, default=1.0)
     ap.add_argument("--edit-m", type=float, default=3.0)
     ap.add_argument("--seed", type=int, default=7000, help="seed of the first drive")

@@ -50,7 +50,9 @@ class FinetuneCreate(BaseModel):
         default=None, description="must be the base model's input setting (default: it)"
     )
     batch_size: int = Field(default=2, ge=1, le=64)
-    lr: float = Field(default=1e-4, gt=0, le=1.0)
+    # the learning rate of every shipped LiDAR model's fine-tune step (docs/MODEL.md, "How to
+    # reproduce it")
+    lr: float = Field(default=3e-5, gt=0, le=1.0)
     reviews_repeat: int = Field(default=1, ge=1, le=100, description="reviewed samples per epoch")
 
 

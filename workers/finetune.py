@@ -128,7 +128,7 @@ class FinetuneRunner(JobRunner):
         """Build the samples, train, score, store the checkpoint; the models row to insert."""
         import torch
 
-        from autolabel.model.checkpoint import load_checkpoint
+        from autolabel.model.checkpoint import load_checkpoint, read_checkpoint
         from autolabel.review_samples import build_review_cache, reviewed_samples, reviewed_scene
         from autolabel.train import TrainConfig, evaluate, train
         from schemas.review_export import ReviewExport
@@ -149,7 +149,15 @@ class FinetuneRunner(JobRunner):
             data.write_text(json.dumps({"caches": parts}, indent=2) + "\n")
         max_steps = int(params["max_steps"])
         lo, hi = TRAIN_SHARE
+        # the targets and matching the base model was trained with (a checkpoint records them)
+        meta = read_checkpoint(base_path).get("meta", {})
         cfg = TrainConfig(
+            dilation_px=int(meta.get("dilation_px", 3)),
+            divider_width_px=int(meta.get("divider_width_px", 3)),
+            # reviewed samples are drawn in polygon mode; a polyline model's are drawn again
+            boundary_mode=None
+            if meta.get("boundary_mode", "polygon") == "polygon"
+            else meta["boundary_mode"],
             data=data,
             out=run_dir / "train",
             init=base_path,
@@ -203,6 +211,8 @@ class FinetuneRunner(JobRunner):
                 "last_loss": result.last_loss,
                 "batch_size": cfg.batch_size,
                 "lr": cfg.lr,
+                "dilation_px": cfg.dilation_px,
+                "divider_width_px": cfg.divider_width_px,
             },
             "figures": figures,
             "job_id": job_id,

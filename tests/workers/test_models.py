@@ -29,7 +29,9 @@ def svc(db_url: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[objec
     torch.manual_seed(0)
     cfg = tiny_config(in_channels=8)
     ckpt = d / "tiny.pt"
-    save_checkpoint(ckpt, build_model(cfg), cfg, channels=INPUT_CHANNELS["lidar"])
+    # trained (say) without the matcher's dilation and with 1-px dividers: fine-tunes keep that
+    meta = {"dilation_px": 1, "divider_width_px": 1}
+    save_checkpoint(ckpt, build_model(cfg), cfg, meta=meta, channels=INPUT_CHANNELS["lidar"])
     # a fixed evaluation set: two keyframes of a reviewed-looking straight road
     import numpy as np
 
@@ -130,6 +132,7 @@ def test_finetune_promote_and_label_with_the_candidate(svc, scenes) -> None:  # 
     cand = next(m for m in _models(svc) if m["job_id"] == job["id"])
     assert cand["status"] == "candidate" and cand["parent_id"] == base["id"]
     assert cand["input_kind"] == "lidar" and cand["train"]["steps"] == 2
+    assert cand["train"]["dilation_px"] == 1 and cand["train"]["divider_width_px"] == 1
     assert cand["scene_versions"] == [f"scene-{scenes['tune']}:v1:c{scenes['tune_completion']}"]
     held = f"held_out:scene-{scenes['held']}:v1:c{scenes['held_completion']}"
     assert set(cand["figures"]) == {held, "eval:eval-straight"}
