@@ -13,7 +13,8 @@ piece, otherwise it rejects; GT pieces no kept element matches are added. Each f
 `POST /models` from the shipped model on the first N scenes (`--steps` optimizer steps); its
 wall time is the job's (queued -> succeeded). Per-frame mAP (Chamfer AP, thresholds 0.5, 1.0,
 1.5 m, canonical order) pooled over the drives, labeled by `label_scene` as `autolabel label`
-does. The service runs as `autolabel serve --workers 1` in a subprocess on this machine.
+does. The service runs as `autolabel serve --workers 1` in a subprocess on this machine;
+`--sim-data CACHE` has each fine-tune mix simulated samples in (`autolabel datagen`).
 """
 
 from __future__ import annotations
@@ -193,6 +194,8 @@ def main() -> int:
     ap.add_argument("--accept-m", type=float, default=1.0)
     ap.add_argument("--edit-m", type=float, default=3.0)
     ap.add_argument("--seed", type=int, default=7000, help="seed of the first drive")
+    ap.add_argument("--sim-data", type=Path, help="a simulated sample cache or mix each fine-tune "
+                    "mixes in (serve's AUTOLABEL_FINETUNE_SIM_DATA); default: reviewed samples only")
     ap.add_argument("--work", type=Path, default=ROOT / "runs" / "review_loop")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
@@ -217,6 +220,8 @@ def main() -> int:
     print(f"shipped model per-frame mAP: unseen {before_test:.3f}, tuning drives {before_tune:.3f}")
 
     env = service_env(keep_settings=False) | {"AUTOLABEL_CHECKPOINT": str(base_ckpt)}
+    if args.sim_data is not None:
+        env["AUTOLABEL_FINETUNE_SIM_DATA"] = str(args.sim_data.resolve())
     sp = start_serve(
         args.work / "data",
         args=["--workers", "1", "--token", f"{TOKEN}=admin", "--allowed-root", str(logs_dir.resolve()), "--no-rerun"],
