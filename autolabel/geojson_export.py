@@ -4,7 +4,10 @@ RFC 7946 (REFERENCE.md section 6): coordinates are WGS84 [lon, lat], there is no
 polygon exterior rings are counter-clockwise. HD-map tools keep a metric local frame plus a stated
 origin, so the FeatureCollection carries a foreign member `autolabel` with the origin and the
 projection (a transverse Mercator centred on the origin, autolabel/geodesy.py). The `crs="local"`
-variant keeps map-frame metres (not RFC 7946 WGS84; the foreign member says so).
+variant keeps map-frame metres: that is not RFC 7946, so it carries the 2008 GeoJSON `crs` member
+naming the local CRS as WKT (GDAL/QGIS read it and place the map correctly; without it GDAL takes
+the metres for EPSG:4326 degrees), and the service serves it as application/json, not
+application/geo+json.
 
 Pure functions: no I/O, no torch. The server and the pipeline both call `vector_map_to_geojson`.
 """
@@ -82,18 +85,26 @@ def element_feature(
     properties: Mapping[str, Any] | None = None,
     coords: np.ndarray | None = None,
 ) -> dict[str, Any]:
-    """One RFC 7946 Feature: geometry plus class, score, element_id, frames_seen, `properties`.
+    """One RFC 7946 Feature: geometry plus class, score, confidence, element_id, frames_seen,
+    review_state, `properties`.
 
+    `confidence` is the element's score (0-1: the calibrated probability that it is right, when
+    the pipeline had a calibrator, autolabel/confidence); `score` is the model's raw score
+    (`attrs["raw_score"]`, else the score itself).
     `coords` (optional): the element's points already projected with `crs` (batch callers).
     """
+    raw = element.attrs.get("raw_score")
     props: dict[str, Any] = {
         "class": element.class_name,
         "class_id": element.class_id,
-        "score": float(element.score),
+        "score": float(raw) if raw is not None else float(element.score),
+        "confidence": float(element.score),
         "element_id": element.element_id,
     }
     if "frames_seen" in element.attrs:
         props["frames_seen"] = int(element.attrs["frames_seen"])
+    if "review_state" in element.attrs:
+        props["review_state"] = element.attrs["review_state"]
     props.update(properties or {})
     if coords is None:
         coords = _project(element.points, origin=origin, crs=crs)
@@ -148,7 +159,10 @@ def vector_map_to_geojson(
         meta["projection"] = geodesy.projection_string(origin)
     if collection_properties:
         meta.update(collection_properties)
-    return {"type": "FeatureCollection", "features": features, "autolabel": meta}
+    out: dict[str, Any] = {"type": "FeatureCollection", "features": features, "autolabel": meta}
+    if crs == "local":
+        out["crs"] = {"type": "name", "properties": {"name": geodesy.local_crs_wkt(origin)}}
+    return out
 
 
 def geometry_to_points(

@@ -34,6 +34,7 @@ Stage = Literal[
     "rasterize_gt",  # the oracle's instances instead of the model's
     "vectorize",  # each keyframe's instances to vectors
     "fusion",  # the keyframes on the map canvas, then the fused map vectorized
+    "confidence",  # each element's calibrated confidence and its features (autolabel/confidence)
     "recording",  # the Rerun recording's own work
     "evaluate",  # both protocols against the log's GT
     "write",  # map.geojson, frames.json, gt_frames.json
@@ -161,7 +162,11 @@ class RerunRecording(LabelObserver):
 
         self._scene = scene
         self._rec = rec = rerun_log.open_recording(
-            scene.scene_id, self._version, path=self.path, grpc_url=self._grpc_url
+            scene.scene_id,
+            self._version,
+            path=self.path,
+            grpc_url=self._grpc_url,
+            bounds_m=rerun_log.scene_bounds([p for _, p in scene.keyframes], scene.grid),
         )
         rerun_log.log_trajectory(rec, [p for _, p in scene.keyframes])
         if scene.gt_map is not None:

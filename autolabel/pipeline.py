@@ -84,6 +84,12 @@ class LabelConfig:
     input: Literal["auto", "lidar", "camera", "fused"] = "auto"
     write_recording: bool = True
     crs: Literal["wgs84", "local"] = "wgs84"  # map.geojson: RFC 7946 WGS84 or map-frame metres
+    # scores become calibrated probabilities (autolabel/confidence) when the checkpoint has a
+    # calibrator; False keeps the raw scores (what `autolabel calibrate` fits on)
+    calibrated: bool = True
+    # fused elements at or above their class's threshold for this precision (on the
+    # calibration drives) are auto-accepted; None: none is
+    auto_accept_precision: float | None = 0.98
 
     def __post_init__(self) -> None:
         if self.backend not in ("potrace", "opencv"):
@@ -96,6 +102,9 @@ class LabelConfig:
             raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
         if self.input != "auto" and self.input not in INPUT_KINDS:
             raise ValueError(f"input must be auto or one of {INPUT_KINDS}, got {self.input!r}")
+        p = self.auto_accept_precision
+        if p is not None and not 0 < p <= 1:
+            raise ValueError(f"auto_accept_precision must be in (0, 1] or None, got {p}")
 
     def to_dict(self) -> dict[str, Any]:
         from dataclasses import asdict
@@ -171,6 +180,7 @@ def label_keyframes(
     """Keyframe inputs (index into `keyframes`, model input [C, H, W]) -> labeled keyframes, in
     input order: `config.batch_size` inputs at a time go through `instances` together, then
     each keyframe's instances are vectorized (ego frame)."""
+    from autolabel.confidence.features import with_paint_contrast
     from autolabel.tracing.vectorize import vectorize_instances
 
     for batch in _batches(inputs, config.batch_size):
@@ -189,6 +199,8 @@ def label_keyframes(
                     score_threshold=config.score_threshold,
                     options=options,
                 )
+            with watch.stage("confidence"):
+                elements = with_paint_contrast(elements, bev, config.grid)  # a confidence feature
             t_ns, pose = keyframes[i]
             yield LabeledKeyframe(i, t_ns, pose, bev, masks, class_ids, scores, elements)
 
@@ -356,7 +368,10 @@ def label_scene(
             fused = vectorize_scene(
                 canvas, scene_id=scene.scene_id, backend=config.backend, options=vec_options
             )
-            scene_map = VectorMap(tuple(fused), frame="map", origin=scene.origin)
+            raw_map = VectorMap(tuple(fused), frame="map", origin=scene.origin)
+        with watch.stage("confidence"):
+            conf = _with_confidence(frames, raw_map, poses, model, config)
+        scene_map = conf.scene_map
         watch.fused(scene_map)
 
         model_version = ORACLE_VERSION if model is None else model.version
@@ -375,12 +390,16 @@ def label_scene(
                 "elements": sum(len(v) for v in frames.values()),
             },
             "nonfinite_points_dropped": reader.nonfinite_dropped,
+            "confidence": conf.confidence,
+            "auto_accept": conf.auto_accept,
         }
     if gt_map is not None:
         assert gt_frames is not None
         with watch.stage("evaluate"):
+            # the AP of the model's raw scores, comparable with every earlier run
             summary["per_frame"] = chamfer_ap(frames, gt_frames, canonical_order=True).to_dict()
-            summary["scene"] = evaluate_scene(scene_map, gt_map, poses, grid)
+            summary["scene"] = evaluate_scene(raw_map, gt_map, poses, grid)
+    frames = conf.frames
 
     files: dict[str, Path] = {}
     if recording is not None and recording.path is not None:
@@ -407,6 +426,31 @@ def label_scene(
         summary=summary,
         files=files,
         model_version=model_version,
+    )
+
+
+def _with_confidence(
+    frames: dict[str, list[MapElement]],
+    scene_map: VectorMap,
+    poses: dict[str, Pose],
+    model: LoadedModel | None,
+    config: LabelConfig,
+) -> Any:
+    """The labels with calibrated confidence and review states (autolabel/confidence)."""
+    from autolabel.confidence import assign_confidence, calibrator_for
+
+    if config.calibrated:
+        calibrator, source = calibrator_for(model)
+    else:
+        calibrator, source = None, "calibration off (LabelConfig.calibrated)"
+    return assign_confidence(
+        frames,
+        scene_map,
+        poses,
+        config.grid,
+        calibrator=calibrator,
+        source=source,
+        precision_target=config.auto_accept_precision,
     )
 
 

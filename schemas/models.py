@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import datetime as dt
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -44,7 +44,7 @@ class FinetuneCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     base_model: int = Field(ge=1, le=2**31 - 1)
-    scenes: list[int] = Field(min_length=1, max_length=200)
+    scenes: list[Annotated[int, Field(ge=1, le=2**31 - 1)]] = Field(min_length=1, max_length=200)
     max_steps: int = Field(ge=1, le=100_000, description="optimizer steps (bounded)")
     input: InputKindName | None = Field(
         default=None, description="must be the base model's input setting (default: it)"

@@ -9,11 +9,12 @@ listed apart, so a consumer can tell "no element here" from "never looked at".
 from __future__ import annotations
 
 import datetime as dt
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from schemas.common import Origin
+from schemas.elements import Comment, LineStringGeometry, PolygonGeometry
 
 ExportFormat = Literal["autolabel-review-export/1"]
 EXPORT_FORMAT: ExportFormat = "autolabel-review-export/1"
@@ -27,13 +28,13 @@ class ElementCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     class_name: ClassName
-    geometry: dict[str, Any] = Field(
+    geometry: Annotated[LineStringGeometry | PolygonGeometry, Field(discriminator="type")] = Field(
         description="GeoJSON LineString (divider, boundary) or Polygon (ped_crossing)"
     )
     crs: Literal["wgs84", "local"] = Field(
         default="wgs84", description="coordinates of `geometry`: WGS84 [lon, lat] or map metres"
     )
-    comment: str | None = Field(default=None, max_length=4000)
+    comment: Comment = None
 
 
 class CompletionCreate(BaseModel):
@@ -41,7 +42,7 @@ class CompletionCreate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    version: int | None = Field(default=None, description="default: the latest version")
+    version: int | None = Field(default=None, ge=1, le=2**31 - 1, description="default: the latest version")
     comment: str | None = Field(default=None, max_length=4000)
 
 

@@ -13,6 +13,7 @@ from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
+from fastapi.staticfiles import StaticFiles
 
 from server import storage
 from server.api.routes import (
@@ -22,6 +23,8 @@ from server.api.routes import (
     models,
     recordings,
     review_complete,
+    review_page,
+    review_queue,
     scenes,
 )
 from server.auth import check_token_config
@@ -29,9 +32,11 @@ from server.body_limit import JsonBodyLimit
 from server.db.engine import build_engine, build_sessionmaker
 from server.errors import install_error_handlers
 from server.geojson_cache import GeojsonCache
+from server.http_methods import HeadAndOptions
 from server.map_listener import MapChangeListener
+from server.openapi import install_openapi
+from server.queue import build_queue
 from server.settings import Settings
-from workers.queue import build_queue
 
 log = logging.getLogger(__name__)
 
@@ -89,6 +94,9 @@ def create_app(settings: Settings, *, database_url: str | None = None) -> FastAP
         version="0.1.0",
         lifespan=lifespan,
     )
+    # Starlette: the middleware added last runs first. HeadAndOptions sits inside CORS, so a
+    # preflight is answered by CORSMiddleware and never reaches it.
+    app.add_middleware(HeadAndOptions)
     # Reads cross-origin (Rerun's web viewer fetches recording.rrd by URL); writes need a token.
     # Only the configured viewer origins (settings.cors_origins), only reads.
     app.add_middleware(
@@ -110,6 +118,11 @@ def create_app(settings: Settings, *, database_url: str | None = None) -> FastAP
         health.router,
     ):
         app.include_router(router)
+    app.include_router(review_queue.router)
+    app.include_router(review_page.router)
+    # the review page's script and style (server/static; the page is GET /scenes/{id}/review)
+    app.mount("/static", StaticFiles(directory=review_page.STATIC_DIR), name="static")
+    install_openapi(app, settings)
     return app
 
 

@@ -13,7 +13,7 @@ from autolabel.elements import GeoOrigin, MapElement, VectorMap
 from autolabel.geojson_export import Crs, vector_map_to_geojson
 from autolabel.grid import CLASSES
 from schemas.elements import ElementPublic
-from server.db.models import Element, LabelVersion, Review, ReviewCompletion, Scene
+from server.db.models import AUTO_REVIEWER, Element, LabelVersion, Review, ReviewCompletion, Scene
 from server.errors import InvalidInput, NotFound
 
 STATUS_OF_DECISION = {
@@ -23,6 +23,7 @@ STATUS_OF_DECISION = {
     "add": "added",  # drawn by a reviewer (POST /scenes/{id}/elements)
 }
 REVIEW_STATUSES = ("pending", *STATUS_OF_DECISION.values())
+CLASS_NAMES = tuple(CLASSES)
 
 
 ADDED_KEY_PREFIX = "added/"  # element_key of an element a reviewer drew
@@ -44,6 +45,14 @@ class ElementState:
         return STATUS_OF_DECISION[self.review.decision] if self.review else "pending"
 
     @property
+    def display_state(self) -> str:
+        """The state a reviewer sees: `auto_accepted` for an accept by the system, else status."""
+        r = self.review
+        if r is not None and r.decision == "accept" and r.reviewer == AUTO_REVIEWER:
+            return "auto_accepted"
+        return self.status
+
+    @property
     def geometry(self) -> dict[str, Any]:
         """The reviewed geometry: an edit's, else the labeled one (map-frame metres)."""
         if self.review is not None and self.review.decision == "edit" and self.review.geometry:
@@ -55,7 +64,9 @@ class ElementState:
         geom = self.geometry
         pts = np.asarray(geom["coordinates"][0] if geom["type"] == "Polygon" else geom["coordinates"])
         el = self.element
-        return MapElement(el.class_id, pts[:, :2], el.score, el.element_key)
+        # the model's raw score beside the confidence (geojson_export writes both)
+        raw = {"raw_score": el.attrs["raw_score"]} if "raw_score" in (el.attrs or {}) else {}
+        return MapElement(el.class_id, pts[:, :2], el.score, el.element_key, attrs=raw)
 
     def public(self) -> ElementPublic:
         el = self.element
@@ -70,6 +81,7 @@ class ElementState:
             geometry=self.geometry,
             bbox_m=(el.min_x_m, el.min_y_m, el.max_x_m, el.max_y_m),
             review_status=self.status,  # type: ignore[arg-type]
+            reviewed_by=self.review.reviewer if self.review is not None else None,
         )
 
 
@@ -80,7 +92,7 @@ def version_or_404(session: Session, scene_id: int, number: int | None) -> Label
     )
     version = session.scalar(q.limit(1))
     if version is None:
-        what = f"version {number}" if number is not None else "any label version yet"
+        what = f"version {number}" if number is not None else "label version yet"
         raise NotFound(f"scene {scene_id} has no {what}")
     return version
 
@@ -145,7 +157,7 @@ def version_key(session: Session, scene_id: int, number: int | None) -> VersionK
     if row is None:
         raise NotFound(f"scene {scene_id} not found")
     if row[4] is None:
-        what = f"version {number}" if number is not None else "any label version yet"
+        what = f"version {number}" if number is not None else "label version yet"
         raise NotFound(f"scene {scene_id} has no {what}")
     return VersionKey(
         row[4], row[5], (row[1], row[2], row[3]), int(row[6] or 0), int(row[7] or 0)
@@ -153,27 +165,29 @@ def version_key(session: Session, scene_id: int, number: int | None) -> VersionK
 
 
 def parse_bbox(bbox: str | None) -> tuple[float, float, float, float] | None:
+    """`x0,y0,x1,y1` (two opposite corners, any order) -> (min_x, min_y, max_x, max_y); None:
+    no box."""
     if bbox is None:
         return None
     try:
         vals = [float(v) for v in bbox.split(",")]
     except ValueError:
         raise InvalidInput(f"bbox must be 'min_x,min_y,max_x,max_y' in metres, got {bbox!r}") from None
-    if len(vals) != 4 or not all(np.isfinite(vals)) or vals[0] > vals[2] or vals[1] > vals[3]:
-        raise InvalidInput(f"bbox must be 'min_x,min_y,max_x,max_y' with min <= max, got {bbox!r}")
-    return vals[0], vals[1], vals[2], vals[3]
+    if len(vals) != 4 or not all(np.isfinite(vals)):
+        raise InvalidInput(f"bbox must be 'min_x,min_y,max_x,max_y': 4 finite numbers, got {bbox!r}")
+    x0, y0, x1, y1 = vals
+    return min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1)
 
 
 def parse_classes(classes: list[str] | None) -> list[int] | None:
-    if not classes:
+    """Class names (repeated or comma lists) -> ids; None (no parameter): no filter."""
+    names = [part for name in classes or () for part in name.split(",")]
+    if not names:
         return None
-    out = []
-    for name in classes:
-        for part in name.split(","):
-            if part not in CLASSES:
-                raise InvalidInput(f"unknown class {part!r}; expected one of {list(CLASSES)}")
-            out.append(CLASSES.index(part))
-    return out
+    bad = [n for n in names if n not in CLASSES]
+    if bad:
+        raise InvalidInput(f"unknown class {bad[0]!r}; expected one of {list(CLASSES)}")
+    return [CLASSES.index(n) for n in names]
 
 
 def element_states(

@@ -25,7 +25,7 @@ from server.db.models import (
     Scene,
 )
 from server.errors import Conflict, InvalidInput, NotFound
-from workers.queue import FINETUNE_TASK
+from server.queue import FINETUNE_TASK
 
 # completed scenes outside the tuning set that a fine-tune scores its candidate on (the most
 # recently completed first): enough to see a regression, few enough to keep the job short

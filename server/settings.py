@@ -18,7 +18,12 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="AUTOLABEL_", extra="ignore")
 
     # None: the CLI starts an embedded PostgreSQL under data_dir/pg; set it to use any server.
+    # The service connects with it: the app role's URL (server/db/roles.py).
     database_url: str | None = None
+    # The owner role's URL, for the migrations only (`python -m server.db.migrate`); unset:
+    # database_url migrates too (one role for both, docs/SERVICE.md). Never exported to the
+    # service's own processes (to_env leaves it out).
+    database_owner_url: str | None = Field(default=None, exclude=True)
     data_dir: Path = Path("autolabel-data")
     max_upload_bytes: int = Field(default=2 * 1024**3, gt=0)
     # Roots under which {"uri": path} submissions may point (resolved, symlinks followed).
@@ -34,10 +39,22 @@ class Settings(BaseSettings):
     stalled_after_s: float = Field(default=20.0, gt=0)
     # A worker's statement waiting longer than this for a lock fails and the job is retried.
     db_lock_timeout_s: float = Field(default=30.0, gt=0)
-    # cron with seconds (croniter's 6th field) for the stalled-job recovery periodic task.
-    recovery_cron: str = "* * * * * */5"
-    # Labeling: a checkpoint for the model, or None for oracle labels from the log's GT map.
+    # Seconds between a worker's stalled-job sweeps (each live worker sweeps beside its jobs).
+    recovery_every_s: float = Field(default=5.0, gt=0)
+    # Finished queue rows are deleted once this old (hourly task, server/queue.py): a job per
+    # periodic run and per labeling run otherwise stays for good. Labeling rows are kept longer
+    # than maintenance rows: they say when and how often a job ran.
+    queue_keep_label_hours: int = Field(default=24 * 14, ge=1)
+    queue_keep_maintenance_hours: int = Field(default=1, ge=1)
+    # Worker processes the service should have live (`serve --workers N` sets it): /healthz and
+    # /metrics say `degraded` while fewer heartbeat. 0: not checked (external workers).
+    expected_workers: int = Field(default=0, ge=0)
+    # Labeling: a checkpoint for every log; None: the shipped model of each log's input setting
+    # (autolabel/model/shipped.py, what `autolabel label` picks).
     checkpoint: Path | None = None
+    # Oracle labels from the log's GT map instead of a model (tests, demos of the pipeline):
+    # labels the model did not earn, so never the default.
+    oracle: bool = False
     # Fine-tunes (POST /models, workers/finetune.py): a simulated sample cache or mix that each
     # fine-tune mixes in once per epoch beside the reviewed samples (None: reviewed samples
     # only), and the fixed evaluation caches every candidate is scored on.
@@ -54,6 +71,14 @@ class Settings(BaseSettings):
     # Worker model placement (ignored for oracle labels): auto (GPU when present, else CPU),
     # cpu, cuda, cuda:N. Checked here without torch; autolabel.model.device resolves it.
     device: str = "auto"
+    # Auto-accept (docs/CONFIDENCE.md): a fused element whose calibrated confidence reaches
+    # its class's threshold for auto_accept_precision on the calibration drives is accepted by
+    # the actor `auto` (a review entry like any other, reversible by a person). Needs a
+    # checkpoint with a calibrator; oracle labels are never auto-accepted.
+    auto_accept: bool = True
+    # 0.98: what a mapping team can take unreviewed (measured on unseen drives by
+    # bench/auto_accept.py, docs/CONFIDENCE.md)
+    auto_accept_precision: float = Field(default=0.98, gt=0, le=1)
     # Keyframes per model call in a worker.
     batch_size: int = Field(default=8, ge=1)
     # `autolabel worker` processes per machine (each loads its own model, one job at a time).
@@ -79,7 +104,12 @@ class Settings(BaseSettings):
     )
 
     @field_validator(
-        "database_url", "checkpoint", "rerun_grpc_url", "finetune_sim_data", mode="before"
+        "database_url",
+        "database_owner_url",
+        "checkpoint",
+        "rerun_grpc_url",
+        "finetune_sim_data",
+        mode="before",
     )
     @classmethod
     def _empty_is_unset(cls, v: object) -> object:
@@ -111,3 +141,9 @@ class Settings(BaseSettings):
     @property
     def artifact_dir(self) -> Path:
         return self.data_dir / "artifacts"
+
+    @property
+    def worker_state_path(self) -> Path:
+        """`serve`'s record of its worker processes (autolabel/worker_pool.py), JSON
+        {"workers": [{"name", "up", "pid", "create_time"}]}; /healthz reads who is down."""
+        return self.data_dir / "workers.json"

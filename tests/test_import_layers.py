@@ -36,7 +36,7 @@ def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
 def test_the_product_keeps_to_its_floors() -> None:
     result = _run(ROOT)
     assert result.returncode == 0, result.stderr
-    assert "no cycle, no other import up the floors" in result.stdout
+    assert "no cycle, no import up the floors" in result.stdout
     assert "autolabel.io -> " in result.stdout
 
 
@@ -73,12 +73,13 @@ def test_a_clean_tree_passes(tmp_path: Path) -> None:
             },
             "module cycle: autolabel.tracing.a <-> autolabel.tracing.b",
         ),
-        (  # the workers may import the server, but the server only workers.queue
+        (  # the workers may import the server, never the other way
             {
-                "server/app.py": "from workers.runner import run\n",
+                "server/app.py": "from workers.queue import enqueue\n",
+                "workers/queue.py": "",
                 "workers/runner.py": "import server.app\n",
             },
-            "upward import server -> workers: server.app -> workers.runner",
+            "upward import server -> workers: server.app -> workers.queue",
         ),
         ({"autolabel/newthing.py": ""}, "unit autolabel.newthing has no floor in FLOORS"),
     ],
@@ -87,17 +88,3 @@ def test_a_broken_floor_is_named(tmp_path: Path, files: dict[str, str], error: s
     result = _run(_tree(tmp_path, files))
     assert result.returncode == 1
     assert error in result.stderr, result.stderr
-
-
-def test_the_one_allowed_upward_import_passes(tmp_path: Path) -> None:
-    root = _tree(
-        tmp_path,
-        {
-            "server/app.py": "from workers.queue import enqueue\n",
-            "workers/queue.py": "",
-            "workers/runner.py": "import server.app\n",
-        },
-    )
-    result = _run(root)
-    assert result.returncode == 0, result.stderr
-    assert "allowed upward import server -> workers.queue: used by server.app" in result.stdout

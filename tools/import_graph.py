@@ -7,8 +7,7 @@ import is still an arrow). The script prints, per unit, the units it imports, an
 when
 
 - the modules import each other in a cycle (inside a unit or across units), or the units do,
-- a unit imports one on a higher floor than its own (`FLOORS`, bottom first) other than by an
-  import `ALLOWED_UPWARD` names,
+- a unit imports one on a higher floor than its own (`FLOORS`, bottom first),
 - or a unit has no floor.
 
     python tools/import_graph.py [--root DIR]
@@ -27,7 +26,13 @@ PACKAGES = ("autolabel", "schemas", "workers", "server")
 # The floors, bottom first: a unit may import units on its own floor or below, never above.
 # A unit not listed is an error, so a new module gets a floor when it is added.
 FLOORS: tuple[tuple[str, ...], ...] = (
-    ("autolabel", "schemas", "autolabel.device_spec"),
+    (
+        "autolabel",
+        "schemas",
+        "autolabel.device_spec",
+        "autolabel.child_process",
+        "autolabel.console",
+    ),
     ("autolabel.grid",),
     ("autolabel.elements",),
     ("autolabel.geodesy", "autolabel.scene", "autolabel.world"),
@@ -44,21 +49,13 @@ FLOORS: tuple[tuple[str, ...], ...] = (
     ("autolabel.dataset", "autolabel.datagen"),
     ("autolabel.predict", "autolabel.rerun_log", "autolabel.rerun_hub"),
     ("autolabel.fusion", "autolabel.label_observers"),
+    ("autolabel.confidence",),
     ("autolabel.pipeline", "autolabel.train", "autolabel.review_samples"),
-    ("autolabel.service_process",),
+    ("autolabel.service_process", "autolabel.worker_pool"),
     ("server",),
     ("workers",),
     # The CLI loads its commands by name (importlib) and they import its UserError.
     ("autolabel.commands", "autolabel.cli"),
-)
-
-# Imports allowed against the floors: (importing unit, imported module), each with its reason.
-ALLOWED_UPWARD: frozenset[tuple[str, str]] = frozenset(
-    {
-        # The one known exception: the server enqueues jobs through workers.queue while the
-        # workers import the server; delete this entry once the queue no longer lives there.
-        ("server", "workers.queue"),
-    }
 )
 
 
@@ -123,13 +120,6 @@ def unit_graph(modules: dict[str, set[str]]) -> dict[str, set[str]]:
     return graph
 
 
-def without_allowed(modules: dict[str, set[str]]) -> dict[str, set[str]]:
-    """The module graph less the imports `ALLOWED_UPWARD` lets through."""
-    return {
-        m: {d for d in ds if (unit_of(m), d) not in ALLOWED_UPWARD} for m, ds in modules.items()
-    }
-
-
 def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     """The strongly connected components of more than one node (Tarjan), each sorted."""
     index: dict[str, int] = {}
@@ -181,8 +171,7 @@ def problems(modules: dict[str, set[str]]) -> list[str]:
     units = unit_graph(modules)
     out = [f"unit {u} has no floor in FLOORS" for u in sorted(units) if u not in floors]
     upward: dict[tuple[str, str], list[str]] = {}
-    kept = without_allowed(modules)
-    for src, deps in sorted(kept.items()):
+    for src, deps in sorted(modules.items()):
         su = unit_of(src) or ""
         for dst in sorted(deps):
             du = unit_of(dst) or ""
@@ -190,8 +179,8 @@ def problems(modules: dict[str, set[str]]) -> list[str]:
                 upward.setdefault((su, du), []).append(f"{src} -> {dst}")
     for (su, du), via in sorted(upward.items()):
         out.append(f"upward import {su} -> {du}: {', '.join(via)}")
-    out += [f"unit cycle: {' <-> '.join(c)}" for c in cycles(unit_graph(kept))]
-    out += [f"module cycle: {' <-> '.join(c)}" for c in cycles(kept)]
+    out += [f"unit cycle: {' <-> '.join(c)}" for c in cycles(units)]
+    out += [f"module cycle: {' <-> '.join(c)}" for c in cycles(modules)]
     return out
 
 
@@ -209,15 +198,11 @@ def main(argv: list[str] | None = None) -> int:
     modules = module_graph(args.root)
     for line in render(unit_graph(modules)):
         print(line)
-    for unit, dst in sorted(ALLOWED_UPWARD):
-        users = sorted(m for m, ds in modules.items() if unit_of(m) == unit and dst in ds)
-        state = f"used by {', '.join(users)}" if users else "no longer used: delete it"
-        print(f"allowed upward import {unit} -> {dst}: {state}")
     found = problems(modules)
     for p in found:
         print(f"ERROR: {p}", file=sys.stderr)
     if not found:
-        print(f"{len(modules)} modules: no cycle, no other import up the floors")
+        print(f"{len(modules)} modules: no cycle, no import up the floors")
     return 1 if found else 0
 
 

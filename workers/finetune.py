@@ -23,7 +23,8 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.db.models import Job, JobStatus, ModelStatus, ModelVersion
-from workers.errors import JobCancelled, JobFailed, TransientJobError
+from server.queue import JobCancelled, JobFailed, TransientJobError
+from workers import labeling
 from workers.model_registry import file_sha256
 from workers.runner import JobRunner, classify
 
@@ -51,7 +52,8 @@ class FinetuneRunner(JobRunner):
         super().__init__(
             sessions=sessions,
             artifact_dir=artifact_dir,
-            model=None,
+            # a fine-tune labels nothing: its run() trains from the job's base model
+            models=labeling.Models(oracle=True, checkpoint=None),
             worker_name=worker_name,
             max_attempts=max_attempts,
             slow_down_s=slow_down_s,

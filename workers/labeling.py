@@ -1,13 +1,16 @@
 """The ONE place the job runner calls the labeling library: `autolabel.pipeline.label_scene`.
 
-Without a checkpoint the worker labels in oracle mode (`LabelConfig(oracle=True)`: the log's GT
-map rasterized, vectorized and fused like predictions), which is what the service tests run.
-The runner only sees a `LabelOutcome`, so a change of the pipeline's result touches this file.
+What labels (`Models`): a given checkpoint, else the shipped model of the setting each log feeds
+(the selection `autolabel label` makes, autolabel/model/shipped.py), or, asked for explicitly,
+oracle labels (`LabelConfig(oracle=True)`: the log's GT map rasterized, vectorized and fused like
+predictions), which is what the service tests run. The runner only sees a `LabelOutcome`, so a
+change of the pipeline's result touches this file.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -15,6 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from autolabel.elements import GeoOrigin, VectorMap
+
+log = logging.getLogger(__name__)
 
 Progress = Callable[[float, str], None]
 
@@ -32,6 +37,55 @@ class LabelOutcome:
     config: dict[str, Any] = field(default_factory=dict)
     # (min_x, min_y, max_x, max_y) map-frame metres that the drive observed.
     extent_m: tuple[float, float, float, float] | None = None
+
+
+class Models:
+    """The models of one worker process, each loaded once: `checkpoint` for every log, or with
+    none the shipped model of each log's setting (LiDAR, camera; loaded at its first log), or
+    nothing with `oracle`."""
+
+    def __init__(
+        self, *, oracle: bool, checkpoint: Path | None, device: str = "auto", index: int = 0
+    ) -> None:
+        if oracle and checkpoint is not None:
+            raise ValueError("oracle labels and a checkpoint exclude each other: pick one")
+        self.oracle = oracle
+        self.checkpoint = checkpoint
+        self.device = device
+        self.index = index
+        self._loaded: dict[Path, Any] = {}
+        if checkpoint is not None:
+            self._load(checkpoint)
+
+    def describe(self) -> str:
+        if self.oracle:
+            return "oracle labels from the log's GT map"
+        if self.checkpoint is not None:
+            return f"checkpoint {self.checkpoint}"
+        return "the shipped model of each log's input setting (autolabel/model/shipped.py)"
+
+    def for_log(self, log_path: Path) -> Any | None:
+        """The model that labels `log_path` (None: oracle). A log that feeds no shipped model
+        raises ValueError / FileNotFoundError: bad input for the runner."""
+        if self.oracle:
+            return None
+        if self.checkpoint is not None:
+            return self._loaded[self.checkpoint]
+        from autolabel.model.shipped import shipped_model_for
+
+        return self._load(shipped_model_for(log_path))
+
+    def configured_checkpoint(self) -> Any | None:
+        """The model loaded from `checkpoint` (None without one)."""
+        return None if self.checkpoint is None else self._loaded[self.checkpoint]
+
+    def _load(self, path: Path) -> Any:
+        if path not in self._loaded:
+            model = load_model(path, device=self.device, index=self.index)
+            assert model is not None
+            log.info("model %s loaded on %s", path.name, next(model.model.parameters()).device)
+            self._loaded[path] = model
+        return self._loaded[path]
 
 
 def load_model(checkpoint: Path | None, *, device: str = "auto", index: int = 0) -> Any | None:
@@ -57,15 +111,20 @@ def label_log(
     scene_key: str | None = None,
     version: int = 1,
     grpc_url: str | None = None,
+    auto_accept_precision: float | None = None,
 ) -> LabelOutcome:
     """Label one scene log into `out_dir`, `batch_size` keyframes per model call. Bad input
     raises ValueError (SceneLogError).
 
     `scene_key` names the scene in element ids and the Rerun recording id (`<scene_key>:v<version>`;
-    default: the log's name); with `grpc_url` the recording is also streamed live to that hub."""
+    default: the log's name); with `grpc_url` the recording is also streamed live to that hub.
+    `auto_accept_precision`: fused elements confident enough for it come out auto-accepted
+    (None: none does)."""
     from autolabel.pipeline import LabelConfig, label_scene
 
-    config = LabelConfig(oracle=model is None, batch_size=batch_size)
+    config = LabelConfig(
+        oracle=model is None, batch_size=batch_size, auto_accept_precision=auto_accept_precision
+    )
     result = label_scene(
         log_path,
         model=model,

@@ -2,8 +2,10 @@
 
 Promotion (POST /models/{id}/promote) needs no restart: before each job the worker reads the
 active model's id (one query) and loads its checkpoint when it changed, keeping one loaded.
-With no active model it labels as configured (settings.checkpoint, or oracle labels). A
-configured checkpoint is registered at start-up (by its sha256), active when no model is.
+The active model wins over the worker's own selection (workers/labeling.py:Models); with none
+active the worker labels as configured (settings.checkpoint, the shipped model of each log's
+setting, or oracle labels). A configured checkpoint is registered at start-up (by its
+sha256), active when no model is.
 """
 
 from __future__ import annotations
@@ -78,36 +80,33 @@ class ActiveModel:
     def __init__(
         self,
         sessions: sessionmaker[Session],
+        models: labeling.Models,
         *,
-        configured: Any | None,
         configured_id: int | None = None,
-        device: str = "auto",
-        index: int = 0,
     ) -> None:
         self.sessions = sessions
-        self.configured = configured
-        self.configured_id = configured_id
-        self.device = device
-        self.index = index
+        self.models = models  # the selection when no model is active
+        self.configured_id = configured_id  # models.id of models.checkpoint, when registered
         self._loaded: tuple[int, Any] | None = None
 
-    def current(self) -> tuple[int | None, Any | None]:
+    def for_log(self, log_path: Path) -> tuple[int | None, Any | None]:
+        """(models.id, model) that labels `log_path`: the active registered model, else the
+        worker's selection (its id when it is the registered configured checkpoint)."""
         with self.sessions() as s:
             row = s.execute(
                 select(ModelVersion.id, ModelVersion.checkpoint_path).where(
                     ModelVersion.status == ModelStatus.active
                 )
             ).first()
-        if row is None:
-            return self.configured_id, self.configured
+        if row is None or int(row[0]) == self.configured_id:
+            model_id = self.configured_id if self.models.checkpoint is not None else None
+            return model_id, self.models.for_log(log_path)
         model_id, path = int(row[0]), Path(row[1])
-        if model_id == self.configured_id and self.configured is not None:
-            return model_id, self.configured
         if self._loaded is None or self._loaded[0] != model_id:
-            self._loaded = None  # one model held besides the configured one
+            self._loaded = None  # one model held besides the configured ones
             self._loaded = (
                 model_id,
-                labeling.load_model(path, device=self.device, index=self.index),
+                labeling.load_model(path, device=self.models.device, index=self.models.index),
             )
             log.info("labeling with model %d (%s)", model_id, path.name)
         return self._loaded

@@ -15,7 +15,6 @@ import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import psycopg
 import sqlalchemy.exc
@@ -23,8 +22,8 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.db.models import Job, JobStatus, LabelVersion, Scene
+from server.queue import JobCancelled, JobFailed, TransientJobError
 from workers import labeling
-from workers.errors import JobCancelled, JobFailed, TransientJobError
 from workers.model_registry import ActiveModel
 from workers.results import write_version
 
@@ -67,24 +66,26 @@ class JobRunner:
         *,
         sessions: sessionmaker[Session],
         artifact_dir: Path,
-        model: Any | None,
+        models: labeling.Models,
         worker_name: str,
         max_attempts: int,
         slow_down_s: float = 0.0,
         batch_size: int = 8,
         rerun_grpc_url: str | None = None,
         active: ActiveModel | None = None,
+        auto_accept_precision: float | None = None,
     ) -> None:
         self.sessions = sessions
         self.artifact_dir = Path(artifact_dir)
-        self.model = model
+        self.models = models
         self.worker_name = worker_name
         self.max_attempts = max_attempts
         self.slow_down_s = slow_down_s
         self.batch_size = batch_size
         self.rerun_grpc_url = rerun_grpc_url  # the live review hub (docs/REVIEW.md), or None
-        # the registered active model, read per job (None: always `model`)
+        # the registered active model, read per job (None: always `models`' selection)
         self.active = active
+        self.auto_accept_precision = auto_accept_precision  # None: auto-accept off
 
     def run(self, job_id: int, *, attempt: int, should_abort: Callable[[], bool]) -> str:
         """Execute job `job_id` (attempt 1, 2...). Returns the final status it recorded.
@@ -122,11 +123,19 @@ class JobRunner:
             job.heartbeat_at = func.now()
             job.stage = "starting"
             job.progress = 0.0
+        log.info(
+            "job %s started: scene %s, attempt %d, on %s",
+            job_id, job.scene_id, attempt, self.worker_name,
+        )
         out_dir = self.artifact_dir / "scenes" / str(job.scene_id) / "runs" / f"job-{job_id}"
         shutil.rmtree(out_dir, ignore_errors=True)  # a dead attempt's partial files
         progress = self._progress_writer(job_id, should_abort)
         try:
-            model_id, model = self.active.current() if self.active else (None, self.model)
+            model_id, model = (
+                self.active.for_log(log_path)
+                if self.active is not None
+                else (None, self.models.for_log(log_path))
+            )
             outcome = labeling.label_log(
                 log_path,
                 model=model,
@@ -136,6 +145,7 @@ class JobRunner:
                 scene_key=f"scene-{job.scene_id}",
                 version=next_version,
                 grpc_url=self.rerun_grpc_url,
+                auto_accept_precision=self.auto_accept_precision,
             )
             if should_abort():
                 raise JobCancelled(f"job {job_id} cancelled")
@@ -144,6 +154,7 @@ class JobRunner:
         except JobCancelled:
             shutil.rmtree(out_dir, ignore_errors=True)
             self._finish(job_id, JobStatus.cancelled, error=None, kind=None)
+            log.info("job %s cancelled", job_id)
             raise
         except Exception as exc:
             shutil.rmtree(out_dir, ignore_errors=True)

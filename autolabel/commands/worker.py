@@ -15,6 +15,9 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from autolabel.commands.serve import add_verbose
+
+    add_verbose(parser)
     parser.add_argument(
         "--database-url",
         help="PostgreSQL URL of the service (default: AUTOLABEL_DATABASE_URL)",
@@ -27,10 +30,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--name", help="worker name shown in job rows (default host:pid; with --processes, NAME-i)"
     )
-    parser.add_argument(
+    model = parser.add_mutually_exclusive_group()
+    model.add_argument(
         "--checkpoint",
         type=Path,
-        help="model checkpoint (default: oracle labels from the log's GT)",
+        help="model checkpoint for every log (default: AUTOLABEL_CHECKPOINT, else the shipped "
+        "model of the input setting each log feeds, as `autolabel label` picks it)",
+    )
+    model.add_argument(
+        "--oracle",
+        action="store_true",
+        help="label from each log's own GT map instead of a model (default: AUTOLABEL_ORACLE)",
     )
     parser.add_argument(
         "--device",
@@ -53,7 +63,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _children(n: int, *, name: str | None, url: str, settings_env: dict[str, str]) -> int:
     """Run n single-process workers as children until a stop signal or until one of them
     exits; the worst exit code."""
-    from autolabel.commands.serve import _stop_workers
+    from autolabel.child_process import PARENT_PID_ENV, die_with_parent
+    from autolabel.worker_pool import stop_processes
     from workers.main import default_worker_name
 
     base = name or default_worker_name()
@@ -65,9 +76,12 @@ def _children(n: int, *, name: str | None, url: str, settings_env: dict[str, str
             AUTOLABEL_WORKER_PROCESSES="1",
             AUTOLABEL_WORKER_INDEX=str(i),
         )
+        env[PARENT_PID_ENV] = str(os.getpid())
         procs.append(
             subprocess.Popen(
-                [sys.executable, "-m", "autolabel.cli", "worker", "--name", f"{base}-{i}"], env=env
+                [sys.executable, "-m", "autolabel.cli", "worker", "--name", f"{base}-{i}"],
+                env=env,
+                preexec_fn=die_with_parent(),
             )
         )
 
@@ -83,7 +97,7 @@ def _children(n: int, *, name: str | None, url: str, settings_env: dict[str, str
     except KeyboardInterrupt:
         pass
     finally:
-        _stop_workers(procs)
+        stop_processes(procs)
     return max((abs(p.returncode or 0) for p in procs), default=0)
 
 
@@ -100,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
             "device": args.device,
             "batch_size": args.batch_size,
             "worker_processes": args.processes,
+            "oracle": True if args.oracle else None,
         }.items()
         if v is not None
     }
@@ -120,6 +135,7 @@ def run(args: argparse.Namespace) -> int:
             "AUTOLABEL_DATA_DIR": str(settings.data_dir),
             "AUTOLABEL_DEVICE": settings.device,
             "AUTOLABEL_BATCH_SIZE": str(settings.batch_size),
+            "AUTOLABEL_ORACLE": "true" if settings.oracle else "false",
         }
         if settings.checkpoint is not None:
             env["AUTOLABEL_CHECKPOINT"] = str(settings.checkpoint)

@@ -75,7 +75,7 @@ def _env(data_dir: Path, db_url: str) -> dict[str, str]:
         AUTOLABEL_TOKENS=json.dumps({TOKEN: ["submit"]}),
         AUTOLABEL_WORKER_HEARTBEAT_S="0.5",
         AUTOLABEL_STALLED_AFTER_S="2",
-        AUTOLABEL_RECOVERY_CRON="* * * * * *",
+        AUTOLABEL_RECOVERY_EVERY_S="1",
         AUTOLABEL_RETRY_WAIT_S="0",
         # widens each job so the kill lands while host a is labeling
         AUTOLABEL_SLOW_DOWN_S="0.15",
@@ -129,8 +129,8 @@ def test_worker_host_dies_other_host_finishes_all_scenes() -> None:
                 subprocess.run(
                     [*lan.prefix("b"), sys.executable, "-c", WAIT_API, api], check=True, timeout=120
                 )
-                start("a", ["worker", "--name", "host-a", "--device", "cpu"], "a.log")
-                start("b", ["worker", "--name", "host-b", "--device", "cpu"], "b.log")
+                start("a", ["worker", "--name", "host-a", "--device", "cpu", "--oracle"], "a.log")
+                start("b", ["worker", "--name", "host-b", "--device", "cpu", "--oracle"], "b.log")
 
                 sub = subprocess.run(
                     [*lan.prefix("b"), sys.executable, "-c", SUBMIT, api, TOKEN, *map(str, paths)],

@@ -38,7 +38,7 @@ def test_wgs84_feature_collection_is_rfc7946() -> None:
     assert poly["geometry"]["type"] == "Polygon" and shape(poly["geometry"]).exterior.is_ccw
     ring = poly["geometry"]["coordinates"][0]
     assert ring[0] == ring[-1] and len(ring) == 5
-    assert poly["properties"] == {"class": "ped_crossing", "class_id": 1, "score": 0.8, "element_id": "x1", "frames_seen": 3, "review_status": "pending"}
+    assert poly["properties"] == {"class": "ped_crossing", "class_id": 1, "score": 0.8, "confidence": 0.8, "element_id": "x1", "frames_seen": 3, "review_status": "pending"}
     lon, lat = np.asarray(line["geometry"]["coordinates"]).T
     back = geodesy.to_local(lon, lat, origin=ORIGIN)
     assert np.abs(back - _map().elements[1].points).max() < 2e-3  # 8 decimals of a degree
@@ -56,9 +56,15 @@ def test_thin_ring_is_ccw_after_rounding() -> None:
 def test_local_crs_keeps_metres() -> None:
     fc = vector_map_to_geojson(_map(), crs="local")
     assert fc["autolabel"]["crs"] == "local"
+    # not RFC 7946: the CRS is named (WKT of the transverse Mercator on the origin)
+    wkt = fc["crs"]["properties"]["name"]
+    assert fc["crs"]["type"] == "name" and wkt.startswith("PROJCRS[") and "Transverse Mercator" in wkt
+    assert "crs" not in vector_map_to_geojson(_map(), crs="wgs84")
     assert fc["features"][1]["geometry"]["coordinates"] == [[-10.0, 1.0], [50.0, 1.5], [90.0, 3.0]]
     no_origin = VectorMap(_map().elements, origin=None)
-    assert "origin" not in vector_map_to_geojson(no_origin, crs="local")["autolabel"]
+    unanchored = vector_map_to_geojson(no_origin, crs="local")
+    assert "origin" not in unanchored["autolabel"]
+    assert unanchored["crs"]["properties"]["name"].startswith("ENGCRS[")  # metres, anchored nowhere
     with pytest.raises(ValueError, match="GeoOrigin"):
         vector_map_to_geojson(no_origin)
 

@@ -47,7 +47,7 @@ def svc(db_url: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[objec
         TrainSample(f"e{i}", np.random.default_rng(i).random((8, h, w)).astype(np.float32), masks, [0], (line,))
         for i in range(2)
     ])  # fmt: skip
-    service = fx.make_service(db_url, d / "svc", checkpoint=ckpt, finetune_eval_sets=[evalset])
+    service = fx.make_service(db_url, d / "svc", checkpoint=ckpt, oracle=False, finetune_eval_sets=[evalset])
     service.start_worker()
     service.ckpt = ckpt  # type: ignore[attr-defined]
     yield service

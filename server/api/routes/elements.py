@@ -8,28 +8,21 @@ from sqlalchemy import select
 
 from autolabel.elements import GeoOrigin
 from autolabel.geojson_export import element_geometry, geometry_to_points
-from schemas.elements import HistoryPublic, ReviewCreate, ReviewPublic
+from schemas.elements import (
+    HistoryPublic,
+    LineStringGeometry,
+    PolygonGeometry,
+    ReviewCreate,
+    ReviewEdit,
+    ReviewPublic,
+)
 from server import map_query
 from server.db.models import LabelVersion, Review, Scene
 from server.deps import ReaderDep, ReviewerDep, SessionDep
 from server.errors import InvalidInput
+from server.openapi import RowId, errors
 
 router = APIRouter(prefix="/elements", tags=["review"])
-
-# A hand edit is a few hundred vertices; a runaway client must not cost the API process seconds
-# of shapely validation. Bodies over server.body_limit's byte cap are refused while streaming
-# (413); this cap answers a body under it (422).
-MAX_EDIT_VERTICES = 20_000
-
-
-def _vertex_count(geometry: dict) -> int:
-    """Positions in a GeoJSON LineString / Polygon `coordinates` (nested lists), 0 if malformed."""
-    coords = geometry.get("coordinates")
-    if not isinstance(coords, list):
-        return 0
-    if geometry.get("type") == "Polygon":
-        return sum(len(ring) for ring in coords if isinstance(ring, list))
-    return len(coords)
 
 
 def review_public(r: Review) -> ReviewPublic:
@@ -37,23 +30,23 @@ def review_public(r: Review) -> ReviewPublic:
 
 
 def validated_geometry(
-    geometry: dict | None, crs: str, *, class_id: int, scene: Scene, version: LabelVersion
+    geometry: LineStringGeometry | PolygonGeometry,
+    crs: str,
+    *,
+    class_id: int,
+    scene: Scene,
+    version: LabelVersion,
 ) -> dict:
     """A reviewer's geometry (an edit's or an added element's) checked and converted to the
     stored form (GeoJSON, map-frame metres): type per class, finite, enough vertices, not
     degenerate, shapely-valid, inside the version's extent. InvalidInput names the problem."""
-    if geometry is None:
-        raise InvalidInput("a 'geometry' is needed (GeoJSON LineString or Polygon)")
-    n_vertices = _vertex_count(geometry)
-    if n_vertices > MAX_EDIT_VERTICES:
-        raise InvalidInput(f"geometry has {n_vertices} vertices; at most {MAX_EDIT_VERTICES}")
     origin = (
         GeoOrigin(scene.origin_lat_deg, scene.origin_lon_deg, scene.origin_alt_m or 0.0)
         if scene.origin_lat_deg is not None and scene.origin_lon_deg is not None
         else None
     )
     try:
-        pts = geometry_to_points(geometry, class_id=class_id, origin=origin, crs=crs)  # type: ignore[arg-type]
+        pts = geometry_to_points(geometry.model_dump(), class_id=class_id, origin=origin, crs=crs)  # type: ignore[arg-type]
     except (ValueError, TypeError) as exc:
         raise InvalidInput(f"invalid geometry: {exc}") from None
     ext = (
@@ -68,22 +61,18 @@ def validated_geometry(
     return element_geometry(pts, class_id=class_id, origin=None, crs="local")
 
 
-@router.post("/{element_id}/review", status_code=201, response_model=ReviewPublic)
+@router.post("/{element_id}/review", status_code=201, response_model=ReviewPublic, responses=errors(400, 404, 413))
 def review(
-    element_id: int, body: ReviewCreate, request: Request, session: SessionDep, who: ReviewerDep
+    element_id: RowId, body: ReviewCreate, request: Request, session: SessionDep, who: ReviewerDep
 ) -> ReviewPublic:
     el, version = map_query.element_or_404(session, element_id)
     geometry = None
-    if body.decision == "edit":
+    if isinstance(body, ReviewEdit):
         scene = session.get(Scene, el.scene_id)
         assert scene is not None
-        if body.geometry is None:
-            raise InvalidInput("an edit needs a 'geometry' (GeoJSON LineString or Polygon)")
         geometry = validated_geometry(
             body.geometry, body.crs, class_id=el.class_id, scene=scene, version=version
         )
-    elif body.geometry is not None:
-        raise InvalidInput(f"'geometry' is only allowed with decision 'edit', not {body.decision!r}")
     row = Review(
         element_id=element_id,
         decision=body.decision,
@@ -99,8 +88,8 @@ def review(
     return review_public(row)
 
 
-@router.get("/{element_id}/history", response_model=HistoryPublic)
-def history(element_id: int, session: SessionDep, _: ReaderDep) -> HistoryPublic:
+@router.get("/{element_id}/history", response_model=HistoryPublic, responses=errors(404))
+def history(element_id: RowId, session: SessionDep, _: ReaderDep) -> HistoryPublic:
     el, version = map_query.element_or_404(session, element_id)
     reviews = list(
         session.scalars(select(Review).where(Review.element_id == element_id).order_by(Review.id))

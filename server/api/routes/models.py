@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 from fastapi import APIRouter, Query
 from sqlalchemy import func, select
 
@@ -17,6 +19,7 @@ from schemas.models import (
 from server import models_service
 from server.db.models import ModelVersion
 from server.deps import AdminDep, QueueDep, ReaderDep, SessionDep, SessionsDep
+from server.openapi import INT4_MAX, RowId, WireInt, errors
 
 router = APIRouter(prefix="/models", tags=["models"])
 
@@ -26,8 +29,8 @@ def list_models(
     session: SessionDep,
     _: ReaderDep,
     status: ModelStatusName | None = None,
-    limit: int = Query(default=100, ge=1, le=1000),
-    offset: int = Query(default=0, ge=0),
+    limit: Annotated[int, Query(ge=1, le=1000), WireInt] = 100,
+    offset: Annotated[int, Query(ge=0, le=INT4_MAX), WireInt] = 0,
 ) -> ModelsPublic:
     q = select(ModelVersion)
     if status is not None:
@@ -37,12 +40,12 @@ def list_models(
     return ModelsPublic(models=[ModelPublic.model_validate(r) for r in rows], count=count)
 
 
-@router.get("/{model_id}", response_model=ModelPublic)
-def get_model(model_id: int, session: SessionDep, _: ReaderDep) -> ModelPublic:
+@router.get("/{model_id}", response_model=ModelPublic, responses=errors(404))
+def get_model(model_id: RowId, session: SessionDep, _: ReaderDep) -> ModelPublic:
     return ModelPublic.model_validate(models_service.model_or_404(session, model_id))
 
 
-@router.post("", status_code=202, response_model=FinetuneQueued)
+@router.post("", status_code=202, response_model=FinetuneQueued, responses=errors(400, 404, 409, 413))
 def finetune(
     body: FinetuneCreate, sessions: SessionsDep, queue: QueueDep, _: AdminDep
 ) -> FinetuneQueued:
@@ -55,8 +58,8 @@ def finetune(
     return FinetuneQueued(job=JobPublic.model_validate(job))
 
 
-@router.post("/{model_id}/promote", response_model=ModelPublic)
-def promote(model_id: int, session: SessionDep, who: AdminDep) -> ModelPublic:
+@router.post("/{model_id}/promote", response_model=ModelPublic, responses=errors(404, 409))
+def promote(model_id: RowId, session: SessionDep, who: AdminDep) -> ModelPublic:
     """Make the model the one workers label new jobs with (no restart); the active one before
     it is retired."""
     row = models_service.promote(session, model_id, by=who.name)

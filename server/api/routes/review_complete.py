@@ -11,14 +11,17 @@ from schemas.review_export import CompletionCreate, CompletionPublic, ElementCre
 from server import map_query, review_export
 from server.api.routes.elements import review_public, validated_geometry
 from server.deps import ReaderDep, ReviewerDep, SessionDep
+from server.openapi import RowId, VersionParam, errors
 from server.views import scene_or_404
 
 router = APIRouter(prefix="/scenes", tags=["review"])
 
 
-@router.post("/{scene_id}/elements", status_code=201, response_model=HistoryPublic)
+@router.post(
+    "/{scene_id}/elements", status_code=201, response_model=HistoryPublic, responses=errors(400, 404, 413)
+)
 def add_element(
-    scene_id: int, body: ElementCreate, request: Request, session: SessionDep, who: ReviewerDep
+    scene_id: RowId, body: ElementCreate, request: Request, session: SessionDep, who: ReviewerDep
 ) -> HistoryPublic:
     """Add an element the labels missed to the latest version (WGS84 or map metres, validated
     as an edit is). It is reviewed from then on like any other; its history opens with 'add'."""
@@ -40,9 +43,14 @@ def add_element(
     return HistoryPublic(element=state.public(), reviews=[review_public(review)])
 
 
-@router.post("/{scene_id}/review-complete", status_code=201, response_model=CompletionPublic)
+@router.post(
+    "/{scene_id}/review-complete",
+    status_code=201,
+    response_model=CompletionPublic,
+    responses=errors(400, 404, 409, 413),
+)
 def review_complete(
-    scene_id: int,
+    scene_id: RowId,
     request: Request,
     session: SessionDep,
     who: ReviewerDep,
@@ -61,9 +69,9 @@ def review_complete(
     return out
 
 
-@router.get("/{scene_id}/review-export", response_model=ReviewExport)
+@router.get("/{scene_id}/review-export", response_model=ReviewExport, responses=errors(404, 409))
 def export(
-    scene_id: int, session: SessionDep, _: ReaderDep, version: int | None = None
+    scene_id: RowId, session: SessionDep, _: ReaderDep, version: VersionParam = None
 ) -> ReviewExport:
     """The log reference and the reviewed map (map-frame metres) of the latest (or `version`)
     version as of its latest completion: accepted, edited and added elements as ground truth,

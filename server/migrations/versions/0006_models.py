@@ -1,25 +1,28 @@
 """Model versions: the `models` table, the model of each label version, fine-tune jobs.
 
 jobs gets `kind` ("label" | "finetune") and `params`, and a fine-tune job has no scene.
-At most one model is active (a partial unique index). Privileges the API role needs: SELECT,
-INSERT, UPDATE on models (promotion) and USAGE on models_id_seq; the workers: SELECT, INSERT
-on models (a fine-tune's candidate, a configured checkpoint's registration) and USAGE on the
-sequence.
+At most one model is active (a partial unique index). The app role (migration 0004) gets
+SELECT, INSERT, UPDATE on models (the workers insert a fine-tune's candidate and a configured
+checkpoint's registration, the API updates on promotion) and USAGE on models_id_seq; its jobs
+grant (SELECT, INSERT, UPDATE on the table) covers the new columns.
 
-Revision ID: 0005
-Revises: 0004
+Revision ID: 0006
+Revises: 0005
 """
 
 from __future__ import annotations
 
 import sqlalchemy as sa
 from alembic import op
+from sqlalchemy import text
 from sqlalchemy.dialects import postgresql
 
-revision = "0005"
-down_revision = "0004"
+revision = "0006"
+down_revision = "0005"
 branch_labels = None
 depends_on = None
+
+APP_ROLE = "autolabel_app"  # server.db.roles.APP_ROLE (migrations stay importable on their own)
 
 
 def upgrade() -> None:
@@ -74,6 +77,10 @@ def upgrade() -> None:
         ),
     )
     op.alter_column("jobs", "scene_id", existing_type=sa.Integer(), nullable=True)
+    # without the role (an external server's one-URL fallback) 0004 and 0005 warned already
+    if op.get_bind().execute(text("SELECT 1 FROM pg_roles WHERE rolname = :r"), {"r": APP_ROLE}).first():
+        op.execute(f"GRANT SELECT, INSERT, UPDATE ON models TO {APP_ROLE}")
+        op.execute(f"GRANT USAGE, SELECT ON SEQUENCE models_id_seq TO {APP_ROLE}")
 
 
 def downgrade() -> None:

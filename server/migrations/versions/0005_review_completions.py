@@ -1,23 +1,40 @@
 """Review completions: a version's review marked complete, append-only, announced to the map cache.
 
-Privileges the API role needs on it: SELECT, INSERT on review_completions and USAGE on its id
-sequence (review_completions_id_seq); the workers only read it (SELECT).
+The app role (migration 0004) gets SELECT, INSERT on review_completions and USAGE on its id
+sequence (review_completions_id_seq): the API appends completions, the workers read them. Like
+the other append-only tables it refuses UPDATE, DELETE and TRUNCATE whoever runs them.
 
-Revision ID: 0004
-Revises: 0003
+Revision ID: 0005
+Revises: 0004
 """
 
 from __future__ import annotations
 
+import logging
+
 import sqlalchemy as sa
 from alembic import op
+from sqlalchemy import text
 
-revision = "0004"
-down_revision = "0003"
+revision = "0005"
+down_revision = "0004"
 branch_labels = None
 depends_on = None
 
+log = logging.getLogger(__name__)
+
 CHANNEL = "autolabel_map"  # migration 0003's channel: the GeoJSON shows the completion state
+APP_ROLE = "autolabel_app"  # server.db.roles.APP_ROLE (migrations stay importable on their own)
+
+
+def app_role_exists() -> bool:
+    """Migration 0004's check: without the role (an external server's one-URL fallback) the
+    grants are skipped with a warning."""
+    found = op.get_bind().execute(text("SELECT 1 FROM pg_roles WHERE rolname = :r"), {"r": APP_ROLE})
+    if found.first() is None:
+        log.warning("no role %s: its grants are skipped (the service runs as the migrating role)", APP_ROLE)
+        return False
+    return True
 
 
 def upgrade() -> None:
@@ -64,13 +81,21 @@ def upgrade() -> None:
         "EXECUTE FUNCTION autolabel_review_completions_notify()"
     )
     op.execute(
+        "CREATE TRIGGER review_completions_no_truncate BEFORE TRUNCATE ON review_completions "
+        "FOR EACH STATEMENT EXECUTE FUNCTION autolabel_append_only()"
+    )
+    op.execute(
         "CREATE TRIGGER review_completions_truncate_notify AFTER TRUNCATE ON review_completions "
         "FOR EACH STATEMENT EXECUTE FUNCTION autolabel_truncate_notify()"
     )
+    if app_role_exists():
+        op.execute(f"GRANT SELECT, INSERT ON review_completions TO {APP_ROLE}")
+        op.execute(f"GRANT USAGE, SELECT ON SEQUENCE review_completions_id_seq TO {APP_ROLE}")
 
 
 def downgrade() -> None:
     op.execute("DROP TRIGGER IF EXISTS review_completions_truncate_notify ON review_completions")
+    op.execute("DROP TRIGGER IF EXISTS review_completions_no_truncate ON review_completions")
     op.execute("DROP TRIGGER IF EXISTS review_completions_notify ON review_completions")
     op.execute("DROP FUNCTION IF EXISTS autolabel_review_completions_notify()")
     op.execute("DROP TRIGGER IF EXISTS review_completions_append_only ON review_completions")
