@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections import Counter
 
 import shapely
-from sqlalchemy import func, insert, select
+from sqlalchemy import func, insert, select, text
 from sqlalchemy.orm import Session
 
 from autolabel.grid import CLASSES
@@ -29,6 +29,18 @@ from server.errors import Conflict
 from server.views import origin_of
 
 GT_STATUSES = ("accepted", "edited", "added")
+# the advisory-lock namespace of a version's adds and completions (the second key: its id)
+VERSION_LOCK_NAMESPACE = 0x61646400
+
+
+def lock_version(session: Session, version_id: int) -> None:
+    """Serialise adds and completions of one version until the transaction ends. An advisory
+    lock: a row lock (FOR UPDATE) needs UPDATE on label_versions, which the app role lacks
+    (append-only, migration 0004)."""
+    session.execute(
+        text("SELECT pg_advisory_xact_lock(:ns, :version)"),
+        {"ns": VERSION_LOCK_NAMESPACE, "version": version_id},
+    )
 
 
 def add_element(
@@ -43,8 +55,8 @@ def add_element(
     """Insert the element (map-frame `geometry`, already validated) and its `add` review; the
     caller commits."""
     shape = shapely.geometry.shape(geometry)
-    # the version row locked: two reviewers adding at once get distinct keys
-    session.scalar(select(LabelVersion.id).where(LabelVersion.id == version.id).with_for_update())
+    # two reviewers adding at once get distinct keys
+    lock_version(session, version.id)
     n_added = session.scalar(
         select(func.count())
         .select_from(Element)
@@ -92,8 +104,8 @@ def complete_review(
 ) -> CompletionPublic:
     """Record the completion of `version`'s review; Conflict while elements are pending.
     The caller commits."""
-    # the version's elements, locked against a concurrent completion reading other states
-    session.scalar(select(LabelVersion.id).where(LabelVersion.id == version.id).with_for_update())
+    # against a concurrent add or completion reading other states
+    lock_version(session, version.id)
     states = map_query.element_states(session, version)
     pending = [s for s in states if s.status == "pending"]
     if pending:

@@ -16,7 +16,7 @@ from server.db.migrate import upgrade
 from server.db.roles import APP_ROLE, OWNER_ROLE, prepare_database
 
 fx = sys.modules["autolabel_service_fixtures"]
-HISTORY = ("reviews", "elements", "label_versions", "review_completions")
+HISTORY = ("reviews", "elements", "label_versions")
 
 
 @pytest.fixture(scope="module")

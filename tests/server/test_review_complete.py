@@ -12,6 +12,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from autolabel import geodesy
+from server.db.roles import OWNER_ROLE
 
 fx = sys.modules["autolabel_service_fixtures"]
 
@@ -208,3 +209,17 @@ def test_completions_are_append_only(service, scene_id) -> None:  # type: ignore
         conn.execute("UPDATE review_completions SET reviewer = 'someone'")
     with psycopg.connect(service.url) as conn, pytest.raises(psycopg.errors.InsufficientPrivilege):
         conn.execute("DELETE FROM review_completions")
+    with psycopg.connect(service.url) as conn, pytest.raises(psycopg.errors.InsufficientPrivilege):
+        conn.execute("TRUNCATE review_completions")
+    # the owner (migrations) is refused by the triggers
+    info = psycopg.conninfo.conninfo_to_dict(service.url)
+    info["user"] = OWNER_ROLE
+    owner = psycopg.conninfo.make_conninfo(**{k: str(v) for k, v in info.items() if v is not None})
+    for statement, what in (
+        ("UPDATE review_completions SET reviewer = 'someone'", "UPDATE"),
+        ("DELETE FROM review_completions", "DELETE"),
+        ("TRUNCATE review_completions", "TRUNCATE"),
+    ):
+        with psycopg.connect(owner) as conn, pytest.raises(psycopg.Error) as err:
+            conn.execute(statement)
+        assert f"append-only: {what} refused" in str(err.value)
