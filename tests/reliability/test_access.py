@@ -21,12 +21,16 @@ SCOPE_OF = {
     ("POST", "/scenes/{scene_id}/relabel"): "submit",
     ("POST", "/jobs/{job_id}/cancel"): "submit",
     ("POST", "/elements/{element_id}/review"): "review",
+    ("POST", "/scenes/{scene_id}/elements"): "review",
+    ("POST", "/scenes/{scene_id}/review-complete"): "review",
+    ("POST", "/models"): "admin",
+    ("POST", "/models/{model_id}/promote"): "admin",
 }
-TOKEN_WITH = {"submit": "sub-token", "review": "rev-token"}
+TOKEN_WITH = {"submit": "sub-token", "review": "rev-token", "admin": "adm-token"}
 # GETs open under read_requires_token: probes, and the review page, which holds no data (a
 # navigation cannot send a token; its data calls are the guarded reads: test_review_page.py).
 OPEN_READS = ("/healthz", "/metrics", "/scenes/{scene_id}/review")
-TOKEN_WITHOUT = {"submit": "rev-token", "review": "sub-token"}
+TOKEN_WITHOUT = {"submit": "rev-token", "review": "sub-token", "admin": "rev-token"}
 
 
 def _routes(app):  # type: ignore[no-untyped-def]
