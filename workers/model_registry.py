@@ -45,8 +45,13 @@ def register_checkpoint(
     sessions: sessionmaker[Session], path: Path, model: Any, *, by: str
 ) -> int:
     """The models row of a loaded checkpoint (inserted when its sha256 is new; active when no
-    model is). Returns its id."""
+    model is), with the calibrator beside it when there is one (autolabel/confidence: the
+    labels' confidences depend on it). Returns its id."""
+    from autolabel.confidence.calibrator import calibrator_path
+
     sha = file_sha256(path)
+    calibrator = calibrator_path(Path(path))
+    has_calibrator = calibrator.is_file()
     with sessions.begin() as s:
         s.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": REGISTER_LOCK})
         row = s.scalar(select(ModelVersion).where(ModelVersion.checkpoint_sha256 == sha))
@@ -61,6 +66,8 @@ def register_checkpoint(
             checkpoint_path=str(Path(path).resolve()),
             checkpoint_sha256=sha,
             model_version=str(model.version),
+            calibrator_path=str(calibrator.resolve()) if has_calibrator else None,
+            calibrator_sha256=file_sha256(calibrator) if has_calibrator else None,
             scene_versions=[],
             sim_mix=[],
             train={"data": model.meta.get("data"), "data_mix": model.meta.get("data_mix")},

@@ -211,3 +211,28 @@ def test_a_finetune_killed_mid_run_resumes_from_its_last_checkpoint(svc, scenes)
     [(steps,)] = svc.sql("SELECT train->'steps' FROM models WHERE job_id = %s", job_id)
     assert steps == 6 and not run_dir.exists()
     engine.dispose()
+
+
+def test_a_checkpoint_registers_with_the_calibrator_beside_it(svc, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from autolabel.confidence.calibrator import calibrator_path
+    from autolabel.model.checkpoint import load_checkpoint
+    from server.db.engine import build_engine, build_sessionmaker
+    from workers.model_registry import register_checkpoint
+
+    torch.manual_seed(1)  # other weights: another sha256, so a new row
+    cfg = tiny_config(in_channels=8)
+    ckpt = tmp_path / "calibrated.pt"
+    save_checkpoint(ckpt, build_model(cfg), cfg, channels=INPUT_CHANNELS["lidar"])
+    cal = calibrator_path(ckpt)
+    cal.write_text('{"format": "any: registration hashes the file"}')
+    engine = build_engine(svc.url, pool_size=1)
+    try:
+        model_id = register_checkpoint(build_sessionmaker(engine), ckpt, load_checkpoint(ckpt), by="test")
+    finally:
+        engine.dispose()
+    row = svc.client.get(f"/models/{model_id}").json()
+    # a model is active already (the configured one): this one waits as a candidate
+    assert row["status"] == "candidate" and row["calibrator_sha256"] == file_sha256(cal)
+    assert svc.sql("SELECT calibrator_path FROM models WHERE id = %s", model_id) == [(str(cal.resolve()),)]
+    [base] = [m for m in _models(svc) if m["promoted_by"] == "config"]
+    assert base["calibrator_sha256"] is None  # none beside the configured tiny checkpoint
