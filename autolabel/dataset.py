@@ -111,7 +111,9 @@ def save_shard(path: str | Path, samples: Sequence[TrainSample]) -> Path:
         ),
     }
     if any(s.ignore is not None for s in samples):
-        ignore = np.stack([np.zeros((h, w), bool) if s.ignore is None else s.ignore for s in samples])
+        ignore = np.stack(
+            [np.zeros((h, w), bool) if s.ignore is None else s.ignore for s in samples]
+        )
         arrays["ignore"] = np.packbits(ignore.reshape(-1))
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
@@ -378,9 +380,7 @@ def augment_sample(
         # Stands in for dropping sweeps: cells lose all their points, observed flag included.
         dropped = rng.random(bev.shape[1:]) < rng.uniform(0.0, aug.max_cell_dropout)
         bev[:, dropped] = 0.0
-    return TrainSample(
-        token=sample.token, bev=bev, masks=masks, class_ids=class_ids, ignore=ignore
-    )
+    return TrainSample(token=sample.token, bev=bev, masks=masks, class_ids=class_ids, ignore=ignore)
 
 
 def _rotation_px(grid: BevGrid, angle_deg: float) -> np.ndarray:

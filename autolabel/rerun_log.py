@@ -167,7 +167,9 @@ def scene_bounds(
     return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
 
 
-def _map_bounds(vmap: VectorMap, *, margin_m: float = 10.0) -> tuple[float, float, float, float] | None:
+def _map_bounds(
+    vmap: VectorMap, *, margin_m: float = 10.0
+) -> tuple[float, float, float, float] | None:
     if not len(vmap):
         return None
     pts = np.concatenate([e.points for e in vmap])
@@ -308,7 +310,10 @@ def log_trajectory(rec: rr.RecordingStream, poses: Sequence[Pose]) -> None:
         rec.log(
             "top/trajectory",
             rr.LineStrips2D(
-                [_top(xyz)], colors=[(255, 255, 255, 120)], radii=_ui(1.0), draw_order=_DRAW_TRAJECTORY
+                [_top(xyz)],
+                colors=[(255, 255, 255, 120)],
+                radii=_ui(1.0),
+                draw_order=_DRAW_TRAJECTORY,
             ),
             static=True,
         )

@@ -138,7 +138,9 @@ class ObservedArea:
         )
         xy = np.array([p.translation[:2] for p in poses], dtype=np.float64).reshape(-1, 2)
         self.origin = xy.min(axis=0) - reach - grid.resolution_m
-        size = np.ceil((xy.max(axis=0) + reach + grid.resolution_m - self.origin) / grid.resolution_m)
+        size = np.ceil(
+            (xy.max(axis=0) + reach + grid.resolution_m - self.origin) / grid.resolution_m
+        )
         self.seen = np.zeros(tuple(int(v) + 1 for v in size), dtype=np.uint8)
         rows, cols = np.mgrid[0 : grid.rows, 0 : grid.cols]
         uv = np.stack([cols.ravel() + 0.5, rows.ravel() + 0.5], axis=1)

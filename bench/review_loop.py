@@ -65,7 +65,9 @@ def observed_area(log: Path) -> shapely.Geometry:
 def _samples(g: shapely.Geometry, step_m: float = 0.5) -> np.ndarray:
     line = g.exterior if g.geom_type == "Polygon" else g
     n = max(2, math.ceil(line.length / step_m) + 1)
-    return np.array([line.interpolate(t, normalized=True).coords[0][:2] for t in np.linspace(0, 1, n)])
+    return np.array(
+        [line.interpolate(t, normalized=True).coords[0][:2] for t in np.linspace(0, 1, n)]
+    )
 
 
 def _outline(g: shapely.Geometry) -> shapely.Geometry:
@@ -79,7 +81,11 @@ def strays_m(a: shapely.Geometry, b: shapely.Geometry) -> float:
 
 
 def _longest(g: shapely.Geometry) -> shapely.Geometry | None:
-    parts = [p for p in getattr(g, "geoms", [g]) if p.geom_type in ("LineString", "Polygon") and not p.is_empty]
+    parts = [
+        p
+        for p in getattr(g, "geoms", [g])
+        if p.geom_type in ("LineString", "Polygon") and not p.is_empty
+    ]
     return max(parts, key=lambda p: p.length) if parts else None
 
 
@@ -106,7 +112,9 @@ def _geojson(class_id: int, g: shapely.Geometry) -> dict[str, Any]:
     return {"type": "LineString", "coordinates": [list(c[:2]) for c in g.coords]}
 
 
-def review(client: Any, scene_id: int, log: Path, *, accept_m: float, edit_m: float) -> dict[str, int]:
+def review(
+    client: Any, scene_id: int, log: Path, *, accept_m: float, edit_m: float
+) -> dict[str, int]:
     """The simulated reviewer: decide every element by how far it strays from the GT of its
     class (accept / edit to the GT piece near it / reject), add the GT pieces no kept element
     covers, complete."""
@@ -129,7 +137,11 @@ def review(client: Any, scene_id: int, log: Path, *, accept_m: float, edit_m: fl
         elif dist <= edit_m and truth is not None:
             near = _longest(truth.intersection(geom.buffer(edit_m + 1.0)))
             if near is not None and near.length >= 2.0:
-                body = {"decision": "edit", "crs": "local", "geometry": _geojson(el["class_id"], near)}
+                body = {
+                    "decision": "edit",
+                    "crs": "local",
+                    "geometry": _geojson(el["class_id"], near),
+                }
                 kept_as = near
         r = client.post(f"/elements/{el['id']}/review", json=body)
         if r.status_code != 201 and body["decision"] == "edit":  # an edit the API refuses
@@ -149,7 +161,9 @@ def review(client: Any, scene_id: int, log: Path, *, accept_m: float, edit_m: fl
         )
         if r.status_code == 201:
             counts["add"] += 1
-    client.post(f"/scenes/{scene_id}/review-complete", json={"comment": "simulated reviewer"}).raise_for_status()
+    client.post(
+        f"/scenes/{scene_id}/review-complete", json={"comment": "simulated reviewer"}
+    ).raise_for_status()
     return counts
 
 
@@ -194,8 +208,12 @@ def main() -> int:
     ap.add_argument("--accept-m", type=float, default=1.0)
     ap.add_argument("--edit-m", type=float, default=3.0)
     ap.add_argument("--seed", type=int, default=7000, help="seed of the first drive")
-    ap.add_argument("--sim-data", type=Path, help="a simulated sample cache or mix each fine-tune "
-                    "mixes in (serve's AUTOLABEL_FINETUNE_SIM_DATA); default: reviewed samples only")
+    ap.add_argument(
+        "--sim-data",
+        type=Path,
+        help="a simulated sample cache or mix each fine-tune "
+        "mixes in (serve's AUTOLABEL_FINETUNE_SIM_DATA); default: reviewed samples only",
+    )
     ap.add_argument("--work", type=Path, default=ROOT / "runs" / "review_loop")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
@@ -211,8 +229,13 @@ def main() -> int:
     base_ckpt = shipped_model_path("lidar")
     logs_dir = args.work / "logs"
     t0 = time.perf_counter()
-    tune = [simulate(args.style, args.seed + k, args.seconds, logs_dir) for k in range(args.tune_drives)]
-    test = [simulate(args.style, args.seed + 1000 + k, args.seconds, logs_dir) for k in range(args.test_drives)]
+    tune = [
+        simulate(args.style, args.seed + k, args.seconds, logs_dir) for k in range(args.tune_drives)
+    ]
+    test = [
+        simulate(args.style, args.seed + 1000 + k, args.seconds, logs_dir)
+        for k in range(args.test_drives)
+    ]
     print(f"{len(tune)} tuning + {len(test)} unseen {args.style} drives of {args.seconds:g} s: "
           f"{time.perf_counter() - t0:.0f} s")  # fmt: skip
     before_test = per_frame_map(base_ckpt, test)
@@ -229,7 +252,9 @@ def main() -> int:
     )  # fmt: skip
     rows = []
     try:
-        client = httpx.Client(base_url=sp.base_url, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=120)
+        client = httpx.Client(
+            base_url=sp.base_url, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=120
+        )
         scene_ids = []
         for log in tune:
             r = client.post("/scenes", json={"uri": str(log.resolve()), "name": log.stem})
@@ -241,8 +266,12 @@ def main() -> int:
         decided = [review(client, sid, log, accept_m=args.accept_m, edit_m=args.edit_m)
                    for sid, log in zip(scene_ids, tune, strict=True)]  # fmt: skip
         total = {k: sum(d[k] for d in decided) for k in decided[0]}
-        print(f"simulated reviews of {len(tune)} scenes: {total} ({time.perf_counter() - t1:.0f} s)")
-        base_id = next(m["id"] for m in client.get("/models").json()["models"] if m["status"] == "active")
+        print(
+            f"simulated reviews of {len(tune)} scenes: {total} ({time.perf_counter() - t1:.0f} s)"
+        )
+        base_id = next(
+            m["id"] for m in client.get("/models").json()["models"] if m["status"] == "active"
+        )
         for n in curve:
             body = {"base_model": base_id, "scenes": scene_ids[:n], "max_steps": args.steps,
                     "batch_size": args.batch, "lr": args.lr}  # fmt: skip
@@ -252,8 +281,13 @@ def main() -> int:
             assert job["status"] == "succeeded", job
             import datetime as dt
 
-            took = (dt.datetime.fromisoformat(job["finished_at"]) - dt.datetime.fromisoformat(job["created_at"])).total_seconds()
-            cand = next(m for m in client.get("/models").json()["models"] if m["job_id"] == job["id"])
+            took = (
+                dt.datetime.fromisoformat(job["finished_at"])
+                - dt.datetime.fromisoformat(job["created_at"])
+            ).total_seconds()
+            cand = next(
+                m for m in client.get("/models").json()["models"] if m["job_id"] == job["id"]
+            )
             ckpt = args.work / "data" / "artifacts" / "models" / f"model-job-{job['id']}.pt"
             after_test = per_frame_map(ckpt, test)
             after_tune = per_frame_map(ckpt, tune[:n])

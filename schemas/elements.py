@@ -40,7 +40,9 @@ class MapPublic(BaseModel):
 # A hand edit is a few hundred vertices; a runaway client must not cost the API process seconds
 # of shapely validation (bodies over server.body_limit's byte cap are refused while streaming).
 MAX_EDIT_VERTICES = 20_000
-Position = Annotated[list[float], Field(min_length=2, max_length=3, description="[x, y] or [lon, lat]")]
+Position = Annotated[
+    list[float], Field(min_length=2, max_length=3, description="[x, y] or [lon, lat]")
+]
 Comment = Annotated[str | None, Field(max_length=4000)]
 
 
@@ -55,9 +57,9 @@ class PolygonGeometry(BaseModel):
     """A crossing's edited outline (GeoJSON, one ring: no holes; closed or not)."""
 
     type: Literal["Polygon"]
-    coordinates: list[Annotated[list[Position], Field(min_length=3, max_length=MAX_EDIT_VERTICES)]] = Field(
-        min_length=1, max_length=1
-    )
+    coordinates: list[
+        Annotated[list[Position], Field(min_length=3, max_length=MAX_EDIT_VERTICES)]
+    ] = Field(min_length=1, max_length=1)
 
 
 class ReviewVerdict(BaseModel):

@@ -42,7 +42,9 @@ class CompletionCreate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    version: int | None = Field(default=None, ge=1, le=2**31 - 1, description="default: the latest version")
+    version: int | None = Field(
+        default=None, ge=1, le=2**31 - 1, description="default: the latest version"
+    )
     comment: str | None = Field(default=None, max_length=4000)
 
 

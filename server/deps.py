@@ -45,7 +45,9 @@ def scope(name: str) -> Callable[..., Awaitable[Principal]]:
     """
 
     async def dep(request: Request, settings: SettingsDep) -> Principal:
-        return require_scope(authenticate(request.headers.get("authorization"), settings.tokens), name)
+        return require_scope(
+            authenticate(request.headers.get("authorization"), settings.tokens), name
+        )
 
     dep.required_scope = name  # type: ignore[attr-defined]
     return dep

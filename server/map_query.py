@@ -62,7 +62,9 @@ class ElementState:
     def map_element(self) -> MapElement:
         """The reviewed element (an edit's geometry), map-frame metres, keyed by element_key."""
         geom = self.geometry
-        pts = np.asarray(geom["coordinates"][0] if geom["type"] == "Polygon" else geom["coordinates"])
+        pts = np.asarray(
+            geom["coordinates"][0] if geom["type"] == "Polygon" else geom["coordinates"]
+        )
         el = self.element
         # the model's raw score beside the confidence (geojson_export writes both)
         raw = {"raw_score": el.attrs["raw_score"]} if "raw_score" in (el.attrs or {}) else {}
@@ -87,8 +89,10 @@ class ElementState:
 
 def version_or_404(session: Session, scene_id: int, number: int | None) -> LabelVersion:
     q = select(LabelVersion).where(LabelVersion.scene_id == scene_id)
-    q = q.where(LabelVersion.number == number) if number is not None else q.order_by(
-        LabelVersion.number.desc()
+    q = (
+        q.where(LabelVersion.number == number)
+        if number is not None
+        else q.order_by(LabelVersion.number.desc())
     )
     version = session.scalar(q.limit(1))
     if version is None:
@@ -159,9 +163,7 @@ def version_key(session: Session, scene_id: int, number: int | None) -> VersionK
     if row[4] is None:
         what = f"version {number}" if number is not None else "label version yet"
         raise NotFound(f"scene {scene_id} has no {what}")
-    return VersionKey(
-        row[4], row[5], (row[1], row[2], row[3]), int(row[6] or 0), int(row[7] or 0)
-    )
+    return VersionKey(row[4], row[5], (row[1], row[2], row[3]), int(row[6] or 0), int(row[7] or 0))
 
 
 def parse_bbox(bbox: str | None) -> tuple[float, float, float, float] | None:
@@ -172,9 +174,13 @@ def parse_bbox(bbox: str | None) -> tuple[float, float, float, float] | None:
     try:
         vals = [float(v) for v in bbox.split(",")]
     except ValueError:
-        raise InvalidInput(f"bbox must be 'min_x,min_y,max_x,max_y' in metres, got {bbox!r}") from None
+        raise InvalidInput(
+            f"bbox must be 'min_x,min_y,max_x,max_y' in metres, got {bbox!r}"
+        ) from None
     if len(vals) != 4 or not all(np.isfinite(vals)):
-        raise InvalidInput(f"bbox must be 'min_x,min_y,max_x,max_y': 4 finite numbers, got {bbox!r}")
+        raise InvalidInput(
+            f"bbox must be 'min_x,min_y,max_x,max_y': 4 finite numbers, got {bbox!r}"
+        )
     x0, y0, x1, y1 = vals
     return min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1)
 
@@ -210,7 +216,10 @@ def element_states(
     if bbox_m is not None:
         x0, y0, x1, y1 = bbox_m
         q = q.where(
-            Element.max_x_m >= x0, Element.min_x_m <= x1, Element.max_y_m >= y0, Element.min_y_m <= y1
+            Element.max_x_m >= x0,
+            Element.min_x_m <= x1,
+            Element.max_y_m >= y0,
+            Element.min_y_m <= y1,
         )
     elements = list(session.scalars(q.order_by(Element.id)))
     reviews = latest_reviews(session, [e.id for e in elements], as_of=as_of)
@@ -261,7 +270,9 @@ def reviewed_geojson(
             "scene_id": scene.id,
             "version": version.number,
             "review_complete": completion is not None,
-            "review_completed_at": None if completion is None else completion.created_at.isoformat(),
+            "review_completed_at": None
+            if completion is None
+            else completion.created_at.isoformat(),
             "review_completed_by": None if completion is None else completion.reviewer,
         },
     )
@@ -283,5 +294,3 @@ def element_or_404(session: Session, element_id: int) -> tuple[Element, LabelVer
     version = session.get(LabelVersion, el.version_id)
     assert version is not None
     return el, version
-
-

@@ -87,7 +87,10 @@ def _held_out(session: Session, exclude: set[int]) -> list[dict]:
     )
     q = (
         select(LabelVersion.scene_id)
-        .join(latest, (latest.c.scene_id == LabelVersion.scene_id) & (latest.c.number == LabelVersion.number))
+        .join(
+            latest,
+            (latest.c.scene_id == LabelVersion.scene_id) & (latest.c.number == LabelVersion.number),
+        )
         .join(ReviewCompletion, ReviewCompletion.version_id == LabelVersion.id)
         .where(LabelVersion.scene_id.not_in(exclude))
         .group_by(LabelVersion.scene_id)

@@ -47,6 +47,7 @@ def log(tmp_path_factory) -> Path:  # type: ignore[no-untyped-def]
 
 def _export(log: Path, *, sha256: str | None = None) -> ReviewExport:
     """The straight road's GT reviewed: the left curb rejected, a centre line added."""
+
     def el(i: int, e: MapElement, status: str) -> ExportElement:
         return ExportElement(
             id=i, element_key=e.element_id, class_id=e.class_id, class_name=CLASSES[e.class_id],  # type: ignore[arg-type]
@@ -70,8 +71,14 @@ def _export(log: Path, *, sha256: str | None = None) -> ReviewExport:
         origin=None,
         extent_m=None,
         completion=CompletionPublic(
-            id=3, scene_id=7, version=1, review_watermark=9, reviewer="token-x", comment=None,
-            created_at=dt.datetime(2026, 12, 24, tzinfo=dt.UTC), counts={"accepted": 4},
+            id=3,
+            scene_id=7,
+            version=1,
+            review_watermark=9,
+            reviewer="token-x",
+            comment=None,
+            created_at=dt.datetime(2026, 12, 24, tzinfo=dt.UTC),
+            counts={"accepted": 4},
         ),  # fmt: skip
         elements=[el(i, e, "accepted") for i, e in enumerate(kept)] + [el(99, ADDED, "added")],
         rejected=[el(50, e, "rejected") for e in rejected],
@@ -97,7 +104,10 @@ def test_samples_take_the_labeling_input_and_the_reviewed_gt(log) -> None:  # ty
     assert np.array_equal(np.stack([s.bev for s in samples]), fed)
 
     # GT: Algorithm 1 on the reviewed map in each keyframe's ego frame
-    reviewed = VectorMap(tuple(e for e in fx.straight_road_gt() if e.element_id != "curb-left") + (ADDED,), frame="map")
+    reviewed = VectorMap(
+        tuple(e for e in fx.straight_road_gt() if e.element_id != "curb-left") + (ADDED,),
+        frame="map",
+    )
     grid = BevGrid()
     with SceneLogReader(log) as reader:
         poses = [reader.pose_at(t) for t in reader.keyframe_times(hz=LabelConfig().keyframe_hz)]
@@ -110,7 +120,9 @@ def test_samples_take_the_labeling_input_and_the_reviewed_gt(log) -> None:  # ty
 
     # ignore: what no keyframe observed; a cell this keyframe missed but another saw counts
     own = [observed_cells(s.bev, "lidar") for s in samples]
-    assert all(s.ignore is not None and not (s.ignore & o).any() for s, o in zip(samples, own, strict=True))
+    assert all(
+        s.ignore is not None and not (s.ignore & o).any() for s, o in zip(samples, own, strict=True)
+    )
     assert all(s.ignore.any() for s in samples)  # type: ignore[union-attr]
     assert any((~o & ~s.ignore).any() for s, o in zip(samples, own, strict=True))  # type: ignore[operator]
 

@@ -77,7 +77,11 @@ class FinetuneRunner(JobRunner):
             params = dict(job.params)
             base = s.get(ModelVersion, params["base_model"])
             if base is None:
-                job.status, job.error, job.error_kind = JobStatus.failed, "base model gone", "bad_input"
+                job.status, job.error, job.error_kind = (
+                    JobStatus.failed,
+                    "base model gone",
+                    "bad_input",
+                )
                 job.finished_at = func.now()
                 raise JobFailed(f"job {job_id}: base model {params['base_model']} not found")
             base_info = (base.id, Path(base.checkpoint_path), base.input_kind)
@@ -109,11 +113,15 @@ class FinetuneRunner(JobRunner):
             kind = classify(exc)
             message = f"{type(exc).__name__}: {exc}"
             if kind == "transient" and attempt < self.max_attempts:
-                log.warning("fine-tune %s attempt %d failed (will retry): %s", job_id, attempt, message)
+                log.warning(
+                    "fine-tune %s attempt %d failed (will retry): %s", job_id, attempt, message
+                )
                 self._finish(job_id, JobStatus.queued, error=message, kind=kind, final=False)
                 raise TransientJobError(message) from exc  # the run dir stays: resumed
             shutil.rmtree(run_dir, ignore_errors=True)
-            log.error("fine-tune %s failed (%s): %s", job_id, kind, message, exc_info=kind == "internal")
+            log.error(
+                "fine-tune %s failed (%s): %s", job_id, kind, message, exc_info=kind == "internal"
+            )
             self._finish(job_id, JobStatus.failed, error=message, kind=kind)
             raise JobFailed(message) from exc
         shutil.rmtree(run_dir, ignore_errors=True)
@@ -189,7 +197,9 @@ class FinetuneRunner(JobRunner):
         held = [reviewed_scene(ReviewExport.model_validate(e)) for e in params.get("held_out", [])]
         for sc in held:
             figures[f"held_out:{sc.scene_version}"] = evaluate(
-                model.model, reviewed_samples(sc, kind=kind), cfg.grid  # type: ignore[arg-type]
+                model.model,
+                reviewed_samples(sc, kind=kind),
+                cfg.grid,  # type: ignore[arg-type]
             )
         out = self.artifact_dir / "models" / f"model-job-{job_id}.pt"
         out.parent.mkdir(parents=True, exist_ok=True)

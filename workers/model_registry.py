@@ -41,9 +41,7 @@ def input_kind_of(model: Any) -> str:
     return str(model_input_kind(model.config.in_channels, model.meta))
 
 
-def register_checkpoint(
-    sessions: sessionmaker[Session], path: Path, model: Any, *, by: str
-) -> int:
+def register_checkpoint(sessions: sessionmaker[Session], path: Path, model: Any, *, by: str) -> int:
     """The models row of a loaded checkpoint (inserted when its sha256 is new; active when no
     model is), with the calibrator beside it when there is one (autolabel/confidence: the
     labels' confidences depend on it). Returns its id."""

@@ -107,16 +107,28 @@ def record_auto_accepts(session: Session, version: LabelVersion, summary: dict[s
     it with a later decision). Returns how many."""
     policy = summary.get("auto_accept") or {}
     comment = f"auto-accepted: calibrated confidence at or above its class's threshold for precision {policy.get('precision_target')}"
-    rows = session.execute(
-        select(Element.id).where(
-            Element.version_id == version.id,
-            Element.attrs["review_state"].astext == "auto_accepted",
+    rows = (
+        session.execute(
+            select(Element.id).where(
+                Element.version_id == version.id,
+                Element.attrs["review_state"].astext == "auto_accepted",
+            )
         )
-    ).scalars().all()
+        .scalars()
+        .all()
+    )
     if rows:
         session.execute(
             insert(Review),
-            [{"element_id": i, "decision": "accept", "reviewer": AUTO_REVIEWER, "comment": comment} for i in rows],
+            [
+                {
+                    "element_id": i,
+                    "decision": "accept",
+                    "reviewer": AUTO_REVIEWER,
+                    "comment": comment,
+                }
+                for i in rows
+            ],
         )
     return len(rows)
 
@@ -130,4 +142,9 @@ def _extent(
     if not boxes:
         return None
     arr = np.asarray(boxes, dtype=np.float64)
-    return (float(arr[:, 0].min()), float(arr[:, 1].min()), float(arr[:, 2].max()), float(arr[:, 3].max()))
+    return (
+        float(arr[:, 0].min()),
+        float(arr[:, 1].min()),
+        float(arr[:, 2].max()),
+        float(arr[:, 3].max()),
+    )

@@ -46,7 +46,7 @@ _RUST_OS_ERROR = re.compile(r"\(os error \d+\)")
 
 
 def classify(exc: BaseException) -> str:
-    """"bad_input", "transient" or "internal" for an exception raised by labeling."""
+    """ "bad_input", "transient" or "internal" for an exception raised by labeling."""
     if isinstance(exc, TRANSIENT):
         return "transient"
     if isinstance(exc, RuntimeError) and _RUST_OS_ERROR.search(str(exc)):
@@ -113,7 +113,9 @@ class JobRunner:
             # The number write_version will give (the queue's per-scene lock keeps it so): the
             # recording's id is scene + version (docs/REVIEW.md).
             next_version = 1 + (
-                s.scalar(select(func.max(LabelVersion.number)).where(LabelVersion.scene_id == scene.id))
+                s.scalar(
+                    select(func.max(LabelVersion.number)).where(LabelVersion.scene_id == scene.id)
+                )
                 or 0
             )
             job.status = JobStatus.running
@@ -125,7 +127,10 @@ class JobRunner:
             job.progress = 0.0
         log.info(
             "job %s started: scene %s, attempt %d, on %s",
-            job_id, job.scene_id, attempt, self.worker_name,
+            job_id,
+            job.scene_id,
+            attempt,
+            self.worker_name,
         )
         out_dir = self.artifact_dir / "scenes" / str(job.scene_id) / "runs" / f"job-{job_id}"
         shutil.rmtree(out_dir, ignore_errors=True)  # a dead attempt's partial files

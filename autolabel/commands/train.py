@@ -121,7 +121,9 @@ def _review_data(args: argparse.Namespace) -> Path:
     from autolabel.review_samples import build_review_cache, load_export, reviewed_scene
 
     if args.log and len(args.log) != len(args.from_reviews):
-        raise UserError(f"{len(args.log)} --log for {len(args.from_reviews)} exports: one per export")
+        raise UserError(
+            f"{len(args.log)} --log for {len(args.from_reviews)} exports: one per export"
+        )
     if args.reviews_repeat < 1:
         raise UserError(f"--reviews-repeat must be >= 1, got {args.reviews_repeat}")
     kind = args.input

@@ -53,17 +53,19 @@ def _predictions(rng: np.random.Generator) -> list[dict[str, torch.Tensor]]:
         preds.append(
             {
                 "pred_logits": torch.tensor(rng.normal(size=(2, 6, 4)), dtype=torch.float32),
-                "pred_masks": torch.tensor(rng.normal(size=(2, 6, H // 2, W // 2)), dtype=torch.float32),
+                "pred_masks": torch.tensor(
+                    rng.normal(size=(2, 6, H // 2, W // 2)), dtype=torch.float32
+                ),
             }
         )
-    preds[-1]["sem_logits"] = torch.tensor(rng.normal(size=(2, 3, H // 2, W // 2)), dtype=torch.float32)
+    preds[-1]["sem_logits"] = torch.tensor(
+        rng.normal(size=(2, 3, H // 2, W // 2)), dtype=torch.float32
+    )
     return preds
 
 
 def _grads(preds, targets) -> tuple[float, list[torch.Tensor]]:  # type: ignore[no-untyped-def]
-    leaves = [
-        {k: v.clone().requires_grad_(True) for k, v in p.items()} for p in preds
-    ]
+    leaves = [{k: v.clone().requires_grad_(True) for k, v in p.items()} for p in preds]
     loss = build_criterion(num_classes=3)(leaves, targets)["loss"]
     loss.backward()
     return float(loss.detach()), [t.grad for p in leaves for t in p.values()]
@@ -82,7 +84,9 @@ def _perturb_ignored(preds, targets, rng):  # type: ignore[no-untyped-def]
         for key in ("pred_masks", "sem_logits"):
             if key in q:
                 v = q[key].clone()
-                v[..., :6, :] = torch.tensor(rng.normal(scale=20.0, size=v[..., :6, :].shape), dtype=v.dtype)
+                v[..., :6, :] = torch.tensor(
+                    rng.normal(scale=20.0, size=v[..., :6, :].shape), dtype=v.dtype
+                )
                 q[key] = v
         new_p.append(q)
     return new_p, new_t
@@ -178,6 +182,8 @@ def test_shard_round_trip_augmentation_and_collate(tmp_path) -> None:  # type: i
     assert out.ignore[0].any() or out.ignore[-1].any()  # a corner rotated in
     ds = SampleDataset(tmp_path / "cache", grid=GRID)
     _, targets, _ = collate([ds[0], ds[1]])
-    assert torch.equal(targets[0]["ignore"], torch.from_numpy(IGNORE)) and "ignore" not in targets[1]
+    assert (
+        torch.equal(targets[0]["ignore"], torch.from_numpy(IGNORE)) and "ignore" not in targets[1]
+    )
     with pytest.raises(ValueError, match="ignore must be"):
         _sample(np.zeros((3, 3), bool))

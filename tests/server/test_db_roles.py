@@ -46,7 +46,8 @@ def test_the_service_connects_as_the_app_role_which_owns_nothing(service) -> Non
     assert (user, superuser, createrole) == (APP_ROLE, False, False)
     owned = service.sql(
         "SELECT c.relname FROM pg_class c JOIN pg_namespace n ON n.oid = c.relnamespace "
-        "WHERE n.nspname = 'public' AND pg_get_userbyid(c.relowner) <> %s", OWNER_ROLE
+        "WHERE n.nspname = 'public' AND pg_get_userbyid(c.relowner) <> %s",
+        OWNER_ROLE,
     )
     assert owned == []  # every table, index and sequence is the owner's
 
@@ -66,7 +67,8 @@ def test_app_role_adds_history_but_cannot_truncate_update_or_delete_it(service, 
     assert {t: service.sql(f"SELECT count(*) FROM {t}")[0][0] for t in HISTORY} == before
     with psycopg.connect(service.url) as conn:  # what a review does
         conn.execute(
-            "INSERT INTO reviews (element_id, decision, reviewer) VALUES (%s, 'accept', 'psql')", (element_id,)
+            "INSERT INTO reviews (element_id, decision, reviewer) VALUES (%s, 'accept', 'psql')",
+            (element_id,),
         )
     assert service.sql("SELECT count(*) FROM reviews")[0][0] == before["reviews"] + 1
 
@@ -115,5 +117,7 @@ def test_embedded_database_url_gives_the_app_role_after_migrating_as_owner(tmp_p
         assert psycopg.conninfo.conninfo_to_dict(url)["user"] == APP_ROLE
         with psycopg.connect(url) as conn:
             assert conn.execute("SELECT version_num FROM alembic_version").fetchall() == [("0006",)]
-            assert conn.execute("SELECT rolsuper FROM pg_roles WHERE rolname = current_user").fetchone() == (False,)
+            assert conn.execute(
+                "SELECT rolsuper FROM pg_roles WHERE rolname = current_user"
+            ).fetchone() == (False,)
         assert "permission denied" in _fails(url, "TRUNCATE reviews")

@@ -58,7 +58,9 @@ def test_add_element_in_local_and_wgs84(service, scene_id) -> None:  # type: ign
     assert el["geometry"]["coordinates"] == NEW_DIVIDER["coordinates"]
     assert [r["decision"] for r in body["reviews"]] == ["add"]
     hist = service.client.get(f"/elements/{el['id']}/history").json()
-    assert [(r["decision"], r["comment"]) for r in hist["reviews"]] == [("add", "missed centre line")]
+    assert [(r["decision"], r["comment"]) for r in hist["reviews"]] == [
+        ("add", "missed centre line")
+    ]
 
     # a crossing in WGS84 [lon, lat], stored in map metres
     ring_m = np.array([[20.0, -4.0], [23.0, -4.0], [23.0, 4.0], [20.0, 4.0], [20.0, -4.0]])
@@ -82,12 +84,57 @@ def test_add_element_in_local_and_wgs84(service, scene_id) -> None:  # type: ign
 @pytest.mark.parametrize(
     ("body", "needle"),
     [
-        ({"class_name": "divider", "crs": "local", "geometry": {"type": "Polygon", "coordinates": [[[0, 0], [1, 0], [1, 1], [0, 0]]]}}, "LineString"),
-        ({"class_name": "divider", "crs": "local", "geometry": {"type": "LineString", "coordinates": [[0, 0]]}}, "at least 2"),
-        ({"class_name": "divider", "crs": "local", "geometry": {"type": "LineString", "coordinates": [[0, 0], [1e9, 0]]}}, "extent"),
-        ({"class_name": "boundary", "crs": "local", "geometry": {"type": "LineString", "coordinates": [[0, 0], [0, 0]]}}, "degenerate"),
-        ({"class_name": "divider", "crs": "wgs84", "geometry": {"type": "LineString", "coordinates": [[500, 0], [8.4, 49]]}}, "out of range"),
-        ({"class_name": "ped_crossing", "crs": "local", "geometry": {"type": "Polygon", "coordinates": [[[40, -5], [44, 5], [44, -5], [40, 5], [40, -5]]]}}, "not valid"),
+        (
+            {
+                "class_name": "divider",
+                "crs": "local",
+                "geometry": {"type": "Polygon", "coordinates": [[[0, 0], [1, 0], [1, 1], [0, 0]]]},
+            },
+            "LineString",
+        ),
+        (
+            {
+                "class_name": "divider",
+                "crs": "local",
+                "geometry": {"type": "LineString", "coordinates": [[0, 0]]},
+            },
+            "at least 2",
+        ),
+        (
+            {
+                "class_name": "divider",
+                "crs": "local",
+                "geometry": {"type": "LineString", "coordinates": [[0, 0], [1e9, 0]]},
+            },
+            "extent",
+        ),
+        (
+            {
+                "class_name": "boundary",
+                "crs": "local",
+                "geometry": {"type": "LineString", "coordinates": [[0, 0], [0, 0]]},
+            },
+            "degenerate",
+        ),
+        (
+            {
+                "class_name": "divider",
+                "crs": "wgs84",
+                "geometry": {"type": "LineString", "coordinates": [[500, 0], [8.4, 49]]},
+            },
+            "out of range",
+        ),
+        (
+            {
+                "class_name": "ped_crossing",
+                "crs": "local",
+                "geometry": {
+                    "type": "Polygon",
+                    "coordinates": [[[40, -5], [44, 5], [44, -5], [40, 5], [40, -5]]],
+                },
+            },
+            "not valid",
+        ),
         ({"class_name": "lane", "crs": "local", "geometry": NEW_DIVIDER}, "class_name"),
         ({"class_name": "divider", "crs": "local"}, "geometry"),
         ({"class_name": "divider", "crs": "local", "geometry": NEW_DIVIDER, "score": 1}, "score"),
@@ -143,7 +190,9 @@ def test_complete_then_export(service, scene_id, tmp_path: Path) -> None:  # typ
     done = _complete(service, scene_id, comment="all checked")
     assert done.status_code == 201, done.text
     c = done.json()
-    assert c["version"] == 1 and c["comment"] == "all checked" and c["reviewer"].startswith("token-")
+    assert (
+        c["version"] == 1 and c["comment"] == "all checked" and c["reviewer"].startswith("token-")
+    )
     assert c["counts"] == {"accepted": 3, "rejected": 1, "edited": 1, "added": 2}
     assert c["review_watermark"] == service.sql("SELECT max(id) FROM reviews")[0][0]
 
@@ -158,7 +207,9 @@ def test_complete_then_export(service, scene_id, tmp_path: Path) -> None:  # typ
     assert e["format"] == "autolabel-review-export/1" and e["version"] == 1
     assert e["log"]["sha256"] == scene["sha256"] and Path(e["log"]["path"]).is_file()
     assert e["completion"]["id"] == c["id"] and e["model_version"] == "oracle"
-    assert sorted(x["status"] for x in e["elements"]) == ["accepted"] * 3 + ["added"] * 2 + ["edited"]
+    assert sorted(x["status"] for x in e["elements"]) == ["accepted"] * 3 + ["added"] * 2 + [
+        "edited"
+    ]
     assert [x["id"] for x in e["rejected"]] == [by_name["curb-left"]["id"]]
     edited = next(x for x in e["elements"] if x["status"] == "edited")
     assert edited["geometry"]["coordinates"] == [[-20.0, -2.0], [40.0, -2.0]]
@@ -176,7 +227,9 @@ def test_complete_then_export(service, scene_id, tmp_path: Path) -> None:  # typ
     assert boundaries and max(x.points[:, 1].mean() for x in boundaries) < 0  # rejected left curb
 
     # later reviews and additions do not change what this completion exported
-    later = service.client.post(review.format(by_name["div-left"]["id"]), json={"decision": "reject"}, headers=fx.REVIEW)
+    later = service.client.post(
+        review.format(by_name["div-left"]["id"]), json={"decision": "reject"}, headers=fx.REVIEW
+    )
     assert later.status_code == 201
     assert _add(service, scene_id, class_name="boundary", crs="local",
                 geometry={"type": "LineString", "coordinates": [[0.0, 8.0], [20.0, 8.0]]}).status_code == 201  # fmt: skip
@@ -199,7 +252,12 @@ def test_complete_then_export(service, scene_id, tmp_path: Path) -> None:  # typ
         if str(chunk.entity_path) == "/world/map/divider":
             rb = chunk.to_record_batch()
             if "LineStrips3D:labels" in rb.schema.names:
-                labels |= {" ".join(lab.split()[:2]) for row in rb.column("LineStrips3D:labels").to_pylist() if row for lab in row}
+                labels |= {
+                    " ".join(lab.split()[:2])
+                    for row in rb.column("LineStrips3D:labels").to_pylist()
+                    if row
+                    for lab in row
+                }
     assert "added/0001 added" in labels
 
 

@@ -47,7 +47,9 @@ def svc(db_url: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[objec
         TrainSample(f"e{i}", np.random.default_rng(i).random((8, h, w)).astype(np.float32), masks, [0], (line,))
         for i in range(2)
     ])  # fmt: skip
-    service = fx.make_service(db_url, d / "svc", checkpoint=ckpt, oracle=False, finetune_eval_sets=[evalset])
+    service = fx.make_service(
+        db_url, d / "svc", checkpoint=ckpt, oracle=False, finetune_eval_sets=[evalset]
+    )
     service.start_worker()
     service.ckpt = ckpt  # type: ignore[attr-defined]
     yield service
@@ -62,11 +64,19 @@ def _labeled(svc, name: str) -> int:  # type: ignore[no-untyped-def]
 
 def _complete(svc, scene_id: int) -> dict:  # type: ignore[no-untyped-def]
     """Decide every pending element (accept), add a divider, complete the review."""
-    for e in svc.client.get(f"/scenes/{scene_id}/map", params={"review_status": "pending"}).json()["elements"]:
-        r = svc.client.post(f"/elements/{e['id']}/review", json={"decision": "accept"}, headers=fx.REVIEW)
+    for e in svc.client.get(f"/scenes/{scene_id}/map", params={"review_status": "pending"}).json()[
+        "elements"
+    ]:
+        r = svc.client.post(
+            f"/elements/{e['id']}/review", json={"decision": "accept"}, headers=fx.REVIEW
+        )
         assert r.status_code == 201
     line = {"type": "LineString", "coordinates": [[-10.0, 1.75], [30.0, 1.75]]}
-    r = svc.client.post(f"/scenes/{scene_id}/elements", json={"class_name": "divider", "geometry": line, "crs": "local"}, headers=fx.REVIEW)
+    r = svc.client.post(
+        f"/scenes/{scene_id}/elements",
+        json={"class_name": "divider", "geometry": line, "crs": "local"},
+        headers=fx.REVIEW,
+    )
     assert r.status_code == 201, r.text
     done = svc.client.post(f"/scenes/{scene_id}/review-complete", headers=fx.REVIEW)
     assert done.status_code == 201, done.text
@@ -87,7 +97,11 @@ def _models(svc) -> list[dict]:  # type: ignore[no-untyped-def]
 
 def test_the_configured_checkpoint_is_the_active_model(svc, scenes) -> None:  # type: ignore[no-untyped-def]
     [base] = _models(svc)
-    assert base["status"] == "active" and base["input_kind"] == "lidar" and base["promoted_by"] == "config"
+    assert (
+        base["status"] == "active"
+        and base["input_kind"] == "lidar"
+        and base["promoted_by"] == "config"
+    )
     assert base["checkpoint_sha256"] == file_sha256(svc.ckpt) and base["parent_id"] is None
     versions = svc.client.get(f"/scenes/{scenes['tune']}/versions").json()["versions"]
     assert versions[-1]["model_id"] == base["id"]
@@ -145,7 +159,9 @@ def test_finetune_promote_and_label_with_the_candidate(svc, scenes) -> None:  # 
 
     promoted = svc.client.post(f"/models/{cand['id']}/promote", headers=fx.ADMIN)
     assert promoted.status_code == 200, promoted.text
-    assert promoted.json()["status"] == "active" and promoted.json()["promoted_by"].startswith("token-")
+    assert promoted.json()["status"] == "active" and promoted.json()["promoted_by"].startswith(
+        "token-"
+    )
     assert {m["id"]: m["status"] for m in _models(svc)}[base["id"]] == "retired"
     # the running worker labels the next job with it: no restart
     rl = svc.client.post(f"/scenes/{scenes['open']}/relabel", headers=fx.SUBMIT)
@@ -157,7 +173,9 @@ def test_finetune_promote_and_label_with_the_candidate(svc, scenes) -> None:  # 
 def test_a_cancelled_finetune_leaves_no_model(svc, scenes) -> None:  # type: ignore[no-untyped-def]
     active = next(m for m in _models(svc) if m["status"] == "active")
     before = len(_models(svc))
-    r = _finetune(svc, base_model=active["id"], scenes=[scenes["tune"]], max_steps=5000, batch_size=1)
+    r = _finetune(
+        svc, base_model=active["id"], scenes=[scenes["tune"]], max_steps=5000, batch_size=1
+    )
     assert r.status_code == 202, r.text
     job_id = r.json()["job"]["id"]
     deadline = time.monotonic() + 300
@@ -205,7 +223,10 @@ def test_a_finetune_killed_mid_run_resumes_from_its_last_checkpoint(svc, scenes)
     assert svc.sql("SELECT count(*) FROM models WHERE job_id = %s", job_id)[0][0] == 0
 
     calls[0] = 0
-    assert runner.run(job_id, attempt=2, should_abort=lambda: bool(calls.__setitem__(0, calls[0] + 1))) == "succeeded"
+    assert (
+        runner.run(job_id, attempt=2, should_abort=lambda: bool(calls.__setitem__(0, calls[0] + 1)))
+        == "succeeded"
+    )
     # the samples, steps 4-6 only, the scoring
     assert calls[0] == 5
     [(steps,)] = svc.sql("SELECT train->'steps' FROM models WHERE job_id = %s", job_id)
@@ -227,12 +248,16 @@ def test_a_checkpoint_registers_with_the_calibrator_beside_it(svc, tmp_path) -> 
     cal.write_text('{"format": "any: registration hashes the file"}')
     engine = build_engine(svc.url, pool_size=1)
     try:
-        model_id = register_checkpoint(build_sessionmaker(engine), ckpt, load_checkpoint(ckpt), by="test")
+        model_id = register_checkpoint(
+            build_sessionmaker(engine), ckpt, load_checkpoint(ckpt), by="test"
+        )
     finally:
         engine.dispose()
     row = svc.client.get(f"/models/{model_id}").json()
     # a model is active already (the configured one): this one waits as a candidate
     assert row["status"] == "candidate" and row["calibrator_sha256"] == file_sha256(cal)
-    assert svc.sql("SELECT calibrator_path FROM models WHERE id = %s", model_id) == [(str(cal.resolve()),)]
+    assert svc.sql("SELECT calibrator_path FROM models WHERE id = %s", model_id) == [
+        (str(cal.resolve()),)
+    ]
     [base] = [m for m in _models(svc) if m["promoted_by"] == "config"]
     assert base["calibrator_sha256"] is None  # none beside the configured tiny checkpoint

@@ -50,7 +50,10 @@ def validated_geometry(
     except (ValueError, TypeError) as exc:
         raise InvalidInput(f"invalid geometry: {exc}") from None
     ext = (
-        version.extent_min_x_m, version.extent_min_y_m, version.extent_max_x_m, version.extent_max_y_m
+        version.extent_min_x_m,
+        version.extent_min_y_m,
+        version.extent_max_x_m,
+        version.extent_max_y_m,
     )
     if None not in ext:
         area = shapely.box(*ext)
@@ -61,7 +64,12 @@ def validated_geometry(
     return element_geometry(pts, class_id=class_id, origin=None, crs="local")
 
 
-@router.post("/{element_id}/review", status_code=201, response_model=ReviewPublic, responses=errors(400, 404, 413))
+@router.post(
+    "/{element_id}/review",
+    status_code=201,
+    response_model=ReviewPublic,
+    responses=errors(400, 404, 413),
+)
 def review(
     element_id: RowId, body: ReviewCreate, request: Request, session: SessionDep, who: ReviewerDep
 ) -> ReviewPublic:

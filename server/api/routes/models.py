@@ -45,7 +45,9 @@ def get_model(model_id: RowId, session: SessionDep, _: ReaderDep) -> ModelPublic
     return ModelPublic.model_validate(models_service.model_or_404(session, model_id))
 
 
-@router.post("", status_code=202, response_model=FinetuneQueued, responses=errors(400, 404, 409, 413))
+@router.post(
+    "", status_code=202, response_model=FinetuneQueued, responses=errors(400, 404, 409, 413)
+)
 def finetune(
     body: FinetuneCreate, sessions: SessionsDep, queue: QueueDep, _: AdminDep
 ) -> FinetuneQueued:

@@ -18,7 +18,10 @@ router = APIRouter(prefix="/scenes", tags=["review"])
 
 
 @router.post(
-    "/{scene_id}/elements", status_code=201, response_model=HistoryPublic, responses=errors(400, 404, 413)
+    "/{scene_id}/elements",
+    status_code=201,
+    response_model=HistoryPublic,
+    responses=errors(400, 404, 413),
 )
 def add_element(
     scene_id: RowId, body: ElementCreate, request: Request, session: SessionDep, who: ReviewerDep

@@ -86,13 +86,18 @@ def _origin_field(raw: Any) -> Origin | None:
         raise InvalidInput(f"origin must be JSON {{lat_deg, lon_deg, alt_m}}: {exc}") from None
 
 
-async def _receive_upload(request: Request, settings: Settings) -> tuple[Path, int, str, str, Origin | None]:
+async def _receive_upload(
+    request: Request, settings: Settings
+) -> tuple[Path, int, str, str, Origin | None]:
     limit = settings.max_upload_bytes
     declared = request.headers.get("content-length")
     if declared is not None and declared.isdigit() and int(declared) > limit + MULTIPART_OVERHEAD:
         raise TooLarge(f"upload of {declared} bytes exceeds the limit of {limit} bytes")
     parser = MultiPartParser(
-        request.headers, _limited(request.stream(), limit + MULTIPART_OVERHEAD), max_files=1, max_fields=8
+        request.headers,
+        _limited(request.stream(), limit + MULTIPART_OVERHEAD),
+        max_files=1,
+        max_fields=8,
     )
     try:
         form = await parser.parse()
@@ -128,7 +133,11 @@ SUBMIT_BODY: dict[str, Any] = {
                 "type": "object",
                 "required": ["file"],
                 "properties": {
-                    "file": {"type": "string", "format": "binary", "description": "the MCAP scene log"},
+                    "file": {
+                        "type": "string",
+                        "format": "binary",
+                        "description": "the MCAP scene log",
+                    },
                     "name": {"type": "string", "description": "default: the file name"},
                     "origin": {"type": "string", "description": ORIGIN_JSON},
                 },
@@ -141,8 +150,18 @@ SUBMIT_BODY: dict[str, Any] = {
     },
 }
 SUBMIT_QUERY: list[dict[str, Any]] = [
-    {"name": "name", "in": "query", "schema": {"type": "string"}, "description": "application/octet-stream only"},
-    {"name": "origin", "in": "query", "schema": {"type": "string"}, "description": f"application/octet-stream only; {ORIGIN_JSON}"},
+    {
+        "name": "name",
+        "in": "query",
+        "schema": {"type": "string"},
+        "description": "application/octet-stream only",
+    },
+    {
+        "name": "origin",
+        "in": "query",
+        "schema": {"type": "string"},
+        "description": f"application/octet-stream only; {ORIGIN_JSON}",
+    },
 ]
 
 
@@ -201,8 +220,15 @@ async def submit_scene(
     def create() -> SceneSubmitted:
         with sessions.begin() as s:
             scene = scenes_service.create_scene(
-                s, name=name, source=source, log_path=path, size_bytes=size, sha256=sha,
-                origin=origin, log_origin=checked.origin, topics=checked.topics,
+                s,
+                name=name,
+                source=source,
+                log_path=path,
+                size_bytes=size,
+                sha256=sha,
+                origin=origin,
+                log_origin=checked.origin,
+                topics=checked.topics,
             )
             scene_id = scene.id
         job = scenes_service.enqueue_label_job(sessions, queue, scene_id=scene_id)
@@ -231,8 +257,15 @@ def get_scene(scene_id: RowId, session: SessionDep, _: ReaderDep) -> ScenePublic
     return scene_public(session, scene_or_404(session, scene_id))
 
 
-@router.post("/{scene_id}/relabel", status_code=202, response_model=SceneSubmitted, responses=errors(404, 409))
-def relabel(scene_id: RowId, sessions: SessionsDep, queue: QueueDep, _: SubmitterDep) -> SceneSubmitted:
+@router.post(
+    "/{scene_id}/relabel",
+    status_code=202,
+    response_model=SceneSubmitted,
+    responses=errors(404, 409),
+)
+def relabel(
+    scene_id: RowId, sessions: SessionsDep, queue: QueueDep, _: SubmitterDep
+) -> SceneSubmitted:
     job = scenes_service.enqueue_label_job(sessions, queue, scene_id=scene_id)
     with sessions() as s:
         return SceneSubmitted(
@@ -274,7 +307,9 @@ def _states(
     if statuses:
         bad = statuses - set(map_query.REVIEW_STATUSES)
         if bad:
-            raise InvalidInput(f"unknown review_status {sorted(bad)}; use {', '.join(map_query.REVIEW_STATUSES)}")
+            raise InvalidInput(
+                f"unknown review_status {sorted(bad)}; use {', '.join(map_query.REVIEW_STATUSES)}"
+            )
     states = map_query.element_states(
         session,
         ver,
@@ -327,9 +362,14 @@ def scene_map(
     bbox: str | None = FilterBbox,
     review_status: list[str] | None = FilterStatus,
 ) -> MapPublic:
-    _scene, ver, states = _states(session, scene_id, version, classes, min_score, bbox, review_status)
+    _scene, ver, states = _states(
+        session, scene_id, version, classes, min_score, bbox, review_status
+    )
     return MapPublic(
-        scene_id=scene_id, version=ver.number, count=len(states), elements=[s.public() for s in states]
+        scene_id=scene_id,
+        version=ver.number,
+        count=len(states),
+        elements=[s.public() for s in states],
     )
 
 
@@ -364,7 +404,12 @@ GEOJSON_QUERY: list[dict[str, Any]] = [
         "description": CLASS_DOC,
     },
     {"name": "min_score", "in": "query", "schema": {"type": "number", "minimum": 0, "maximum": 1}},
-    {"name": "bbox", "in": "query", "schema": {"type": "string", "pattern": BBOX_PATTERN}, "description": BBOX_DOC},
+    {
+        "name": "bbox",
+        "in": "query",
+        "schema": {"type": "string", "pattern": BBOX_PATTERN},
+        "description": BBOX_DOC,
+    },
 ]
 
 
@@ -468,12 +513,18 @@ def _artifact(session: SessionDep, scene_id: int, version: int | None, name: str
 @router.get(
     "/{scene_id}/frames.json",
     response_class=FileResponse,
-    responses={200: {"content": {"application/json": {"schema": {"type": "object"}}}}, **errors(404)},
+    responses={
+        200: {"content": {"application/json": {"schema": {"type": "object"}}}},
+        **errors(404),
+    },
 )
-def frames(scene_id: RowId, session: SessionDep, _: ReaderDep, version: VersionParam = None) -> FileResponse:
+def frames(
+    scene_id: RowId, session: SessionDep, _: ReaderDep, version: VersionParam = None
+) -> FileResponse:
     """Per-keyframe predictions in MapTR's result format (ego frame)."""
-    return FileResponse(_artifact(session, scene_id, version, "frames.json"), media_type="application/json")
+    return FileResponse(
+        _artifact(session, scene_id, version, "frames.json"), media_type="application/json"
+    )
+
 
 # GET /scenes/{id}/recording.rrd and /viewer live in recordings.py (review in Rerun).
-
-

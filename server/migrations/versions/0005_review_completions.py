@@ -30,9 +30,13 @@ APP_ROLE = "autolabel_app"  # server.db.roles.APP_ROLE (migrations stay importab
 def app_role_exists() -> bool:
     """Migration 0004's check: without the role (an external server's one-URL fallback) the
     grants are skipped with a warning."""
-    found = op.get_bind().execute(text("SELECT 1 FROM pg_roles WHERE rolname = :r"), {"r": APP_ROLE})
+    found = op.get_bind().execute(
+        text("SELECT 1 FROM pg_roles WHERE rolname = :r"), {"r": APP_ROLE}
+    )
     if found.first() is None:
-        log.warning("no role %s: its grants are skipped (the service runs as the migrating role)", APP_ROLE)
+        log.warning(
+            "no role %s: its grants are skipped (the service runs as the migrating role)", APP_ROLE
+        )
         return False
     return True
 
@@ -47,7 +51,10 @@ def upgrade() -> None:
         sa.Column("reviewer", sa.String(length=128), nullable=False),
         sa.Column("comment", sa.Text(), nullable=True),
         sa.Column(
-            "created_at", sa.DateTime(timezone=True), server_default=sa.text("now()"), nullable=False
+            "created_at",
+            sa.DateTime(timezone=True),
+            server_default=sa.text("now()"),
+            nullable=False,
         ),
         sa.ForeignKeyConstraint(["scene_id"], ["scenes.id"]),
         sa.ForeignKeyConstraint(["version_id"], ["label_versions.id"]),

@@ -45,7 +45,10 @@ def upgrade() -> None:
         sa.Column("promoted_by", sa.String(length=128), nullable=True),
         sa.Column("promoted_at", sa.DateTime(timezone=True), nullable=True),
         sa.Column(
-            "created_at", sa.DateTime(timezone=True), server_default=sa.text("now()"), nullable=False
+            "created_at",
+            sa.DateTime(timezone=True),
+            server_default=sa.text("now()"),
+            nullable=False,
         ),
         sa.ForeignKeyConstraint(["parent_id"], ["models.id"]),
         sa.ForeignKeyConstraint(["job_id"], ["jobs.id"]),
@@ -78,7 +81,11 @@ def upgrade() -> None:
     )
     op.alter_column("jobs", "scene_id", existing_type=sa.Integer(), nullable=True)
     # without the role (an external server's one-URL fallback) 0004 and 0005 warned already
-    if op.get_bind().execute(text("SELECT 1 FROM pg_roles WHERE rolname = :r"), {"r": APP_ROLE}).first():
+    if (
+        op.get_bind()
+        .execute(text("SELECT 1 FROM pg_roles WHERE rolname = :r"), {"r": APP_ROLE})
+        .first()
+    ):
         op.execute(f"GRANT SELECT, INSERT, UPDATE ON models TO {APP_ROLE}")
         op.execute(f"GRANT USAGE, SELECT ON SEQUENCE models_id_seq TO {APP_ROLE}")
 
