@@ -198,8 +198,8 @@ class FinetuneRunner(JobRunner):
         for sc in held:
             figures[f"held_out:{sc.scene_version}"] = evaluate(
                 model.model,
-                reviewed_samples(sc, kind=kind),
-                cfg.grid,  # type: ignore[arg-type]
+                reviewed_samples(sc, kind=kind),  # type: ignore[arg-type]
+                cfg.grid,
             )
         out = self.artifact_dir / "models" / f"model-job-{job_id}.pt"
         out.parent.mkdir(parents=True, exist_ok=True)
