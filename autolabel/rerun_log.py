@@ -18,10 +18,10 @@ Timelines: `frame` (keyframe index) and `sensor_time` (the keyframe's timestamp)
 
 Review states (world/map, top/map): pending keeps the class colour, auto_accepted (the
 calibrated confidence reached its class's threshold, autolabel/confidence) is light green,
-accepted green, edited pink, rejected violet, thin and translucent. Every state's colour is
-saturated (chroma >= 80), so none reads as the grey LiDAR, and none is the GT's yellow. Each
-strip's label reads "<element id> <state> <confidence>" and is hidden until hovered or selected
-(show_labels off): at scene scale the labels hid the map.
+accepted green, edited pink, added (drawn by a reviewer) cyan, rejected violet, thin and
+translucent. Every state's colour is saturated (chroma >= 80), so none reads as the grey LiDAR,
+and none is the GT's yellow. Each strip's label reads "<element id> <state> <confidence>" and is
+hidden until hovered or selected (show_labels off): at scene scale the labels hid the map.
 `relog_review` copies a written recording and re-logs the scene map with the current review
 states (same recording id), which is what the server serves after reviews.
 """
@@ -51,6 +51,7 @@ REVIEW_COLORS: dict[str, tuple[int, int, int, int]] = {
     "auto_accepted": (150, 255, 150, 255),
     "accepted": (40, 220, 90, 255),
     "edited": (255, 60, 220, 255),
+    "added": (0, 230, 230, 255),  # drawn by a reviewer
     "rejected": (120, 40, 200, 150),
 }
 GT_COLOR = (255, 235, 0, 190)
@@ -166,7 +167,9 @@ def scene_bounds(
     return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
 
 
-def _map_bounds(vmap: VectorMap, *, margin_m: float = 10.0) -> tuple[float, float, float, float] | None:
+def _map_bounds(
+    vmap: VectorMap, *, margin_m: float = 10.0
+) -> tuple[float, float, float, float] | None:
     if not len(vmap):
         return None
     pts = np.concatenate([e.points for e in vmap])
@@ -307,7 +310,10 @@ def log_trajectory(rec: rr.RecordingStream, poses: Sequence[Pose]) -> None:
         rec.log(
             "top/trajectory",
             rr.LineStrips2D(
-                [_top(xyz)], colors=[(255, 255, 255, 120)], radii=_ui(1.0), draw_order=_DRAW_TRAJECTORY
+                [_top(xyz)],
+                colors=[(255, 255, 255, 120)],
+                radii=_ui(1.0),
+                draw_order=_DRAW_TRAJECTORY,
             ),
             static=True,
         )

@@ -7,8 +7,10 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-ReviewStatus = Literal["pending", "accepted", "rejected", "edited"]
+ReviewStatus = Literal["pending", "accepted", "rejected", "edited", "added"]
 Decision = Literal["accept", "reject", "edit"]
+# what the history holds: the decisions, and "add" for an element a reviewer drew
+HistoryDecision = Literal["accept", "reject", "edit", "add"]
 
 
 class ElementPublic(BaseModel):
@@ -38,7 +40,9 @@ class MapPublic(BaseModel):
 # A hand edit is a few hundred vertices; a runaway client must not cost the API process seconds
 # of shapely validation (bodies over server.body_limit's byte cap are refused while streaming).
 MAX_EDIT_VERTICES = 20_000
-Position = Annotated[list[float], Field(min_length=2, max_length=3, description="[x, y] or [lon, lat]")]
+Position = Annotated[
+    list[float], Field(min_length=2, max_length=3, description="[x, y] or [lon, lat]")
+]
 Comment = Annotated[str | None, Field(max_length=4000)]
 
 
@@ -53,9 +57,9 @@ class PolygonGeometry(BaseModel):
     """A crossing's edited outline (GeoJSON, one ring: no holes; closed or not)."""
 
     type: Literal["Polygon"]
-    coordinates: list[Annotated[list[Position], Field(min_length=3, max_length=MAX_EDIT_VERTICES)]] = Field(
-        min_length=1, max_length=1
-    )
+    coordinates: list[
+        Annotated[list[Position], Field(min_length=3, max_length=MAX_EDIT_VERTICES)]
+    ] = Field(min_length=1, max_length=1)
 
 
 class ReviewVerdict(BaseModel):
@@ -89,7 +93,7 @@ ReviewCreate = Annotated[ReviewVerdict | ReviewEdit, Field(discriminator="decisi
 class ReviewPublic(BaseModel):
     id: int
     element_id: int
-    decision: Decision
+    decision: HistoryDecision
     geometry: dict[str, Any] | None
     reviewer: str
     comment: str | None

@@ -20,7 +20,9 @@ from server.api.routes import (
     elements,
     health,
     jobs,
+    models,
     recordings,
+    review_complete,
     review_page,
     review_queue,
     scenes,
@@ -106,7 +108,15 @@ def create_app(settings: Settings, *, database_url: str | None = None) -> FastAP
     )
     app.add_middleware(JsonBodyLimit)
     install_error_handlers(app)
-    for router in (scenes.router, recordings.router, jobs.router, elements.router, health.router):
+    for router in (
+        scenes.router,
+        recordings.router,
+        jobs.router,
+        elements.router,
+        review_complete.router,
+        models.router,
+        health.router,
+    ):
         app.include_router(router)
     app.include_router(review_queue.router)
     app.include_router(review_page.router)

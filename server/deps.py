@@ -45,7 +45,9 @@ def scope(name: str) -> Callable[..., Awaitable[Principal]]:
     """
 
     async def dep(request: Request, settings: SettingsDep) -> Principal:
-        return require_scope(authenticate(request.headers.get("authorization"), settings.tokens), name)
+        return require_scope(
+            authenticate(request.headers.get("authorization"), settings.tokens), name
+        )
 
     dep.required_scope = name  # type: ignore[attr-defined]
     return dep
@@ -60,4 +62,5 @@ async def reader(request: Request, settings: SettingsDep) -> Principal | None:
 
 SubmitterDep = Annotated[Principal, Depends(scope("submit"))]
 ReviewerDep = Annotated[Principal, Depends(scope("review"))]
+AdminDep = Annotated[Principal, Depends(scope("admin"))]
 ReaderDep = Annotated[Principal | None, Depends(reader)]

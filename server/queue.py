@@ -1,5 +1,5 @@
-"""The Procrastinate app: the per-scene labeling task, the stalled-job recovery, the queue
-pruning task, and the exceptions a task's runner raises at the job boundary.
+"""The Procrastinate app: the per-scene labeling task, the fine-tune task, the stalled-job
+recovery, the queue pruning task, and the exceptions a task's runner raises at the job boundary.
 
 The queue's shape lives with the server, which defers and cancels its jobs; the workers run
 them (`workers/main.py` passes the runner in the job context), so imports go workers -> server.
@@ -43,6 +43,11 @@ class JobCancelled(Exception):
 LABEL_QUEUE = "label"
 MAINTENANCE_QUEUE = "maintenance"
 LABEL_TASK = "label_scene"
+# a fine-tune (workers/finetune.py) runs on the label queue: any worker takes it, one job at a
+# time, so the others keep labeling
+FINETUNE_TASK = "finetune_model"
+# the tasks whose jobs the stalled-job sweep hands back
+RECOVERED_TASKS = (LABEL_TASK, FINETUNE_TASK)
 
 
 # Our `cancelling` rows whose queue job has ended (or is gone): nothing will run them again, so
@@ -95,6 +100,19 @@ def build_queue(conninfo: str, *, settings: Settings, sync: bool = False) -> pro
         except JobFailed:
             raise
 
+    @app.task(name=FINETUNE_TASK, queue=LABEL_QUEUE, pass_context=True, retry=retry)
+    def finetune_model(context: procrastinate.JobContext, job_id: int) -> str:
+        runner = context.additional_context["finetuner"]
+        assert context.job is not None
+        try:
+            return str(
+                runner.run(
+                    job_id, attempt=context.job.attempts + 1, should_abort=context.should_abort
+                )
+            )
+        except JobCancelled as exc:
+            raise JobAborted(str(exc)) from exc
+
     @app.periodic(cron=PRUNE_CRON, periodic_id="prune_finished_jobs")
     @app.task(
         name="prune_finished_jobs",
@@ -109,16 +127,18 @@ def build_queue(conninfo: str, *, settings: Settings, sync: bool = False) -> pro
 
 
 async def recover_stalled(app: procrastinate.App, settings: Settings) -> int:
-    """Hand back every labeling job whose worker has not heartbeated for STALLED_AFTER_S, then
+    """Hand back every labeling or fine-tune job whose worker has not heartbeated for STALLED_AFTER_S, then
     settle `cancelling` rows whose queue job has ended. Every worker runs it beside its jobs
     (workers/main.py), every RECOVERY_EVERY_S: as a queue job it waited behind the labeling
     backlog (bench/load.py under faults: a killed job ran again after a median 134 s). Two
     workers sweeping at once are harmless: the second retry of a job finds it no longer
     `doing` and is skipped. Returns the jobs this call handed back."""
     manager = app.job_manager
-    stalled = await manager.get_stalled_jobs(
-        seconds_since_heartbeat=settings.stalled_after_s, task_name=LABEL_TASK
-    )
+    stalled: list[Any] = []
+    for task in RECOVERED_TASKS:
+        stalled += await manager.get_stalled_jobs(
+            seconds_since_heartbeat=settings.stalled_after_s, task_name=task
+        )
     handed = 0
     for job in stalled:
         try:

@@ -50,7 +50,7 @@ FLOORS: tuple[tuple[str, ...], ...] = (
     ("autolabel.predict", "autolabel.rerun_log", "autolabel.rerun_hub"),
     ("autolabel.fusion", "autolabel.label_observers"),
     ("autolabel.confidence",),
-    ("autolabel.pipeline", "autolabel.train"),
+    ("autolabel.pipeline", "autolabel.train", "autolabel.review_samples"),
     ("autolabel.service_process", "autolabel.worker_pool"),
     ("server",),
     ("workers",),

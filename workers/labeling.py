@@ -75,6 +75,10 @@ class Models:
 
         return self._load(shipped_model_for(log_path))
 
+    def configured_checkpoint(self) -> Any | None:
+        """The model loaded from `checkpoint` (None without one)."""
+        return None if self.checkpoint is None else self._loaded[self.checkpoint]
+
     def _load(self, path: Path) -> Any:
         if path not in self._loaded:
             model = load_model(path, device=self.device, index=self.index)

@@ -26,6 +26,8 @@ from server.queue import (
 )
 from server.settings import Settings
 from workers import labeling
+from workers.finetune import FinetuneRunner
+from workers.model_registry import ActiveModel, register_checkpoint
 from workers.runner import JobRunner
 
 log = logging.getLogger(__name__)
@@ -46,10 +48,18 @@ def build_worker(
         device=settings.device,
         index=settings.worker_index,
     )
+    sessions = build_sessionmaker(engine)
+    configured = models.configured_checkpoint()
+    model_id = None
+    if configured is not None:
+        assert settings.checkpoint is not None
+        model_id = register_checkpoint(sessions, settings.checkpoint, configured, by="config")
+    active = ActiveModel(sessions, models, configured_id=model_id)
     runner = JobRunner(
-        sessions=build_sessionmaker(engine),
+        sessions=sessions,
         artifact_dir=settings.artifact_dir,
         models=models,
+        active=active,
         worker_name=name,
         max_attempts=settings.job_max_attempts,
         slow_down_s=settings.slow_down_s,
@@ -65,7 +75,18 @@ def build_worker(
         "name": name,
         # Labeling is CPU-bound and synchronous: one job at a time per process.
         "concurrency": 1,
-        "additional_context": {"runner": runner},
+        "additional_context": {
+            "runner": runner,
+            "finetuner": FinetuneRunner(
+                sessions=sessions,
+                artifact_dir=settings.artifact_dir,
+                worker_name=name,
+                max_attempts=settings.job_max_attempts,
+                sim_data=settings.finetune_sim_data,
+                eval_sets=settings.finetune_eval_sets,
+                slow_down_s=settings.slow_down_s,
+            ),
+        },
         "update_heartbeat_interval": settings.worker_heartbeat_s,
         "stalled_worker_timeout": settings.stalled_after_s,
         "fetch_job_polling_interval": 1.0,

@@ -35,7 +35,9 @@ def element_row(el: MapElement, *, index: int) -> dict[str, Any]:
     }
 
 
-def write_version(session: Session, *, job_id: int, outcome: LabelOutcome) -> LabelVersion:
+def write_version(
+    session: Session, *, job_id: int, outcome: LabelOutcome, model_id: int | None = None
+) -> LabelVersion:
     """Insert the version and its elements and mark the job succeeded; the caller commits.
 
     Idempotent per job: a job re-executed after its worker died finds its version (the
@@ -67,6 +69,7 @@ def write_version(session: Session, *, job_id: int, outcome: LabelOutcome) -> La
         job_id=job_id,
         number=number,
         model_version=outcome.model_version,
+        model_id=model_id,
         config=outcome.config,
         timings=dict(summary.get("timings_s", {})),
         metrics={k: summary[k] for k in ("scene", "per_frame") if k in summary},
@@ -104,16 +107,28 @@ def record_auto_accepts(session: Session, version: LabelVersion, summary: dict[s
     it with a later decision). Returns how many."""
     policy = summary.get("auto_accept") or {}
     comment = f"auto-accepted: calibrated confidence at or above its class's threshold for precision {policy.get('precision_target')}"
-    rows = session.execute(
-        select(Element.id).where(
-            Element.version_id == version.id,
-            Element.attrs["review_state"].astext == "auto_accepted",
+    rows = (
+        session.execute(
+            select(Element.id).where(
+                Element.version_id == version.id,
+                Element.attrs["review_state"].astext == "auto_accepted",
+            )
         )
-    ).scalars().all()
+        .scalars()
+        .all()
+    )
     if rows:
         session.execute(
             insert(Review),
-            [{"element_id": i, "decision": "accept", "reviewer": AUTO_REVIEWER, "comment": comment} for i in rows],
+            [
+                {
+                    "element_id": i,
+                    "decision": "accept",
+                    "reviewer": AUTO_REVIEWER,
+                    "comment": comment,
+                }
+                for i in rows
+            ],
         )
     return len(rows)
 
@@ -127,4 +142,9 @@ def _extent(
     if not boxes:
         return None
     arr = np.asarray(boxes, dtype=np.float64)
-    return (float(arr[:, 0].min()), float(arr[:, 1].min()), float(arr[:, 2].max()), float(arr[:, 3].max()))
+    return (
+        float(arr[:, 0].min()),
+        float(arr[:, 1].min()),
+        float(arr[:, 2].max()),
+        float(arr[:, 3].max()),
+    )

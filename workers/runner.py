@@ -24,6 +24,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from server.db.models import Job, JobStatus, LabelVersion, Scene
 from server.queue import JobCancelled, JobFailed, TransientJobError
 from workers import labeling
+from workers.model_registry import ActiveModel
 from workers.results import write_version
 
 log = logging.getLogger(__name__)
@@ -45,7 +46,7 @@ _RUST_OS_ERROR = re.compile(r"\(os error \d+\)")
 
 
 def classify(exc: BaseException) -> str:
-    """"bad_input", "transient" or "internal" for an exception raised by labeling."""
+    """ "bad_input", "transient" or "internal" for an exception raised by labeling."""
     if isinstance(exc, TRANSIENT):
         return "transient"
     if isinstance(exc, RuntimeError) and _RUST_OS_ERROR.search(str(exc)):
@@ -71,6 +72,7 @@ class JobRunner:
         slow_down_s: float = 0.0,
         batch_size: int = 8,
         rerun_grpc_url: str | None = None,
+        active: ActiveModel | None = None,
         auto_accept_precision: float | None = None,
     ) -> None:
         self.sessions = sessions
@@ -81,6 +83,8 @@ class JobRunner:
         self.slow_down_s = slow_down_s
         self.batch_size = batch_size
         self.rerun_grpc_url = rerun_grpc_url  # the live review hub (docs/REVIEW.md), or None
+        # the registered active model, read per job (None: always `models`' selection)
+        self.active = active
         self.auto_accept_precision = auto_accept_precision  # None: auto-accept off
 
     def run(self, job_id: int, *, attempt: int, should_abort: Callable[[], bool]) -> str:
@@ -109,7 +113,9 @@ class JobRunner:
             # The number write_version will give (the queue's per-scene lock keeps it so): the
             # recording's id is scene + version (docs/REVIEW.md).
             next_version = 1 + (
-                s.scalar(select(func.max(LabelVersion.number)).where(LabelVersion.scene_id == scene.id))
+                s.scalar(
+                    select(func.max(LabelVersion.number)).where(LabelVersion.scene_id == scene.id)
+                )
                 or 0
             )
             job.status = JobStatus.running
@@ -121,15 +127,23 @@ class JobRunner:
             job.progress = 0.0
         log.info(
             "job %s started: scene %s, attempt %d, on %s",
-            job_id, job.scene_id, attempt, self.worker_name,
+            job_id,
+            job.scene_id,
+            attempt,
+            self.worker_name,
         )
         out_dir = self.artifact_dir / "scenes" / str(job.scene_id) / "runs" / f"job-{job_id}"
         shutil.rmtree(out_dir, ignore_errors=True)  # a dead attempt's partial files
         progress = self._progress_writer(job_id, should_abort)
         try:
+            model_id, model = (
+                self.active.for_log(log_path)
+                if self.active is not None
+                else (None, self.models.for_log(log_path))
+            )
             outcome = labeling.label_log(
                 log_path,
-                model=self.models.for_log(log_path),
+                model=model,
                 out_dir=out_dir,
                 progress=progress,
                 batch_size=self.batch_size,
@@ -141,7 +155,7 @@ class JobRunner:
             if should_abort():
                 raise JobCancelled(f"job {job_id} cancelled")
             with self.sessions.begin() as s:
-                write_version(s, job_id=job_id, outcome=outcome)
+                write_version(s, job_id=job_id, outcome=outcome, model_id=model_id)
         except JobCancelled:
             shutil.rmtree(out_dir, ignore_errors=True)
             self._finish(job_id, JobStatus.cancelled, error=None, kind=None)

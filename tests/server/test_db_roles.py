@@ -46,7 +46,8 @@ def test_the_service_connects_as_the_app_role_which_owns_nothing(service) -> Non
     assert (user, superuser, createrole) == (APP_ROLE, False, False)
     owned = service.sql(
         "SELECT c.relname FROM pg_class c JOIN pg_namespace n ON n.oid = c.relnamespace "
-        "WHERE n.nspname = 'public' AND pg_get_userbyid(c.relowner) <> %s", OWNER_ROLE
+        "WHERE n.nspname = 'public' AND pg_get_userbyid(c.relowner) <> %s",
+        OWNER_ROLE,
     )
     assert owned == []  # every table, index and sequence is the owner's
 
@@ -66,7 +67,8 @@ def test_app_role_adds_history_but_cannot_truncate_update_or_delete_it(service, 
     assert {t: service.sql(f"SELECT count(*) FROM {t}")[0][0] for t in HISTORY} == before
     with psycopg.connect(service.url) as conn:  # what a review does
         conn.execute(
-            "INSERT INTO reviews (element_id, decision, reviewer) VALUES (%s, 'accept', 'psql')", (element_id,)
+            "INSERT INTO reviews (element_id, decision, reviewer) VALUES (%s, 'accept', 'psql')",
+            (element_id,),
         )
     assert service.sql("SELECT count(*) FROM reviews")[0][0] == before["reviews"] + 1
 
@@ -75,7 +77,7 @@ def test_owner_migrates_and_the_history_refuses_it_too(service) -> None:  # type
     owner = _owner_url(service.url)
     upgrade(owner)  # at head: nothing to do, but as the owner it may
     upgrade(service.url)  # what `serve` runs after the owner migrated: a read of alembic_version
-    assert service.sql("SELECT version_num FROM alembic_version") == [("0004",)]
+    assert service.sql("SELECT version_num FROM alembic_version") == [("0006",)]
     for table in HISTORY:
         assert "append-only: TRUNCATE refused" in _fails(owner, f"TRUNCATE {table} CASCADE")
         assert "append-only: DELETE refused" in _fails(owner, f"DELETE FROM {table}")
@@ -114,6 +116,8 @@ def test_embedded_database_url_gives_the_app_role_after_migrating_as_owner(tmp_p
     with database_url(external_url=None, data_dir=tmp_path) as url:
         assert psycopg.conninfo.conninfo_to_dict(url)["user"] == APP_ROLE
         with psycopg.connect(url) as conn:
-            assert conn.execute("SELECT version_num FROM alembic_version").fetchall() == [("0004",)]
-            assert conn.execute("SELECT rolsuper FROM pg_roles WHERE rolname = current_user").fetchone() == (False,)
+            assert conn.execute("SELECT version_num FROM alembic_version").fetchall() == [("0006",)]
+            assert conn.execute(
+                "SELECT rolsuper FROM pg_roles WHERE rolname = current_user"
+            ).fetchone() == (False,)
         assert "permission denied" in _fails(url, "TRUNCATE reviews")
