@@ -85,9 +85,10 @@ def build_queue(conninfo: str, *, settings: Settings, sync: bool = False) -> pro
         retry_exceptions={TransientJobError},
     )
 
-    @app.task(name=LABEL_TASK, queue=LABEL_QUEUE, pass_context=True, retry=retry)
-    def label_scene(context: procrastinate.JobContext, job_id: int) -> str:
-        runner = context.additional_context["runner"]
+    def run_with(runner_key: str, context: procrastinate.JobContext, job_id: int) -> str:
+        """Run our job row `job_id` with the worker's runner under `runner_key`; a cancel
+        becomes Procrastinate's abort so its row agrees with ours."""
+        runner = context.additional_context[runner_key]
         assert context.job is not None
         try:
             return str(
@@ -97,21 +98,14 @@ def build_queue(conninfo: str, *, settings: Settings, sync: bool = False) -> pro
             )
         except JobCancelled as exc:
             raise JobAborted(str(exc)) from exc
-        except JobFailed:
-            raise
+
+    @app.task(name=LABEL_TASK, queue=LABEL_QUEUE, pass_context=True, retry=retry)
+    def label_scene(context: procrastinate.JobContext, job_id: int) -> str:
+        return run_with("runner", context, job_id)
 
     @app.task(name=FINETUNE_TASK, queue=LABEL_QUEUE, pass_context=True, retry=retry)
     def finetune_model(context: procrastinate.JobContext, job_id: int) -> str:
-        runner = context.additional_context["finetuner"]
-        assert context.job is not None
-        try:
-            return str(
-                runner.run(
-                    job_id, attempt=context.job.attempts + 1, should_abort=context.should_abort
-                )
-            )
-        except JobCancelled as exc:
-            raise JobAborted(str(exc)) from exc
+        return run_with("finetuner", context, job_id)
 
     @app.periodic(cron=PRUNE_CRON, periodic_id="prune_finished_jobs")
     @app.task(
