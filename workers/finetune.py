@@ -64,13 +64,7 @@ class FinetuneRunner(JobRunner):
 
     def run(self, job_id: int, *, attempt: int, should_abort: Callable[[], bool]) -> str:
         with self.sessions.begin() as s:
-            job = s.get(Job, job_id, with_for_update=True)
-            if job is None:
-                raise JobFailed(f"job {job_id} does not exist")
-            if job.status in (JobStatus.cancelled, JobStatus.cancelling):
-                job.status = JobStatus.cancelled
-                job.finished_at = func.now()
-                raise JobCancelled(f"job {job_id} was cancelled before it started")
+            job = self._claim(s, job_id)
             if s.scalar(select(ModelVersion.id).where(ModelVersion.job_id == job_id)) is not None:
                 job.status, job.progress = JobStatus.succeeded, 1.0
                 return JobStatus.succeeded
@@ -97,14 +91,14 @@ class FinetuneRunner(JobRunner):
         try:
             row = self._finetune(job_id, params, base_info, run_dir, progress)
             with self.sessions.begin() as s:
-                job = s.get(Job, job_id, with_for_update=True)
-                assert job is not None
+                done = s.get(Job, job_id, with_for_update=True)
+                assert done is not None
                 s.add(ModelVersion(**row))
-                job.status = JobStatus.succeeded
-                job.progress = 1.0
-                job.stage = "done: candidate model"
-                job.error = job.error_kind = None
-                job.finished_at = func.now()
+                done.status = JobStatus.succeeded
+                done.progress = 1.0
+                done.stage = "done: candidate model"
+                done.error = done.error_kind = None
+                done.finished_at = func.now()
         except JobCancelled:
             shutil.rmtree(run_dir, ignore_errors=True)
             self._finish(job_id, JobStatus.cancelled, error=None, kind=None)

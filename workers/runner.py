@@ -87,6 +87,19 @@ class JobRunner:
         self.active = active
         self.auto_accept_precision = auto_accept_precision  # None: auto-accept off
 
+    @staticmethod
+    def _claim(s: Session, job_id: int) -> Job:
+        """Our job row, locked for this attempt; JobFailed when it does not exist, JobCancelled
+        (recorded) when it was cancelled before it started."""
+        job = s.get(Job, job_id, with_for_update=True)
+        if job is None:
+            raise JobFailed(f"job {job_id} does not exist")
+        if job.status in (JobStatus.cancelled, JobStatus.cancelling):
+            job.status = JobStatus.cancelled
+            job.finished_at = func.now()
+            raise JobCancelled(f"job {job_id} was cancelled before it started")
+        return job
+
     def run(self, job_id: int, *, attempt: int, should_abort: Callable[[], bool]) -> str:
         """Execute job `job_id` (attempt 1, 2...). Returns the final status it recorded.
 
@@ -94,13 +107,7 @@ class JobRunner:
         recording them, so the queue's own row agrees with ours.
         """
         with self.sessions.begin() as s:
-            job = s.get(Job, job_id, with_for_update=True)
-            if job is None:
-                raise JobFailed(f"job {job_id} does not exist")
-            if job.status in (JobStatus.cancelled, JobStatus.cancelling):
-                job.status = JobStatus.cancelled
-                job.finished_at = func.now()
-                raise JobCancelled(f"job {job_id} was cancelled before it started")
+            job = self._claim(s, job_id)
             done = s.scalar(select(LabelVersion.id).where(LabelVersion.job_id == job_id))
             if done is not None:
                 # A worker died after committing the version: the job is already finished.
