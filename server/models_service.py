@@ -26,6 +26,7 @@ from server.db.models import (
 )
 from server.errors import Conflict, InvalidInput, NotFound
 from server.queue import FINETUNE_TASK
+from server.scenes_service import mark_job, record_queue_job
 
 # completed scenes outside the tuning set that a fine-tune scores its candidate on (the most
 # recently completed first): enough to see a regression, few enough to keep the job short
@@ -138,15 +139,8 @@ def queue_finetune(
     try:
         queue_job_id = queue.tasks[FINETUNE_TASK].defer(job_id=job_id)
     except Exception as exc:
-        with sessions.begin() as s:
-            failed = s.get(Job, job_id)
-            assert failed is not None
-            failed.status = JobStatus.failed
-            failed.error = f"could not queue: {type(exc).__name__}: {exc}"
-            failed.finished_at = func.now()
+        mark_job(
+            sessions, job_id, JobStatus.failed, f"could not queue: {type(exc).__name__}: {exc}"
+        )
         raise
-    with sessions.begin() as s:
-        queued = s.get(Job, job_id)
-        assert queued is not None
-        queued.queue_job_id = queue_job_id
-    return queued
+    return record_queue_job(sessions, job_id, queue_job_id)

@@ -78,11 +78,18 @@ def enqueue_label_job(
             queue.tasks[LABEL_TASK].configure(lock=lock, queueing_lock=lock).defer(job_id=job_id)
         )
     except AlreadyEnqueued:
-        _mark(sessions, job_id, JobStatus.failed, "a job for this scene is already queued")
+        mark_job(sessions, job_id, JobStatus.failed, "a job for this scene is already queued")
         raise Conflict(f"scene {scene_id} already has a queued job") from None
     except Exception as exc:
-        _mark(sessions, job_id, JobStatus.failed, f"could not queue: {type(exc).__name__}: {exc}")
+        mark_job(
+            sessions, job_id, JobStatus.failed, f"could not queue: {type(exc).__name__}: {exc}"
+        )
         raise
+    return record_queue_job(sessions, job_id, queue_job_id)
+
+
+def record_queue_job(sessions: sessionmaker[Session], job_id: int, queue_job_id: int) -> Job:
+    """Our job row `job_id` linked to its Procrastinate job, as the client sees it."""
     with sessions.begin() as s:
         queued = s.get(Job, job_id)
         assert queued is not None
@@ -90,7 +97,7 @@ def enqueue_label_job(
     return queued
 
 
-def _mark(sessions: sessionmaker[Session], job_id: int, status: str, error: str) -> None:
+def mark_job(sessions: sessionmaker[Session], job_id: int, status: str, error: str) -> None:
     with sessions.begin() as s:
         job = s.get(Job, job_id)
         if job is not None:
