@@ -24,8 +24,8 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from server.db.models import Job, JobStatus, ModelStatus, ModelVersion
 from server.queue import JobCancelled, JobFailed, TransientJobError
+from server.storage import sha256_of
 from workers import labeling
-from workers.model_registry import file_sha256
 from workers.runner import JobRunner, classify
 
 log = logging.getLogger(__name__)
@@ -206,7 +206,7 @@ class FinetuneRunner(JobRunner):
             "status": ModelStatus.candidate,
             "input_kind": kind,
             "checkpoint_path": str(out),
-            "checkpoint_sha256": file_sha256(out),
+            "checkpoint_sha256": sha256_of(out),
             "model_version": result.model_version,
             "scene_versions": config.get("scene_versions") or [],
             "sim_mix": config.get("data_mix") or [[str(cache), 1]],

@@ -10,7 +10,6 @@ sha256), active when no model is.
 
 from __future__ import annotations
 
-import hashlib
 import logging
 from pathlib import Path
 from typing import Any
@@ -19,20 +18,13 @@ from sqlalchemy import func, select, text
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.db.models import ModelStatus, ModelVersion
+from server.storage import sha256_of
 from workers import labeling
 
 log = logging.getLogger(__name__)
 
 # the advisory lock that serialises registrations of workers starting together
 REGISTER_LOCK = 0x6D6F64656C  # "model"
-
-
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while chunk := f.read(1 << 20):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def input_kind_of(model: Any) -> str:
@@ -47,7 +39,7 @@ def register_checkpoint(sessions: sessionmaker[Session], path: Path, model: Any,
     labels' confidences depend on it). Returns its id."""
     from autolabel.confidence.calibrator import calibrator_path
 
-    sha = file_sha256(path)
+    sha = sha256_of(path)
     calibrator = calibrator_path(Path(path))
     has_calibrator = calibrator.is_file()
     with sessions.begin() as s:
@@ -65,7 +57,7 @@ def register_checkpoint(sessions: sessionmaker[Session], path: Path, model: Any,
             checkpoint_sha256=sha,
             model_version=str(model.version),
             calibrator_path=str(calibrator.resolve()) if has_calibrator else None,
-            calibrator_sha256=file_sha256(calibrator) if has_calibrator else None,
+            calibrator_sha256=sha256_of(calibrator) if has_calibrator else None,
             scene_versions=[],
             sim_mix=[],
             train={"data": model.meta.get("data"), "data_mix": model.meta.get("data_mix")},

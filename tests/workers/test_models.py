@@ -16,7 +16,7 @@ from autolabel.elements import MapElement
 from autolabel.model.checkpoint import save_checkpoint
 from autolabel.model.polymap import build_model, tiny_config
 from autolabel.model_input import INPUT_CHANNELS
-from workers.model_registry import file_sha256
+from server.storage import sha256_of
 
 fx = sys.modules["autolabel_service_fixtures"]
 torch.set_num_threads(1)
@@ -102,7 +102,7 @@ def test_the_configured_checkpoint_is_the_active_model(svc, scenes) -> None:  # 
         and base["input_kind"] == "lidar"
         and base["promoted_by"] == "config"
     )
-    assert base["checkpoint_sha256"] == file_sha256(svc.ckpt) and base["parent_id"] is None
+    assert base["checkpoint_sha256"] == sha256_of(svc.ckpt) and base["parent_id"] is None
     versions = svc.client.get(f"/scenes/{scenes['tune']}/versions").json()["versions"]
     assert versions[-1]["model_id"] == base["id"]
 
@@ -154,7 +154,7 @@ def test_finetune_promote_and_label_with_the_candidate(svc, scenes) -> None:  # 
     assert cand["figures"]["eval:eval-straight"]["num_samples"] == 2
     assert "chamfer_ap" in cand["figures"]["eval:eval-straight"]
     [path] = svc.sql("SELECT checkpoint_path FROM models WHERE id = %s", cand["id"])[0]
-    assert file_sha256(Path(path)) == cand["checkpoint_sha256"] != base["checkpoint_sha256"]
+    assert sha256_of(Path(path)) == cand["checkpoint_sha256"] != base["checkpoint_sha256"]
     assert not (svc.settings.artifact_dir / "finetune" / f"job-{job['id']}").exists()
 
     promoted = svc.client.post(f"/models/{cand['id']}/promote", headers=fx.ADMIN)
@@ -255,7 +255,7 @@ def test_a_checkpoint_registers_with_the_calibrator_beside_it(svc, tmp_path) -> 
         engine.dispose()
     row = svc.client.get(f"/models/{model_id}").json()
     # a model is active already (the configured one): this one waits as a candidate
-    assert row["status"] == "candidate" and row["calibrator_sha256"] == file_sha256(cal)
+    assert row["status"] == "candidate" and row["calibrator_sha256"] == sha256_of(cal)
     assert svc.sql("SELECT calibrator_path FROM models WHERE id = %s", model_id) == [
         (str(cal.resolve()),)
     ]
