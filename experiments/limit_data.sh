@@ -6,9 +6,9 @@
 # val903   the same at seed 903
 # own      a slice of v31's training mix (bench/mixes/build_full.sh's specs and seeds) and the
 #          same worlds with new drive seeds (+5000)
-# l2       the two Lanelet2 tuning drives of bench/candidate.sh (seeds 5100, 5101) as a sample
-#          cache, data/cache/tune_l2 (docs/MODEL.md "Session 14"'s command), for the per-frame benches
-# l2logs   the three Lanelet2 judging drives of bench/candidate.sh as scene logs under runs/p2/
+# l2       the two Lanelet2 tuning drives of recipes/candidate.sh (seeds 5100, 5101) as a sample
+#          cache, data/cache/tune_l2 (the command of docs/experiments/2026-12-20-faster-simulation-inference-knobs.md), for the per-frame benches
+# l2logs   the three Lanelet2 judging drives of recipes/candidate.sh as scene logs under runs/p2/
 # real     the real 7fab2350 sweeps as a scene log (runs/real/7fab2350.mcap) and the first 14 s of
 #          the simulated drive along its trajectory at sensor seeds 900-902 (runs/p2/sim14_*)
 # ceiling  the three AV2 drives at four other sensor seeds (910-913), data/cache/ceil_av2_w2s:

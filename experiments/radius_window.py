@@ -7,7 +7,7 @@ does. The sweeps of one log are held in memory at once (~0.5 GB for a 30 s AV2 d
     python experiments/radius_window.py runs/p2/sim_7fab2350_900 ... [--window 2 --window 6]
         [--radius 10 --radius 20] [--model CKPT] [--threads 1]
 
-The logs are bench/candidate.sh's simulated AV2 drives, e.g.
+The logs are recipes/candidate.sh's simulated AV2 drives, e.g.
     autolabel simulate --map av2:../shared/data/av2/LOG --scenes 1 --seconds 30 --lidar av2 --seed 900 -o runs/p2/sim_LOG8_900
 """
 

@@ -264,7 +264,7 @@ def test_moving_objects_are_dropped_and_static_ones_kept():
     t, key = 1_000_000_000, Pose.identity()
     kept = win.features_at(t, key, g, BevConfig(window_s=1.0, drop_moving=False))
     dropped = win.features_at(t, key, g, BevConfig(window_s=1.0, drop_moving=True))
-    assert BevConfig().drop_moving  # the default since session 16
+    assert BevConfig().drop_moving  # docs/experiments/2026-12-20-moving-objects-dropped.md
 
     def region(feats, name, x0, x1, y0, y1):
         """The cells of the box x0-x1, y0-y1 (m): rows run along -x, columns along -y."""

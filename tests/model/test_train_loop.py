@@ -292,7 +292,7 @@ def test_boundary_mode_is_recorded_and_checked(cache):
     meta = load_checkpoint(res.model_path).meta
     assert meta["boundary_mode"] == "polygon"
     # the LiDAR input of these samples (no manifest: +-1 s, moving objects kept, heights
-    # above the quadratic road surface of before session 21)
+    # above the quadratic road surface, docs/experiments/2026-12-21-road-surface.md)
     assert meta["window_s"] == 1.0 and meta["drop_moving"] is False
     assert meta["road_surfaces"] == ["quadratic"]
     with pytest.raises(ValueError, match="boundary_mode"):
