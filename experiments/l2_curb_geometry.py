@@ -1,6 +1,9 @@
 """How much of a world's GT boundary the simulator builds as a curb: the share of the GT boundary
 length that lies within 0.5 m of the edge of the world's raised surface (the kerb the LiDAR sees
-as a height step), per world, and for Lanelet2 maps apart by way type (curbstone, road_border).
+as a height step), per world, and for Lanelet2 maps apart by way type (curbstone, road_border);
+and the other way round, the raised surface's edge that lies farther than 0.5 m from every GT
+boundary (a step where the GT has none), in all and where it borders the road level (within
+0.5 m of the drivable area: a kerb beside the carriageway, not the back of a sidewalk).
 
     python experiments/l2_curb_geometry.py lanelet2:../shared/data/lanelet2/mapping_example.osm procedural:0 ...
 """
@@ -31,6 +34,13 @@ def main() -> int:
         near = sum(ln.intersection(edge).length for ln in lines)
         print(
             f"{spec}: GT boundary {total / 1000:.2f} km, {near / max(total, 1e-9):.2f} of it within {NEAR_M} m of a kerb edge"
+        )
+        steps = shapely.boundary(world.surface.raised)
+        stray = shapely.difference(steps, shapely.unary_union(lines).buffer(NEAR_M))
+        by_road = shapely.intersection(stray, world.surface.drivable.buffer(NEAR_M))
+        print(
+            f"  raised edge {steps.length / 1000:.2f} km, {stray.length / 1000:.2f} km of it off the GT "
+            f"boundary, {by_road.length / 1000:.2f} km of that beside the road level"
         )
         if spec.startswith("lanelet2:"):
             import numpy as np

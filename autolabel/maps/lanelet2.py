@@ -6,7 +6,8 @@ Karlsruhe map) or, when none is given, the centre of the nodes' bounding box.
 
 GT classes (Lanelet2 linestring tagging, lanelet2_core/doc/LinestringTagging.md):
 - divider: ways of type line_thin / line_thick (painted lane markings), joined end to end;
-- boundary: ways of type curbstone / road_border, joined end to end;
+- boundary: ways of type curbstone / road_border, joined end to end; each is a kerb in the
+  simulated surface (a raised band on its side away from the road, `kerb_bands`);
 - ped_crossing: lanelets of subtype crosswalk, and lanelets bounded by zebra_marking ways on both
   sides: polygon = left way + reversed right way, with the right way first oriented along the
   left one (177 lanelets of the Karlsruhe map store one side reversed).
@@ -23,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 import shapely
-from shapely.geometry import LineString, Polygon
+from shapely.geometry import LineString, MultiPolygon, Polygon
+from shapely.strtree import STRtree
 
 from autolabel.elements import GeoOrigin, MapElement, VectorMap
 from autolabel.geodesy import centroid_origin, to_local
@@ -44,7 +46,16 @@ VEHICLE_SUBTYPES = frozenset(
     {"road", "highway", "play_street", "exit", "bus_lane", "emergency_lane"}
 )
 RAISED_AREA_SUBTYPES = frozenset({"walkway", "traffic_island"})
-SIDEWALK_M = 3.0  # behind a curbstone; road_border means the road ends at vegetation (no curb)
+# Every GT boundary way (curbstone and road_border) is a kerb, as every GT boundary of the
+# generated and AV2 worlds is: a raised band on one side (`kerb_bands`) whose edge is the GT
+# line. The band is as wide as their sidewalks (3 m) ...
+SIDEWALK_M = 3.0
+# ... or reaches the next boundary behind it when that is nearer than this (a median, an
+# island between two curbs, raised whole rather than as two 3 m bands with a gap between).
+MEDIAN_M = 10.0
+NEIGHBOUR_M = 25.0  # how far along a way's normal the next boundary or lane line is looked for
+PROBE_M = 0.75  # beside the line, where a lanelet or a parking area says which side is road
+STATION_M = 1.0  # along the line, between the points each side is probed at
 
 
 @dataclass(frozen=True)
@@ -257,7 +268,7 @@ def load_lanelet2(path: str | Path, *, origin: GeoOrigin | None = None, seed: in
     def way_xy(w: OsmWay) -> np.ndarray:
         return np.array([xy[n] for n in w.node_ids])
 
-    div_lines, bnd_lines, curb_lines, paint = [], [], [], []
+    div_lines, bnd_lines, paint = [], [], []
     for w in osm.ways.values():
         if len(w.node_ids) < 2:
             continue
@@ -275,10 +286,7 @@ def load_lanelet2(path: str | Path, *, origin: GeoOrigin | None = None, seed: in
                 gap_m=6.0,
             )
         elif kind in BOUNDARY_TYPES:
-            p = way_xy(w)
-            bnd_lines.append(p)
-            if kind == "curbstone":
-                curb_lines.append(p)
+            bnd_lines.append(way_xy(w))
         elif kind == "stop_line":
             paint += line_paint(way_xy(w), width_m=0.5)
 
@@ -323,13 +331,26 @@ def load_lanelet2(path: str | Path, *, origin: GeoOrigin | None = None, seed: in
             raised_areas.append(_polygonize_area(osm, rel, xy))
         elif sub == "parking":
             parking.append(_polygonize_area(osm, rel, xy))
-    drivable = shapely.unary_union(drive_polys + parking).buffer(0.05).buffer(-0.05)
-    curb_band = (
-        shapely.unary_union([LineString(p).buffer(SIDEWALK_M) for p in curb_lines])
-        if curb_lines
-        else Polygon()
+    road = shapely.unary_union(drive_polys).buffer(0.05).buffer(-0.05)
+    parking_area = shapely.unary_union(parking) if parking else Polygon()
+    kerb_raised, kerb_level = kerb_bands(bnd_lines, road, parking_area, div_lines)
+    raised = _polygons(
+        shapely.unary_union(
+            [
+                shapely.difference(kerb_raised, road),
+                shapely.difference(
+                    shapely.unary_union(raised_areas), shapely.unary_union([road, parking_area])
+                ),
+            ]
+        )
     )
-    raised = shapely.difference(shapely.unary_union([curb_band, *raised_areas]), drivable)
+    # Road level: the lanelets, parking, and the carriageway beside the curbs of streets the
+    # map has no lanelets for (the surface raster lets a raised area win where both lie).
+    drivable = (
+        shapely.unary_union([road, parking_area, shapely.difference(kerb_level, raised)])
+        .buffer(0.05)
+        .buffer(-0.05)
+    )
 
     lanes, successors = _lanes(lanelets)
     poles = []
@@ -346,6 +367,195 @@ def load_lanelet2(path: str | Path, *, origin: GeoOrigin | None = None, seed: in
         lanes=lanes,
         successors=successors,
         obstacles=tuple(poles),
+    )
+
+
+@dataclass(frozen=True)
+class _Stations:
+    """Points every STATION_M along each boundary way, with the line's left normal there."""
+
+    xy: np.ndarray  # [S, 2]
+    normal: np.ndarray  # [S, 2], unit, to the left of the way's direction
+    way: np.ndarray  # [S] index of the way
+
+
+def _stations(geoms: list[LineString]) -> _Stations:
+    xy, normal, way = [], [], []
+    for k, g in enumerate(geoms):
+        n = max(1, int(g.length / STATION_M))
+        f = (np.arange(n) + 0.5) / n
+        at = shapely.get_coordinates(shapely.line_interpolate_point(g, f, normalized=True))
+        ahead = shapely.line_interpolate_point(g, np.minimum(f + 1e-3, 1), normalized=True)
+        behind = shapely.line_interpolate_point(g, np.maximum(f - 1e-3, 0), normalized=True)
+        t = shapely.get_coordinates(ahead) - shapely.get_coordinates(behind)
+        t /= np.maximum(np.hypot(*t.T), 1e-12)[:, None]
+        xy.append(at)
+        normal.append(np.stack([-t[:, 1], t[:, 0]], axis=1))
+        way.append(np.full(len(at), k))
+    return _Stations(np.concatenate(xy), np.concatenate(normal), np.concatenate(way))
+
+
+def _nearest_along_normal(
+    geoms: list[LineString], st: _Stations, sign: int, *, own: bool
+) -> np.ndarray:
+    """Per station, the distance along the normal (`sign` +1 left, -1 right) to the nearest of
+    `geoms`, inf where none lies within NEIGHBOUR_M; `own`: `geoms` are the stations' own ways
+    (a station's own way is skipped)."""
+    best = np.full(len(st.xy), np.inf)
+    if not geoms:
+        return best
+    rays = shapely.linestrings(
+        np.stack([st.xy + sign * 0.05 * st.normal, st.xy + sign * NEIGHBOUR_M * st.normal], axis=1)
+    )
+    ray_i, line_i = STRtree(geoms).query(rays, predicate="intersects")
+    if own:
+        keep = line_i != st.way[ray_i]
+        ray_i, line_i = ray_i[keep], line_i[keep]
+    d = shapely.distance(
+        shapely.points(st.xy[ray_i]),
+        shapely.intersection(rays[ray_i], np.asarray(geoms, dtype=object)[line_i]),
+    )
+    np.minimum.at(best, ray_i, d)
+    return best
+
+
+def _polygons(g: shapely.Geometry) -> MultiPolygon:
+    """The polygons of `g` (differences leave slivers as lines where edges coincide)."""
+    return MultiPolygon([p for p in shapely.get_parts(g) if p.geom_type == "Polygon"])
+
+
+def _band(geoms: list[LineString], tree: STRtree, k: int, width_m: float) -> shapely.Geometry:
+    """The single-sided buffer of way k (`width_m` > 0 left, < 0 right), cut where another
+    boundary way crosses it: the part between way k and the next line on that side."""
+    band = geoms[k].buffer(width_m, single_sided=True)
+    others = [geoms[j] for j in tree.query(band) if j != k]
+    if not others:
+        return band
+    cut = shapely.difference(band, shapely.unary_union(others).buffer(0.02))
+    touching = geoms[k].buffer(0.05)
+    parts = [
+        g for g in shapely.get_parts(cut) if g.geom_type == "Polygon" and g.intersects(touching)
+    ]
+    return shapely.unary_union(parts) if parts else Polygon()
+
+
+def kerb_bands(
+    lines: list[np.ndarray],
+    road: shapely.Geometry,
+    parking: shapely.Geometry,
+    lane_lines: Iterable[np.ndarray] = (),
+) -> tuple[shapely.Geometry, shapely.Geometry]:
+    """(raised, road level) beside the boundary ways, so that every GT boundary line is the
+    edge of a raised area with the road at its foot, as in the generated worlds: a band
+    SIDEWALK_M wide on each way's raised side, and one as far as the road reaches (the nearest
+    other way along the normal, the median over the way) on the other, each cut at the next
+    boundary line.
+
+    Which side is raised: the road is the side where a vehicle / bicycle lanelet lies beside
+    the line (probed PROBE_M off it every STATION_M), else where a parking area does (so a curb
+    between road and parking raises the parking side, one between parking and walkway the
+    walkway side). The Karlsruhe map also has curbed streets without lanelets: there a way
+    takes the side its decided neighbours' bands say (beside another curb's road band is road,
+    beside its raised band is raised), repeated until nothing changes; then a way with no
+    other way within NEIGHBOUR_M on one side (a street's outer curb) raises that side, and the
+    propagation runs again; whatever is left raises the side whose nearest other way is
+    nearer (a median's or an island's curbs face each other across it).
+    """
+    n_ways = len(lines)
+    if not n_ways:
+        return Polygon(), Polygon()
+    geoms = [LineString(p) for p in lines]
+    tree = STRtree(geoms)
+    st = _stations(geoms)
+    per_way = np.bincount(st.way, minlength=n_ways)
+    nearest = {sign: _nearest_along_normal(geoms, st, sign, own=True) for sign in (1, -1)}
+    paint = [LineString(p) for p in lane_lines]
+    painted = {
+        sign: _nearest_along_normal(paint, st, sign, own=False) < nearest[sign] for sign in (1, -1)
+    }
+
+    def share(hit: np.ndarray) -> np.ndarray:
+        return np.bincount(st.way, hit.astype(float), n_ways) / per_way
+
+    def probes(sign: int) -> np.ndarray:
+        return shapely.points(st.xy + sign * PROBE_M * st.normal)
+
+    sides = np.zeros(n_ways, int)
+    for area in (road, parking):
+        if area.is_empty:
+            continue
+        shapely.prepare(area)
+        on = {sign: share(shapely.contains(area, probes(sign))) for sign in (1, -1)}
+        undecided = sides == 0
+        sides[undecided & (on[-1] - on[1] >= 0.25)] = 1
+        sides[undecided & (on[1] - on[-1] >= 0.25)] = -1
+    # a lane line between a way and the next boundary on one side: that side is road
+    lined = {sign: share(painted[sign]) for sign in (1, -1)}
+    undecided = sides == 0
+    sides[undecided & (lined[-1] - lined[1] >= 0.25)] = 1
+    sides[undecided & (lined[1] - lined[-1] >= 0.25)] = -1
+
+    raised_band: dict[int, shapely.Geometry] = {}
+    level_band: dict[int, shapely.Geometry] = {}
+
+    def build(k: int) -> None:
+        if k in raised_band:
+            return
+        s = int(sides[k])
+        across = nearest[-s][st.way == k]
+        reach = (
+            float(np.median(across[np.isfinite(across)]))
+            if np.isfinite(across).any()
+            else SIDEWALK_M
+        )
+        behind = nearest[s][st.way == k]
+        # up to the next boundary behind it when that is near (a median, an island), else a
+        # sidewalk's width
+        far = float(np.median(behind))
+        raised_band[k] = _band(
+            geoms, tree, k, s * (far if SIDEWALK_M < far <= MEDIAN_M else SIDEWALK_M)
+        )
+        level_band[k] = _band(geoms, tree, k, -s * reach)
+
+    def propagate() -> None:
+        while (sides == 0).any():
+            decided = np.flatnonzero(sides != 0)
+            for k in decided:
+                build(int(k))
+            score = {}
+            for sign in (1, -1):
+                pts = probes(sign)
+                hit = np.zeros(len(pts))
+                for bands, weight in ((level_band, 1.0), (raised_band, -1.0)):
+                    polys = [bands[int(k)] for k in decided]
+                    pt_i, _ = STRtree(polys).query(pts, predicate="within")
+                    hit[np.unique(pt_i)] += weight
+                score[sign] = np.bincount(st.way, hit, n_ways) / per_way
+            new = (sides == 0) & (np.abs(score[1] - score[-1]) >= 0.25)
+            if not new.any():
+                return
+            sides[new] = np.where(score[1][new] > score[-1][new], -1, 1)
+
+    def median_gap(sign: int) -> np.ndarray:
+        return np.array([np.median(nearest[sign][st.way == k]) for k in range(n_ways)])
+
+    propagate()
+    gap = {sign: median_gap(sign) for sign in (1, -1)}
+    while (sides == 0).any():
+        undecided = sides == 0
+        anchor_left = undecided & np.isinf(gap[1]) & np.isfinite(gap[-1])
+        anchor_right = undecided & np.isinf(gap[-1]) & np.isfinite(gap[1])
+        if anchor_left.any() or anchor_right.any():
+            sides[anchor_left], sides[anchor_right] = 1, -1
+        else:
+            # nearer neighbour raised; a tie (none on either side) raises the left
+            sides[undecided] = np.where(gap[1][undecided] <= gap[-1][undecided], 1, -1)
+        propagate()
+    for k in range(n_ways):
+        build(k)
+    return (
+        shapely.unary_union(list(raised_band.values())),
+        shapely.unary_union(list(level_band.values())),
     )
 
 

@@ -159,3 +159,117 @@ def test_sides_align_like_lanelet2() -> None:
     # stored direction would send it south with its left way on the right).
     assert align_sides(north_left[::-1], north_right) == (True, False)
     assert align_sides(north_left[::-1], north_right[::-1]) == (True, True)
+
+
+def _write_map(
+    path: Path,
+    nodes: dict[int, tuple[float, float]],
+    ways: dict[int, tuple[list[int], str]],
+    lanelets: dict[int, tuple[int, int]] = {},  # noqa: B006 - read only
+) -> Path:
+    """An OSM file of `nodes` (id -> x, y in metres east / north of 49.0, 8.4), `ways` (id ->
+    node ids, type) and road `lanelets` (id -> left way, right way)."""
+    dy = 1 / 111_200  # ~1 m of latitude in degrees
+    dx = 1 / (111_200 * np.cos(np.radians(49)))
+    xml = "".join(
+        f"<node id='{k}' lat='{49 + y * dy}' lon='{8.4 + x * dx}'/>" for k, (x, y) in nodes.items()
+    )
+    for wid, (nds, t) in ways.items():
+        xml += f"<way id='{wid}'>" + "".join(f"<nd ref='{n}'/>" for n in nds)
+        xml += f"<tag k='type' v='{t}'/></way>"
+    for rid, (lw, rw) in lanelets.items():
+        xml += (
+            f"<relation id='{rid}'><member type='way' ref='{lw}' role='left'/>"
+            f"<member type='way' ref='{rw}' role='right'/><tag k='type' v='lanelet'/>"
+            "<tag k='subtype' v='road'/></relation>"
+        )
+    path.write_text(_osm(xml))
+    return path
+
+
+def _raised_at(world, x: float, y: float) -> bool:
+    from shapely.geometry import Point
+
+    return bool(world.surface.raised.contains(Point(x, y)))
+
+
+def test_kerb_on_the_curbstone_beside_a_lanelet(tmp_path: Path) -> None:
+    """A curbstone on a lanelet's right: the kerb (raised edge) is the GT line, raised away
+    from the lanelet; the lane line on the other side builds no kerb."""
+    nodes = {1: (0, 0), 2: (0, 40), 3: (3.5, 0), 4: (3.5, 40)}
+    ways = {10: ([1, 2], "line_thin"), 11: ([3, 4], "curbstone")}
+    f = _write_map(tmp_path / "side.osm", nodes, ways, {20: (10, 11)})
+    w = load_lanelet2(f, origin=KARLSRUHE)
+    (bnd,) = w.gt.of_class(BOUNDARY)
+    x = float(bnd.points[:, 0].mean())  # 3.5 m, to the degree conversion's 1 %
+    assert x == pytest.approx(3.5, abs=0.05)
+    for y in (5.0, 20.0, 35.0):
+        assert _raised_at(w, x + 0.2, y) and _raised_at(w, x + 2.8, y)  # the sidewalk, 3 m
+        assert not _raised_at(w, x - 0.2, y) and not _raised_at(w, x + 3.3, y)
+    # the raised area's road-side edge is the GT line (within 1 cm)
+    assert w.surface.raised.bounds[0] == pytest.approx(x, abs=0.01)
+    # the lane line (x = 0) is no kerb: nothing raised within 2 m of it
+    from shapely.geometry import LineString
+
+    assert w.surface.raised.intersection(LineString([(0, 0), (0, 40)]).buffer(2.0)).area == 0
+
+
+def test_kerbs_of_a_street_without_lanelets(tmp_path: Path) -> None:
+    """Karlsruhe's curbstones along streets it has no lanelets for: each curb raises the side
+    away from the street (a 3 m band on both sides put the steps 3 m off the GT lines), a
+    median's two curbs raise the median, and the carriageway is road level."""
+    # Curbs at x = 0 and x = 16 (the street's outer curbs), a median from x = 7 to x = 9,
+    # a lane line at x = 3.5; ways stored in either direction.
+    nodes = {
+        1: (0, 0), 2: (0, 60), 3: (16, 60), 4: (16, 0),
+        5: (7, 0), 6: (7, 60), 7: (9, 60), 8: (9, 0), 9: (3.5, 0), 10: (3.5, 60),
+    }  # fmt: skip
+    ways = {
+        11: ([1, 2], "curbstone"),
+        12: ([3, 4], "curbstone"),
+        13: ([5, 6], "curbstone"),
+        14: ([7, 8], "road_border"),
+        15: ([9, 10], "line_thin"),
+    }
+    from shapely.geometry import Point
+
+    w = load_lanelet2(_write_map(tmp_path / "street.osm", nodes, ways), origin=KARLSRUHE)
+    assert len(w.gt.of_class(BOUNDARY)) == 4
+    for y in (10.0, 30.0, 50.0):
+        # outer sidewalks raised from the GT line on
+        assert _raised_at(w, -0.2, y) and _raised_at(w, -2.8, y)
+        assert _raised_at(w, 16.2, y) and _raised_at(w, 18.8, y)
+        # the carriageways (with and without the lane line) at road level, up to the lines
+        for x in (0.2, 3.5, 6.8, 9.2, 12.0, 15.8):
+            assert not _raised_at(w, x, y), (x, y)
+            assert w.surface.drivable.contains(Point(x, y)), (x, y)
+        # the median raised between its two curbs
+        assert _raised_at(w, 7.2, y) and _raised_at(w, 8.0, y) and _raised_at(w, 8.8, y)
+
+
+@pytest.mark.needs_shared_data
+def test_karlsruhe_curbs_are_kerbs(world) -> None:
+    """Every GT boundary of the Karlsruhe map is a height step in the simulated world: 0.5 m
+    either side of its line one side is raised and the other is not (a 3 m band on both sides
+    of each curbstone had 16 % of the GT boundary within 0.5 m of a raised edge)."""
+    import shapely
+    from shapely.geometry import LineString
+
+    one_side, n = 0, 0
+    raised = world.surface.raised
+    shapely.prepare(raised)
+    for e in world.gt.of_class(BOUNDARY):
+        line = LineString(e.points[:, :2])
+        f = np.linspace(0.05, 0.95, max(2, int(line.length / 2)))
+        at = shapely.get_coordinates(shapely.line_interpolate_point(line, f, normalized=True))
+        ahead = shapely.get_coordinates(
+            shapely.line_interpolate_point(line, np.minimum(f + 0.01, 1), normalized=True)
+        )
+        t = ahead - at
+        t /= np.maximum(np.hypot(*t.T), 1e-9)[:, None]
+        nrm = np.stack([-t[:, 1], t[:, 0]], axis=1)
+        left = shapely.contains_xy(raised, *(at + 0.5 * nrm).T)
+        right = shapely.contains_xy(raised, *(at - 0.5 * nrm).T)
+        one_side += int((left != right).sum())
+        n += len(at)
+    assert one_side / n > 0.8  # 0.86 measured (was 0.13)
