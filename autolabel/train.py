@@ -3,10 +3,14 @@
 Everything a run writes lives in its RUN_DIR:
   config.json     the TrainConfig and ModelConfig of the run (and, training on a mix file, the
                   caches it listed; and the reviewed scene versions of its caches' scenes.json)
-  last.pt         model + optimizer + schedule + position, rewritten every `checkpoint_every`
-                  steps and at each epoch end (atomic rename: a killed run resumes from it)
+  last.pt         model + optimizer + schedule + position (+ the EMA weights, with `ema`),
+                  rewritten every `checkpoint_every` steps and at each epoch end (atomic
+                  rename: a killed run resumes from it)
   epoch-NNN.pt    the model after epoch NNN (no optimizer state), every epoch_checkpoint_every
   model.pt        the final model, what `--model` takes
+With `ema` (a decay, e.g. 0.999) the run keeps an exponential moving average of its weights
+(WeightEma): epoch-NNN.pt and model.pt hold the averaged weights and validation scores them;
+last.pt holds the raw weights and the average, so a resumed run continues both exactly.
   log.jsonl       one line per `log_every` steps and per validation pass
 The batch order of epoch e is a permutation seeded by (seed, e), and each sample's
 augmentation by (seed, e, index), so a resumed run sees exactly the batches of an
@@ -15,6 +19,7 @@ uninterrupted one.
 
 from __future__ import annotations
 
+import copy
 import json
 import logging
 import math
@@ -58,6 +63,10 @@ from autolabel.tracing.vectorize import (
 
 log = logging.getLogger(__name__)
 
+# the learning-rate decay after the linear warm-up (lr_factor): "poly" is Mask2Former's (power
+# 0.9), the schedule of every shipped model; "cosine" is half a cosine down to 0
+SCHEDULES = ("poly", "cosine")
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -90,6 +99,10 @@ class TrainConfig:
     # start from these weights (fine-tuning; a --resume from out/last.pt takes precedence):
     # a checkpoint of the same model config and input channels
     init: Path | None = None
+    schedule: str = "poly"  # the decay after the warm-up, one of SCHEDULES
+    # the decay of a weight EMA (WeightEma), e.g. 0.999: an average over the last ~1/(1 - ema)
+    # steps is what model.pt holds and validation scores; None: the raw weights
+    ema: float | None = None
     grid: BevGrid = field(default_factory=BevGrid)
 
     def __post_init__(self) -> None:
@@ -114,6 +127,10 @@ class TrainConfig:
         if not self.semantic_weight >= 0:
             raise ValueError(f"semantic_weight must be >= 0, got {self.semantic_weight}")
         options_for_boundary_mode(self.boundary_mode)  # ValueError names a bad one
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
+        if self.ema is not None and not 0.0 < self.ema < 1.0:
+            raise ValueError(f"ema must be a decay in (0, 1), e.g. 0.999, got {self.ema}")
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -145,12 +162,39 @@ class TrainResult:
     val: dict[str, Any] | None
 
 
-def lr_factor(step: int, *, warmup_steps: int, total_steps: int) -> float:
-    """Linear warm-up, then Mask2Former's poly decay (power 0.9) to 0 at total_steps."""
+def lr_factor(step: int, *, warmup_steps: int, total_steps: int, schedule: str = "poly") -> float:
+    """Linear warm-up, then a decay to 0 at total_steps: Mask2Former's poly (power 0.9), or
+    half a cosine."""
     if step < warmup_steps:
         return (step + 1) / warmup_steps
     frac = min(1.0, (step - warmup_steps) / max(1, total_steps - warmup_steps))
+    if schedule == "cosine":
+        return 0.5 * (1.0 + math.cos(math.pi * frac))
+    if schedule != "poly":
+        raise ValueError(f"schedule must be one of {SCHEDULES}, got {schedule!r}")
     return (1.0 - frac) ** 0.9
+
+
+class WeightEma:
+    """An exponential moving average of a model's weights: after each optimizer step every
+    floating-point entry of the state dict (parameters and BatchNorm statistics) moves to
+    decay * average + (1 - decay) * current; integer buffers (BatchNorm's batch count) are
+    copied. It starts at the model's weights when created (the --init model, or the fresh one)."""
+
+    def __init__(self, model: PolyMapModel, decay: float) -> None:
+        self.decay = decay
+        self.model = copy.deepcopy(model).eval()
+        for p in self.model.parameters():
+            p.requires_grad_(False)
+
+    @torch.no_grad()
+    def update(self, model: PolyMapModel) -> None:
+        current = model.state_dict()
+        for name, avg in self.model.state_dict().items():
+            if avg.is_floating_point():
+                avg.lerp_(current[name], 1.0 - self.decay)
+            else:
+                avg.copy_(current[name])
 
 
 def _check_init(
@@ -229,7 +273,9 @@ def train(
         total_steps = min(total_steps, cfg.max_steps)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer,
-        lambda s: lr_factor(s, warmup_steps=cfg.warmup_steps, total_steps=total_steps),
+        lambda s: lr_factor(
+            s, warmup_steps=cfg.warmup_steps, total_steps=total_steps, schedule=cfg.schedule
+        ),
     )
 
     step = 0
@@ -238,14 +284,26 @@ def train(
         _check_init(cfg.init, init, model_cfg, channels)
         model.load_state_dict(init["state_dict"])
         log.info("initialised from %s (version %s)", cfg.init, init.get("model_version"))
+    ema = WeightEma(model, cfg.ema) if cfg.ema is not None else None
     if resume and last_path.is_file():
         payload = read_checkpoint(last_path)
         if ModelConfig.from_dict(payload["config"]) != model_cfg:
             raise ValueError(f"{last_path} holds a different model config than this run")
-        model.load_state_dict(payload["state_dict"])
         state = payload["train_state"]
+        # a run written before these were recorded: the poly schedule, no EMA
+        was = {"schedule": state.get("schedule", "poly"), "ema": state.get("ema_decay")}
+        now = {"schedule": cfg.schedule, "ema": cfg.ema}
+        if was != now:
+            raise ValueError(
+                f"{last_path} was trained with schedule {was['schedule']!r} and ema "
+                f"{was['ema']}, this run asks for schedule {cfg.schedule!r} and ema {cfg.ema}: "
+                "resume with the same settings, or start another run directory"
+            )
+        model.load_state_dict(payload["state_dict"])
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
+        if ema is not None:
+            ema.model.load_state_dict(state["ema"])
         step = int(state["step"])
         log.info("resumed from %s at step %d", last_path, step)
     (out / "config.json").write_text(
@@ -261,13 +319,22 @@ def train(
     )
 
     def checkpoint(path: Path, with_state: bool) -> str:
+        """last.pt (with_state): the raw weights and everything a resume needs; the others:
+        the weights a user takes (the EMA's, with ema)."""
         state = None
+        weights = model
         if with_state:
             state = {
                 "optimizer": optimizer.state_dict(),
                 "scheduler": scheduler.state_dict(),
                 "step": step,
+                "schedule": cfg.schedule,
+                "ema_decay": cfg.ema,
             }
+            if ema is not None:
+                state["ema"] = ema.model.state_dict()
+        elif ema is not None:
+            weights = ema.model
         meta = {
             "step": step,
             "seed": cfg.seed,
@@ -282,9 +349,14 @@ def train(
             "drop_moving": lidar_input.drop_moving,  # and whether moving objects were left out
             "road_surfaces": surfaces,
             "init": None if cfg.init is None else str(cfg.init),
+            "schedule": cfg.schedule,
+            "warmup_steps": cfg.warmup_steps,
+            "total_steps": total_steps,
+            "ema": cfg.ema,
+            "weights": "ema" if weights is not model else "raw",  # which weights this file holds
         }
         return save_checkpoint(
-            path, model, model_cfg, meta=meta, train_state=state, channels=channels
+            path, weights, model_cfg, meta=meta, train_state=state, channels=channels
         )
 
     log_file = open(out / "log.jsonl", "a")  # noqa: SIM115 - closed in finally
@@ -306,6 +378,8 @@ def train(
                     torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
                 optimizer.step()
                 scheduler.step()
+                if ema is not None:
+                    ema.update(model)
                 step += 1
                 last_loss = float(losses["loss"].detach())
                 if not math.isfinite(last_loss):
@@ -330,7 +404,7 @@ def train(
                     checkpoint(out / f"epoch-{epoch:03d}.pt", False)
                 if val_samples and ((epoch + 1) % cfg.val_every == 0 or step >= total_steps):
                     val_metrics = evaluate(
-                        model,
+                        model if ema is None else ema.model,
                         val_samples,
                         cfg.grid,
                         score_threshold=cfg.val_score_threshold,

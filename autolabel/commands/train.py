@@ -55,6 +55,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--lr", type=float, default=3e-4)
     parser.add_argument("--warmup", type=int, default=100, help="linear warm-up steps")
+    parser.add_argument(
+        "--schedule",
+        choices=("poly", "cosine"),
+        default="poly",
+        help="learning-rate decay after the warm-up: Mask2Former's poly (power 0.9, the "
+        "schedule of the shipped models) or half a cosine, both to 0 at the last step",
+    )
+    parser.add_argument(
+        "--ema",
+        type=float,
+        metavar="DECAY",
+        help="keep an exponential moving average of the weights with this decay (e.g. 0.999, "
+        "an average over ~1,000 steps): model.pt and epoch-NNN.pt hold it, validation scores "
+        "it, last.pt keeps both for --resume (default: off)",
+    )
     parser.add_argument("--max-steps", type=int, help="stop after this many optimizer steps")
     parser.add_argument(
         "--checkpoint-every", type=int, default=200, help="steps between last.pt writes"
@@ -194,6 +209,8 @@ def run(args: argparse.Namespace) -> int:
         batch_size=args.batch,
         lr=args.lr,
         warmup_steps=args.warmup,
+        schedule=args.schedule,
+        ema=args.ema,
         seed=args.seed,
         max_steps=args.max_steps,
         checkpoint_every=args.checkpoint_every,

@@ -63,14 +63,23 @@ def _cfg(cache, out, **kw) -> TrainConfig:
     return TrainConfig(**(base | kw))
 
 
-def test_lr_schedule():
-    f = [lr_factor(s, warmup_steps=2, total_steps=10) for s in range(11)]
-    assert f[0] == 0.5 and f[1] == 1.0 and f[10] == 0.0
+@pytest.mark.parametrize("schedule", ["poly", "cosine"])
+def test_lr_schedule(schedule):
+    f = [lr_factor(s, warmup_steps=2, total_steps=10, schedule=schedule) for s in range(11)]
+    assert f[0] == 0.5 and f[1] == 1.0 and f[10] == pytest.approx(0.0)
     assert all(a >= b for a, b in zip(f[1:], f[2:], strict=False))
+    # halfway through the decay (step 6 of 2..10): half a cosine is at 1/2, poly at 0.5 ** 0.9
+    assert f[6] == pytest.approx(0.5 if schedule == "cosine" else 0.5**0.9)
+    # the cosine stays flat near both ends, poly drops fastest at its end
+    if schedule == "cosine":
+        assert 1.0 - f[3] < f[3] - f[4] and f[9] < f[8] - f[9]
+    with pytest.raises(ValueError, match="schedule must be one of"):
+        lr_factor(5, warmup_steps=2, total_steps=10, schedule="step")
 
 
-def test_train_resume_is_exact(cache):
-    full = train(_cfg(cache, cache / "full"))
+@pytest.mark.parametrize(("schedule", "ema"), [("poly", None), ("cosine", 0.8)])
+def test_train_resume_is_exact(cache, schedule, ema):
+    full = train(_cfg(cache, cache / "full", schedule=schedule, ema=ema))
     assert full.steps == 6  # 2 epochs x ceil(5 / 2)
 
     class Stop(Exception):
@@ -81,13 +90,24 @@ def test_train_resume_is_exact(cache):
             raise Stop
 
     with pytest.raises(Stop):
-        train(_cfg(cache, cache / "cut"), on_step=stop_at_4)
-    resumed = train(_cfg(cache, cache / "cut"), resume=True)
+        train(_cfg(cache, cache / "cut", schedule=schedule, ema=ema), on_step=stop_at_4)
+    resumed = train(_cfg(cache, cache / "cut", schedule=schedule, ema=ema), resume=True)
     assert resumed.steps == 6
     a = load_checkpoint(full.model_path)
     b = load_checkpoint(resumed.model_path)
     for k, v in a.model.state_dict().items():
         torch.testing.assert_close(b.model.state_dict()[k], v, rtol=1e-5, atol=1e-6)
+    # the raw weights of last.pt, resumed too
+    raw_a = torch.load(cache / "full" / "last.pt", weights_only=True)
+    raw_b = torch.load(cache / "cut" / "last.pt", weights_only=True)
+    for k, v in raw_a["state_dict"].items():
+        torch.testing.assert_close(raw_b["state_dict"][k], v, rtol=1e-5, atol=1e-6)
+    assert a.meta["schedule"] == schedule and a.meta["ema"] == ema
+    assert a.meta["weights"] == ("raw" if ema is None else "ema")
+    # the learning rate logged each step is the schedule's
+    lrs = [json.loads(line)["lr"] for line in (cache / "full" / "log.jsonl").read_text().splitlines()]
+    want = [2e-3 * lr_factor(s, warmup_steps=2, total_steps=6, schedule=schedule) for s in range(1, 7)]
+    assert lrs == pytest.approx(want)
     assert (cache / "full" / "epoch-000.pt").is_file() and (
         cache / "full" / "epoch-001.pt"
     ).is_file()
@@ -97,6 +117,56 @@ def test_train_resume_is_exact(cache):
     cut_rows = [json.loads(line) for line in (cache / "cut" / "log.jsonl").read_text().splitlines()]
     assert [r["step"] for r in cut_rows] == [1, 2, 3, 4, 5, 6]
     assert all(np.isfinite(r["loss"]) for r in rows)
+
+
+def test_ema_weights_are_what_model_pt_holds_and_validation_scores(cache):
+    """One step at decay 0.5 from a known start: model.pt holds the mean of the start and
+    the raw weights after the step (last.pt's), and the validation figures are the EMA's."""
+    from autolabel.dataset import iter_samples
+
+    # a start that already predicts something (15 steps), so the figures can tell weights apart
+    start = train(_cfg(cache, cache / "start", max_steps=15, epochs=100, augment=False))
+    res = train(
+        _cfg(
+            cache,
+            cache / "ema",
+            max_steps=1,
+            init=start.model_path,
+            ema=0.5,
+            val=cache / "val",
+            val_score_threshold=0.0,  # every query: the figures see any change of the weights
+        )
+    )
+    init = torch.load(start.model_path, weights_only=True)["state_dict"]
+    last = torch.load(cache / "ema" / "last.pt", weights_only=True)
+    saved = torch.load(res.model_path, weights_only=True)
+    assert saved["meta"]["weights"] == "ema" and last["meta"]["weights"] == "raw"
+    changed = 0
+    for k, v in saved["state_dict"].items():
+        if v.is_floating_point():
+            want = 0.5 * init[k] + 0.5 * last["state_dict"][k]
+            torch.testing.assert_close(v, want, rtol=1e-5, atol=1e-6)
+            torch.testing.assert_close(last["train_state"]["ema"][k], v)
+            changed += not torch.equal(v, last["state_dict"][k])
+    assert changed > 0  # the average is not the raw weights
+    val = list(iter_samples(cache / "val"))
+    ema_model = load_checkpoint(res.model_path).model
+    assert res.val == evaluate(ema_model, val, GRID, score_threshold=0.0)
+    raw = load_checkpoint(res.model_path).model
+    raw.load_state_dict(last["state_dict"])
+    assert res.val != evaluate(raw, val, GRID, score_threshold=0.0)
+
+
+def test_resume_refuses_other_schedule_or_ema(cache):
+    train(_cfg(cache, cache / "run", max_steps=2))
+    with pytest.raises(ValueError, match="schedule 'poly' and ema None.*schedule 'cosine'"):
+        train(_cfg(cache, cache / "run", max_steps=4, schedule="cosine"), resume=True)
+    with pytest.raises(ValueError, match="ema 0.999"):
+        train(_cfg(cache, cache / "run", max_steps=4, ema=0.999), resume=True)
+    with pytest.raises(ValueError, match="ema must be a decay in"):
+        _cfg(cache, cache / "run", ema=1.0)
+    with pytest.raises(ValueError, match="schedule must be one of"):
+        _cfg(cache, cache / "run", schedule="linear")
 
 
 def test_max_steps_and_validation(cache):
