@@ -16,7 +16,7 @@ Channels (all float32, roughly in [0, 1] or [-1, 1], 0 where nothing was observe
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numba
@@ -425,6 +425,12 @@ def bev_features(points_ego: np.ndarray, grid: BevGrid, cfg: BevConfig | None = 
     return _features([(pts, log_intensity(pts), np.eye(3), np.zeros(3))], grid, cfg or BevConfig())
 
 
+def in_window(sweep_ns: int, keyframe_ns: int, window_ns: int) -> bool:
+    """Whether the sweep at `sweep_ns` is part of the input of the keyframe at `keyframe_ns`
+    with a +-`window_ns` window (SweepWindow's rule; datagen counts a keyframe's sweeps by it)."""
+    return abs(sweep_ns - keyframe_ns) <= window_ns
+
+
 class SweepWindow:
     """Streaming accumulation: push sweeps in time order, ask for keyframe point sets.
 
@@ -462,8 +468,20 @@ class SweepWindow:
         while self._buf and self._buf[0][0] < timestamp_ns - self.window_ns:
             self._buf.popleft()
 
-    def _in_window(self, timestamp_ns: int) -> list[tuple[np.ndarray, np.ndarray]]:
-        return [(p, li) for t, p, li in self._buf if abs(t - timestamp_ns) <= self.window_ns]
+    def _in_window(
+        self, timestamp_ns: int, window_s: float | None = None
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The buffered sweeps within +-window_s of `timestamp_ns` (default: the buffer's
+        window); a wider window than the buffer's is refused, its outer sweeps are gone."""
+        window_ns = self.window_ns
+        if window_s is not None:
+            window_ns = int(window_s * 1e9)
+            if not 0 <= window_ns <= self.window_ns:
+                raise ValueError(
+                    f"a keyframe window of {window_s} s must be 0 to the buffer's "
+                    f"{self.window_ns / 1e9:g} s"
+                )
+        return [(p, li) for t, p, li in self._buf if in_window(t, timestamp_ns, window_ns)]
 
     def _to_ego(self, ego_pose: Pose) -> tuple[np.ndarray, np.ndarray]:
         """(rot, trans) taking buffered scene-local points into the frame of `ego_pose`."""
@@ -473,10 +491,17 @@ class SweepWindow:
         return inv.rotation, inv.rotation @ self._offset + inv.translation
 
     def features_at(
-        self, timestamp_ns: int, ego_pose: Pose, grid: BevGrid, cfg: BevConfig | None = None
+        self,
+        timestamp_ns: int,
+        ego_pose: Pose,
+        grid: BevGrid,
+        cfg: BevConfig | None = None,
+        *,
+        window_s: float | None = None,
     ) -> np.ndarray:
-        """The keyframe's BEV input [C, H, W]: every sweep within the window, in its ego frame."""
-        sel = self._in_window(timestamp_ns)
+        """The keyframe's BEV input [C, H, W]: every sweep within the window, in its ego frame.
+        `window_s`: this keyframe's own window, at most the buffer's (default: the buffer's)."""
+        sel = self._in_window(timestamp_ns, window_s)
         if not sel:
             return np.zeros((NUM_BEV_CHANNELS, *grid.shape), dtype=np.float32)
         rot, trans = self._to_ego(ego_pose)
@@ -502,6 +527,7 @@ def stream_keyframe_features(
     cfg: BevConfig | None = None,
     *,
     keyframe_every: int = 5,
+    window_of: Callable[[int], float] | None = None,
 ) -> Iterator[tuple[int, int, Pose, np.ndarray]]:
     """Streaming: sweeps (timestamp_ns, ego pose, points in that ego frame) in time order ->
     (keyframe index, timestamp_ns, ego pose, BEV [C, H, W]) for each keyframe, in time order.
@@ -511,6 +537,10 @@ def stream_keyframe_features(
     soon as a sweep past its window arrives, and sweeps no later keyframe can use are dropped:
     memory is bounded by the window, not the log length. This is the one path from sweeps to
     model input, for training data and labeling alike.
+
+    `window_of(i)`: keyframe i's own window in seconds, at most cfg.window_s (which bounds
+    what is buffered): training data with a window drawn per keyframe (datagen's
+    WindowRange). None: cfg.window_s for every keyframe.
     """
     cfg = cfg or BevConfig()
     if keyframe_every < 1:
@@ -524,11 +554,13 @@ def stream_keyframe_features(
     for n, (t, pose, pts) in enumerate(sweeps):
         while pending and t > pending[0][1] + window.window_ns:
             i, kt, kpose = pending.popleft()
-            yield i, kt, kpose, window.features_at(kt, kpose, grid, cfg)
+            w = None if window_of is None else window_of(i)
+            yield i, kt, kpose, window.features_at(kt, kpose, grid, cfg, window_s=w)
             window.evict_before(pending[0][1] if pending else t)
         window.push(t, pose, pts)
         if keyframes is None and n % keyframe_every == 0:
             pending.append((found, t, pose))
             found += 1
     for i, kt, kpose in pending:
-        yield i, kt, kpose, window.features_at(kt, kpose, grid, cfg)
+        w = None if window_of is None else window_of(i)
+        yield i, kt, kpose, window.features_at(kt, kpose, grid, cfg, window_s=w)

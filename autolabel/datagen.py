@@ -15,12 +15,20 @@ A cache directory records the channel names of its samples and how their LiDAR i
 built (the window, whether moving objects were dropped) in `channels.json` (`cache_channels`,
 `cache_bev_config` read it), so a 13-channel cache cannot pass for an 8-channel one, nor a
 +-1 s cache be resumed at +-2 s.
+
+With a WindowRange (`--window-range MIN MAX`) each keyframe of a LiDAR cache gets its own
+window, drawn from a stream seeded by (drive seed, world, keyframe), so sparse inputs down to one
+sweep are in the training data; the manifest records the range (`cache_window_range`) and every
+sample the number of sweeps its input accumulated (TrainSample.num_sweeps, recorded on the LiDAR
+path whatever the window).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import tempfile
+import zlib
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,7 +36,13 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
-from autolabel.bev import ROAD_SURFACE, BevConfig, points_xyzi, stream_keyframe_features
+from autolabel.bev import (
+    ROAD_SURFACE,
+    BevConfig,
+    in_window,
+    points_xyzi,
+    stream_keyframe_features,
+)
 from autolabel.dataset import TrainSample, save_shard
 from autolabel.elements import Pose, clip_to_patch
 from autolabel.grid import BevGrid
@@ -42,6 +56,56 @@ CHANNELS_FILE = "channels.json"
 # the LiDAR input of caches whose manifest does not name it: +-1 s, moving objects kept
 LEGACY_BEV = BevConfig(window_s=1.0, drop_moving=False)
 T = TypeVar("T")
+MAX_WINDOW_S = 30.0  # the widest LiDAR window a command takes (commands/bev_input.py too)
+# WindowRange.draw: this share of keyframes gets a sparse window, uniform in [min, SPARSE_WINDOW_S)
+# (1 to 5 sweeps at 10 Hz: v31, trained at +-2 s only, keeps 0.247 of its 0.499 on one simulated
+# sweep, docs/experiments/2026-12-24-where-the-limit-is.md section 4), this share the widest
+# window of the range (the one labeling then uses: +-6 s scored best there, "Part 2"), and the
+# rest a window log-uniform in [SPARSE_WINDOW_S, max]
+SPARSE_SHARE = 0.25
+SPARSE_WINDOW_S = 0.25
+WIDEST_SHARE = 0.25
+WINDOW_STREAM = 0x57  # the windows' random stream, apart from the drive's and the cameras'
+
+
+@dataclass(frozen=True)
+class WindowRange:
+    """A LiDAR window drawn per keyframe from [min_s, max_s] seconds (0: the keyframe's own sweep
+    alone), SPARSE_SHARE of keyframes sparse, WIDEST_SHARE at max_s, the rest log-uniform
+    between (`draw`); a range inside [0, SPARSE_WINDOW_S) or above it is drawn from uniformly
+    or log-uniformly as a whole."""
+
+    min_s: float
+    max_s: float
+
+    def __post_init__(self) -> None:
+        lo, hi = self.min_s, self.max_s
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi <= MAX_WINDOW_S):
+            raise ValueError(
+                f"a window range must be 0 <= MIN <= MAX <= {MAX_WINDOW_S:g} seconds, "
+                f"got MIN {lo} MAX {hi}"
+            )
+
+    def draw(self, rng: np.random.Generator) -> float:
+        """One keyframe's window in seconds."""
+        lo, hi = self.min_s, self.max_s
+        u = rng.random()
+        if lo == hi or (hi > SPARSE_WINDOW_S and u < WIDEST_SHARE):
+            return hi
+        sparse_hi = min(hi, SPARSE_WINDOW_S)
+        if lo < sparse_hi and (hi <= SPARSE_WINDOW_S or u < WIDEST_SHARE + SPARSE_SHARE):
+            return float(rng.uniform(lo, sparse_hi))
+        a = max(lo, SPARSE_WINDOW_S)
+        return float(math.exp(rng.uniform(math.log(a), math.log(hi))))
+
+    def window_of(self, *, seed: int, world_name: str) -> Callable[[int], float]:
+        """Keyframe index -> its window, for the drive `seed` through the world so named: the
+        same on every run, different per drive, world and keyframe."""
+        key = zlib.crc32(world_name.encode())
+        return lambda i: self.draw(np.random.default_rng([WINDOW_STREAM, seed, key, i]))
+
+    def describe(self) -> str:
+        return f"{self.min_s:g}-{self.max_s:g} s"
 
 
 @dataclass(frozen=True)
@@ -60,6 +124,9 @@ class DatagenConfig:
     stop_prob: float = 0.0  # chance that a drive comes to rest once (autolabel.sim.drive)
     # with terrain: relief under the road too, amplitude drawn per scene in [0.3, 1] x this (m)
     road_relief_m: float = 0.0
+    # a LiDAR window drawn per keyframe (None: bev.window_s for all); bev.window_s must be its
+    # max_s, the sweeps buffered
+    window_range: WindowRange | None = None
 
     def __post_init__(self) -> None:
         if self.road_relief_m < 0 or (self.road_relief_m > 0 and not self.terrain):
@@ -67,6 +134,14 @@ class DatagenConfig:
                 f"road_relief_m must be >= 0 and needs terrain, got {self.road_relief_m} "
                 f"with terrain={self.terrain}"
             )
+        if self.window_range is not None:
+            if self.cameras:
+                raise ValueError("a window drawn per keyframe is for LiDAR caches, not --cameras")
+            if self.bev.window_s != self.window_range.max_s:
+                raise ValueError(
+                    f"bev.window_s {self.bev.window_s} must be the window range's max "
+                    f"{self.window_range.max_s} (the sweeps buffered)"
+                )
 
     def sim_config(self) -> SimConfig:
         """The simulated scenes' SimConfig."""
@@ -103,6 +178,7 @@ def scene_samples(world: World, *, seed: int, cfg: DatagenConfig) -> Iterator[Tr
 
     lidar = build_lidar(cfg.lidar)
     ext = lidar.extrinsic()
+    times: list[int] = []  # of the sweeps so far: a keyframe is emitted after its window's
 
     def sweeps() -> Iterator[tuple[int, Pose, np.ndarray]]:
         for pose, sweep in simulate_scene(
@@ -110,12 +186,21 @@ def scene_samples(world: World, *, seed: int, cfg: DatagenConfig) -> Iterator[Tr
         ):
             pts = points_xyzi(sweep.points)
             pts[:, :3] = ext.apply(pts[:, :3].astype(np.float64)).astype(np.float32)
+            times.append(sweep.timestamp_ns)
             yield sweep.timestamp_ns, pose, pts
 
+    window_of = None
+    if cfg.window_range is not None:
+        window_of = cfg.window_range.window_of(seed=seed, world_name=world.name)
+
+    def num_sweeps(i: int, t_ns: int) -> int:
+        w = cfg.bev.window_s if window_of is None else window_of(i)
+        return sum(in_window(t, t_ns, int(w * 1e9)) for t in times)
+
     stream = stream_keyframe_features(
-        sweeps(), None, cfg.grid, cfg.bev, keyframe_every=cfg.keyframe_every
+        sweeps(), None, cfg.grid, cfg.bev, keyframe_every=cfg.keyframe_every, window_of=window_of
     )
-    yield from _samples(world, seed, stream, cfg)
+    yield from _samples(world, seed, stream, cfg, num_sweeps)
 
 
 def _samples(
@@ -123,13 +208,14 @@ def _samples(
     seed: int,
     stream: Iterator[tuple[int, int, Pose, np.ndarray]],
     cfg: DatagenConfig,
+    num_sweeps: Callable[[int, int], int] | None = None,
 ) -> Iterator[TrainSample]:
     """Keyframe inputs -> TrainSamples with their GT, keyframes whose patch leaves the map
-    dropped."""
+    dropped. `num_sweeps(keyframe index, time)`: how many sweeps its input holds."""
     from autolabel.raster import BoundaryMode, rasterize_instances
 
     bounds = world.bounds_m()
-    for _, t_ns, pose, bev in stream:
+    for i, t_ns, pose, bev in stream:
         if not _patch_inside(pose, cfg.grid, bounds):
             continue  # the map ends inside this patch: its GT would show curbs ending mid-road
         gt = clip_to_patch(world.gt, pose, cfg.grid)
@@ -140,6 +226,7 @@ def _samples(
             masks=inst.masks,
             class_ids=inst.class_ids,
             elements=tuple(gt),
+            num_sweeps=None if num_sweeps is None else num_sweeps(i, t_ns),
         )
 
 
@@ -217,7 +304,7 @@ def build_cache(
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     out_dir.mkdir(parents=True, exist_ok=True)
-    claim_channels(out_dir, cfg.channels, cfg.bev)
+    claim_channels(out_dir, cfg.channels, cfg.bev, cfg.window_range)
     scenes = [
         _Scene(world, base_seed + k, out_dir / f"{_safe(name)}-{base_seed + k:05d}.npz", cfg)
         for name, world in worlds
@@ -279,7 +366,12 @@ def _run_forked_scene(i: int) -> int:
     return i
 
 
-def claim_channels(out_dir: Path, channels: tuple[str, ...], bev: BevConfig) -> None:
+def claim_channels(
+    out_dir: Path,
+    channels: tuple[str, ...],
+    bev: BevConfig,
+    window_range: WindowRange | None = None,
+) -> None:
     """Record the cache's channels and LiDAR input settings, or check them against the
     recorded ones."""
     path = out_dir / CHANNELS_FILE
@@ -293,10 +385,11 @@ def claim_channels(out_dir: Path, channels: tuple[str, ...], bev: BevConfig) -> 
                 f"({input_kind_of_channels(channels)}): use another directory"
             )
         recorded_bev = cache_bev_config(out_dir)
-        if _bev_record(recorded_bev) != _bev_record(bev):
+        recorded_range = cache_window_range(out_dir)
+        if _bev_record(recorded_bev, recorded_range) != _bev_record(bev, window_range):
             raise ValueError(
-                f"{out_dir} holds samples of {describe_bev(recorded_bev)}, this run makes "
-                f"{describe_bev(bev)}: use another directory"
+                f"{out_dir} holds samples of {describe_bev(recorded_bev, recorded_range)}, "
+                f"this run makes {describe_bev(bev, window_range)}: use another directory"
             )
         surface = cache_road_surface(out_dir)
         if surface != ROAD_SURFACE:
@@ -307,13 +400,21 @@ def claim_channels(out_dir: Path, channels: tuple[str, ...], bev: BevConfig) -> 
             )
         if path.exists():
             return
-    manifest = {"channels": list(channels), **_bev_record(bev), "road_surface": ROAD_SURFACE}
+    manifest = {
+        "channels": list(channels),
+        **_bev_record(bev, window_range),
+        "road_surface": ROAD_SURFACE,
+    }
     path.write_text(json.dumps(manifest, indent=2) + "\n")
 
 
-def _bev_record(bev: BevConfig) -> dict[str, float | bool]:
-    """The LiDAR input settings a cache records in its manifest (cache_bev_config reads them)."""
-    return {"window_s": bev.window_s, "drop_moving": bev.drop_moving}
+def _bev_record(bev: BevConfig, window_range: WindowRange | None) -> dict[str, Any]:
+    """The LiDAR input settings a cache records in its manifest (cache_bev_config and
+    cache_window_range read them); a window range only where there is one."""
+    record: dict[str, Any] = {"window_s": bev.window_s, "drop_moving": bev.drop_moving}
+    if window_range is not None:
+        record["window_range_s"] = [window_range.min_s, window_range.max_s]
+    return record
 
 
 def _read_manifest(cache: Path) -> tuple[Path, dict[str, Any] | None]:
@@ -342,10 +443,40 @@ def cache_road_surface(cache: str | Path) -> str:
     return surface
 
 
-def describe_bev(bev: BevConfig) -> str:
-    """'a +-2 s LiDAR window' and whether moving objects were dropped, for messages."""
+def describe_bev(bev: BevConfig, window_range: WindowRange | None = None) -> str:
+    """'a +-2 s LiDAR window' (or 'a LiDAR window drawn per keyframe from 0-6 s') and whether
+    moving objects were dropped, for messages."""
     moving = "moving objects dropped" if bev.drop_moving else "moving objects kept"
+    if window_range is not None:
+        return f"a LiDAR window drawn per keyframe from {window_range.describe()}, {moving}"
     return f"a +-{bev.window_s:g} s LiDAR window, {moving}"
+
+
+def cache_window_range(cache: str | Path) -> WindowRange | None:
+    """The range a cache directory's (or shard file's) LiDAR windows were drawn from per
+    keyframe, from its channels.json; None for a cache of one fixed window. A mix file: its
+    caches', which must agree (ValueError otherwise)."""
+    from autolabel.dataset import MIX_SUFFIX
+
+    cache = Path(cache)
+    if cache.suffix == MIX_SUFFIX:
+        return _agreed_by_mix(
+            cache,
+            cache_window_range,
+            "LiDAR window ranges",
+            lambda r: "a fixed window" if r is None else r.describe(),
+        )
+    path, manifest = _read_manifest(cache)
+    if manifest is None or manifest.get("window_range_s") is None:
+        return None
+    value = manifest["window_range_s"]
+    try:
+        lo, hi = (float(v) for v in value)
+        return WindowRange(lo, hi)
+    except (ValueError, TypeError) as exc:
+        raise ValueError(
+            f"{path} is not a channel manifest: window_range_s {value!r}: {exc}"
+        ) from None
 
 
 def _agreed_by_mix(mix: Path, read: Callable[[Path], T], what: str, show: Callable[[T], str]) -> T:

@@ -13,6 +13,8 @@ npz holding N samples of equal (C, H, W):
               (ego frame, metres) for Chamfer AP in validation.
   ignore      uint8, np.packbits of bool [N, H, W]   optional: cells the losses leave out
               (reviewed scenes: what no keyframe of the drive observed, autolabel/review_samples.py)
+  num_sweeps  int64 [N]             optional: the LiDAR sweeps each input accumulated (-1: not
+              recorded), written by datagen (a window drawn per keyframe makes them differ)
 A cache directory may hold `scenes.json` (SCENES_FILE): the reviewed scene versions its samples
 come from, which a training run records (`cache_scene_versions`).
 """
@@ -51,6 +53,7 @@ class TrainSample:
     elements: tuple[MapElement, ...] = field(default=())  # GT vectors, ego frame (optional)
     # bool [H, W]: cells whose GT is unknown, left out of the losses (None: none)
     ignore: np.ndarray | None = None
+    num_sweeps: int | None = None  # the LiDAR sweeps its input accumulated (None: not recorded)
 
     def __post_init__(self) -> None:
         bev = np.asarray(self.bev, dtype=np.float32)
@@ -75,6 +78,10 @@ class TrainSample:
             if ignore.shape != bev.shape[1:]:
                 raise ValueError(f"ignore must be {bev.shape[1:]}, got {ignore.shape}")
             object.__setattr__(self, "ignore", ignore)
+        if self.num_sweeps is not None:
+            if int(self.num_sweeps) < 0:
+                raise ValueError(f"num_sweeps must be >= 0, got {self.num_sweeps}")
+            object.__setattr__(self, "num_sweeps", int(self.num_sweeps))
 
 
 # ----------------------------------------------------------------------------- shards
@@ -115,6 +122,10 @@ def save_shard(path: str | Path, samples: Sequence[TrainSample]) -> Path:
             [np.zeros((h, w), bool) if s.ignore is None else s.ignore for s in samples]
         )
         arrays["ignore"] = np.packbits(ignore.reshape(-1))
+    if any(s.num_sweeps is not None for s in samples):
+        arrays["num_sweeps"] = np.array(
+            [-1 if s.num_sweeps is None else s.num_sweeps for s in samples], dtype=np.int64
+        )
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as f:  # a file object: np.savez would append another .npz
@@ -144,6 +155,7 @@ def load_shard(path: str | Path) -> list[TrainSample]:
         ignore = np.unpackbits(data["ignore"], count=n * h * w).astype(bool).reshape(n, h, w)
     el_starts = np.concatenate([[0], np.cumsum(data["el_counts"])])
     pt_starts = np.concatenate([[0], np.cumsum(data["el_num_points"])])
+    sweeps = data.get("num_sweeps")
     samples = []
     for i, token in enumerate(data["tokens"]):
         a, b = mask_starts[i], mask_starts[i + 1]
@@ -163,6 +175,7 @@ def load_shard(path: str | Path) -> list[TrainSample]:
                 class_ids=data["class_ids"][a:b],
                 elements=elements,
                 ignore=None if ignore is None or not ignore[i].any() else ignore[i],
+                num_sweeps=None if sweeps is None or sweeps[i] < 0 else int(sweeps[i]),
             )
         )
     return samples
@@ -282,6 +295,7 @@ def select_channels(samples: Sequence[TrainSample], channels: Sequence[int]) -> 
                 class_ids=s.class_ids,
                 elements=s.elements,
                 ignore=s.ignore,
+                num_sweeps=s.num_sweeps,
             )
         out.append(done[id(s)])
     return out
@@ -380,7 +394,14 @@ def augment_sample(
         # Stands in for dropping sweeps: cells lose all their points, observed flag included.
         dropped = rng.random(bev.shape[1:]) < rng.uniform(0.0, aug.max_cell_dropout)
         bev[:, dropped] = 0.0
-    return TrainSample(token=sample.token, bev=bev, masks=masks, class_ids=class_ids, ignore=ignore)
+    return TrainSample(
+        token=sample.token,
+        bev=bev,
+        masks=masks,
+        class_ids=class_ids,
+        ignore=ignore,
+        num_sweeps=sample.num_sweeps,
+    )
 
 
 def _rotation_px(grid: BevGrid, angle_deg: float) -> np.ndarray:
@@ -460,7 +481,11 @@ def rasterize_boundaries_as(
                 "to draw them from"
             )
         inst = rasterize_instances(VectorMap(s.elements, frame="ego"), grid, boundary_mode=mode)
-        out.append(TrainSample(s.token, s.bev, inst.masks, inst.class_ids, s.elements, s.ignore))
+        out.append(
+            TrainSample(
+                s.token, s.bev, inst.masks, inst.class_ids, s.elements, s.ignore, s.num_sweeps
+            )
+        )
     return out
 
 

@@ -197,6 +197,22 @@ class WeightEma:
                 avg.copy_(current[name])
 
 
+def sweep_counts(counts: Sequence[int | None]) -> dict[str, Any] | None:
+    """What the training samples' LiDAR sweep counts were (TrainSample.num_sweeps; None
+    where a sample does not record it): min, median, max and the share of 1 to 5 sweeps, over
+    the samples that record one (and how many do); None where none does."""
+    known = np.array([c for c in counts if c is not None])
+    if not len(known):
+        return None
+    return {
+        "samples": len(known),
+        "min": int(known.min()),
+        "median": float(np.median(known)),
+        "max": int(known.max()),
+        "share_1_to_5": float(((known >= 1) & (known <= 5)).mean()),
+    }
+
+
 def _check_init(
     path: Path, payload: dict[str, Any], model_cfg: ModelConfig, channels: Sequence[str]
 ) -> None:
@@ -217,11 +233,17 @@ def train(
     t0 = time.perf_counter()
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    from autolabel.datagen import cache_bev_config, cache_channels, cache_road_surface
+    from autolabel.datagen import (
+        cache_bev_config,
+        cache_channels,
+        cache_road_surface,
+        cache_window_range,
+    )
 
     # the channels stored in every checkpoint: labeling builds these
     cache = cache_channels(cfg.data)
     lidar_input = cache_bev_config(cfg.data)
+    window_range = cache_window_range(cfg.data)
     parts = mix_parts(cfg.data)
     # which road surfaces the samples' heights are above (bev.ROAD_SURFACE; a mix may hold two)
     surfaces = sorted({cache_road_surface(part) for part, _ in parts})
@@ -243,6 +265,7 @@ def train(
         channels=take,
         boundary_mode=cfg.boundary_mode,
     )
+    sweeps = sweep_counts([s.num_sweeps for s in dataset.samples])
     init = read_checkpoint(cfg.init) if cfg.init is not None else None
     if init is not None and cfg.model is None:
         model_cfg = ModelConfig.from_dict(init["config"])
@@ -346,6 +369,11 @@ def train(
             "divider_width_px": cfg.divider_width_px,
             "boundary_mode": cfg.boundary_mode or "polygon",
             "window_s": lidar_input.window_s,  # the LiDAR window of the training samples
+            # the range their windows were drawn from per keyframe (None: window_s for all)
+            "window_range_s": None
+            if window_range is None
+            else [window_range.min_s, window_range.max_s],
+            "num_sweeps": sweeps,  # how many sweeps their inputs held (sweep_counts)
             "drop_moving": lidar_input.drop_moving,  # and whether moving objects were left out
             "road_surfaces": surfaces,
             "init": None if cfg.init is None else str(cfg.init),

@@ -117,19 +117,30 @@ def test_window_features_equal_features_of_gathered_points():
     rng = np.random.default_rng(5)
     g = BevGrid()
     win = SweepWindow(window_s=1.0)
+    win_sweeps = []
     for k in range(5):
         pts = np.column_stack(
             [rng.uniform(-40, 40, (3000, 2)), rng.normal(0, 0.2, 3000), rng.uniform(0, 255, 3000)]
         )
-        win.push(
-            k * 200_000_000, Pose.from_xy_yaw(2.0 * k, 0.5 * k, 0.05 * k), pts.astype(np.float32)
-        )
+        win_sweeps.append((Pose.from_xy_yaw(2.0 * k, 0.5 * k, 0.05 * k), pts.astype(np.float32)))
+        win.push(k * 200_000_000, *win_sweeps[k])
     key = Pose.from_xy_yaw(4.0, 1.0, 0.1)
     # moving objects kept: points_at hands over one point set, whose sweeps it cannot tell apart
     keep = BevConfig(drop_moving=False)
     a = win.features_at(400_000_000, key, g, keep)
     b = bev_features(win.points_at(400_000_000, key), g, keep)
     assert np.allclose(a, b, atol=1e-4)
+    # a keyframe's own narrower window (datagen's drawn windows): the sweeps within it only,
+    # here the one at 400 ms and its two neighbours 200 ms away; wider than the buffer: refused
+    one = SweepWindow(window_s=0.2)
+    for k in range(1, 4):
+        one.push(k * 200_000_000, *win_sweeps[k])
+    c = win.features_at(400_000_000, key, g, keep, window_s=0.2)
+    # (the same up to float32 rounding: each buffer is offset by its own first pose)
+    assert np.allclose(c, one.features_at(400_000_000, key, g, keep), atol=1e-4)
+    assert not np.allclose(c, a, atol=1e-4)
+    with pytest.raises(ValueError, match="keyframe window of 1.5 s must be 0 to the buffer's 1 s"):
+        win.features_at(400_000_000, key, g, keep, window_s=1.5)
 
 
 def test_every_channel_equals_a_numpy_reference():

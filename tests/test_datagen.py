@@ -357,3 +357,112 @@ def test_seed_ranges_expand_for_both_procedural_styles() -> None:
     assert _expand("wide:8-9") == ["wide:8", "wide:9"]
     with pytest.raises(ValueError, match="urban:A-B"):
         _expand("urban:9-2")
+
+
+def test_window_range_draws_sparse_widest_and_between() -> None:
+    from autolabel.datagen import SPARSE_WINDOW_S, WindowRange
+
+    rng = np.random.default_rng(0)
+    w = np.array([WindowRange(0.0, 6.0).draw(rng) for _ in range(4000)])
+    assert w.min() >= 0.0 and w.max() == 6.0
+    assert abs((w < SPARSE_WINDOW_S).mean() - 0.25) < 0.03  # 1-5 sweeps at 10 Hz
+    assert abs((w == 6.0).mean() - 0.25) < 0.03  # the widest, labeling's window
+    between = w[(w >= SPARSE_WINDOW_S) & (w < 6.0)]
+    # log-uniform in [0.25, 6]: its median is their geometric mean, 1.22 s
+    assert abs(np.median(between) - np.sqrt(SPARSE_WINDOW_S * 6.0)) < 0.15
+    # a range below the sparse limit is drawn from uniformly, a point range is that window
+    low = [WindowRange(0.0, 0.2).draw(rng) for _ in range(200)]
+    assert min(low) >= 0.0 and max(low) <= 0.2 and len(set(low)) == 200
+    assert {WindowRange(1.5, 1.5).draw(rng) for _ in range(5)} == {1.5}
+    # the same drive, world and keyframe: the same window; another of any: another
+    f = WindowRange(0.0, 6.0).window_of(seed=3, world_name="road")
+    assert [f(i) for i in range(8)] == [f(i) for i in range(8)]
+    g = WindowRange(0.0, 6.0).window_of(seed=4, world_name="road")
+    h = WindowRange(0.0, 6.0).window_of(seed=3, world_name="road2")
+    assert [f(i) for i in range(8)] != [g(i) for i in range(8)] != [h(i) for i in range(8)]
+    for lo, hi in ((-0.1, 1.0), (2.0, 1.0), (0.0, 31.0), (float("nan"), 1.0)):
+        with pytest.raises(ValueError, match="a window range must be 0 <= MIN <= MAX <= 30"):
+            WindowRange(lo, hi)
+
+
+def test_a_cache_with_a_window_range_holds_keyframes_of_different_sweep_counts(
+    world: World, tmp_path: Path
+) -> None:
+    """Each keyframe gets its own window, recorded as its sweep count; the input is exactly
+    the one a fixed window of that length builds; the same seed builds the same cache; the
+    manifest names the range and a resume with another is refused."""
+    from autolabel.bev import BevConfig
+    from autolabel.datagen import WindowRange, cache_window_range, describe_bev
+
+    rng_cfg = DatagenConfig(
+        seconds=3.0,
+        bev=BevConfig(window_s=1.0, drop_moving=False),
+        window_range=WindowRange(0.0, 1.0),
+    )
+    paths = build_cache(
+        [("road", world)], tmp_path / "a", scenes_per_world=1, cfg=rng_cfg, progress=False
+    )
+    samples = load_shard(paths[0])
+    counts = [s.num_sweeps for s in samples]
+    assert len(samples) >= 6 and len(set(counts)) >= 3, counts
+    assert min(counts) <= 5  # a sparse keyframe
+    again = load_shard(
+        build_cache(
+            [("road", world)], tmp_path / "b", scenes_per_world=1, cfg=rng_cfg, progress=False
+        )[0]
+    )
+    assert [s.num_sweeps for s in again] == counts
+    for x, y in zip(samples, again, strict=True):
+        np.testing.assert_array_equal(x.bev, y.bev)
+    # each keyframe's input is the fixed-window input of its drawn window
+    draw = WindowRange(0.0, 1.0).window_of(seed=0, world_name=world.name)
+    windows = [draw(i) for i in range(len(samples))]
+    for k in (int(np.argmin(counts)), int(np.argmax(counts))):
+        fixed = DatagenConfig(seconds=3.0, bev=BevConfig(window_s=windows[k], drop_moving=False))
+        ref = list(scene_samples(world, seed=0, cfg=fixed))[k]
+        assert ref.token == samples[k].token and ref.num_sweeps == counts[k]
+        np.testing.assert_array_equal(ref.bev, samples[k].bev)
+    # a fixed window records its sweep counts too: +-1 s holds 21 sweeps 1 s from either end
+    # of the 3 s drive (31 sweeps), fewer at its ends
+    fixed = DatagenConfig(seconds=3.0, bev=BevConfig(window_s=1.0, drop_moving=False))
+    want = [11, 16, 21, 21, 21, 16, 11]
+    assert [s.num_sweeps for s in scene_samples(world, seed=0, cfg=fixed)] == want
+    manifest = json.loads((tmp_path / "a" / CHANNELS_FILE).read_text())
+    assert manifest["window_range_s"] == [0.0, 1.0] and manifest["window_s"] == 1.0
+    assert cache_window_range(tmp_path / "a") == WindowRange(0.0, 1.0)
+    assert cache_window_range(paths[0]) == WindowRange(0.0, 1.0)
+    assert describe_bev(rng_cfg.bev, WindowRange(0.0, 1.0)).startswith(
+        "a LiDAR window drawn per keyframe from 0-1 s"
+    )
+    other = replace(rng_cfg, window_range=WindowRange(0.5, 1.0))
+    with pytest.raises(ValueError, match=r"from 0-1 s, .* this run makes .* from 0.5-1 s"):
+        build_cache(
+            [("road", world)], tmp_path / "a", scenes_per_world=2, cfg=other, progress=False
+        )
+    fixed = replace(rng_cfg, window_range=None)  # +-1 s for every keyframe
+    with pytest.raises(ValueError, match=r"from 0-1 s, .* this run makes a \+-1 s LiDAR window"):
+        build_cache(
+            [("road", world)], tmp_path / "a", scenes_per_world=2, cfg=fixed, progress=False
+        )
+    assert len(list((tmp_path / "a").glob("*.npz"))) == 1
+    with pytest.raises(ValueError, match="must be the window range's max"):
+        replace(rng_cfg, window_range=WindowRange(0.0, 2.0))
+    with pytest.raises(ValueError, match="for LiDAR caches"):
+        replace(rng_cfg, cameras=True)
+
+
+def test_datagen_cli_window_range(tmp_path: Path, capsys) -> None:
+    from autolabel.cli import main
+
+    out = tmp_path / "cache"
+    base = ["datagen", "--map", "procedural:0", "-o", str(out)]
+    for bad in (["3", "1"], ["-1", "2"], ["0", "31"], ["nan", "1"]):
+        assert main([*base, "--window-range", *bad]) == 2
+        assert "--window-range: a window range must be 0 <= MIN <= MAX <= 30" in (
+            capsys.readouterr().err
+        )
+    assert main([*base, "--window-range", "0", "6", "--window", "2"]) == 2
+    assert "--window S or --window-range MIN MAX, not both" in capsys.readouterr().err
+    assert main([*base, "--window-range", "0", "6", "--cameras"]) == 2
+    assert "not with --cameras" in capsys.readouterr().err
+    assert not out.exists()

@@ -4,13 +4,16 @@ Each scene is a simulated drive through the named map; each of its keyframes bec
 training sample (BEV input + Algorithm 1 GT masks), one shard per scene. Existing shards are
 kept, so an interrupted run resumes where it stopped. With `--cameras` the 6-camera rig is
 simulated too and each input is LiDAR + camera BEV (13 channels, docs/CAMERAS.md); the cache's
-channel names are in CACHE_DIR/channels.json.
+channel names are in CACHE_DIR/channels.json. With `--window-range MIN MAX` every keyframe's
+LiDAR window is drawn from that range (datagen.WindowRange), instead of one `--window` for all.
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from autolabel.cli import UserError
 from autolabel.commands.bev_input import add_bev_arguments, bev_config
@@ -20,6 +23,9 @@ from autolabel.commands.simulate import (
     drive_options,
     road_relief,
 )
+
+if TYPE_CHECKING:
+    from autolabel.datagen import WindowRange
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -52,6 +58,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_terrain_arguments(p)
     add_drive_arguments(p)
     add_bev_arguments(p)
+    p.add_argument(
+        "--window-range",
+        nargs=2,
+        type=float,
+        metavar=("MIN", "MAX"),
+        help="draw each keyframe's LiDAR window (+-S s) from MIN-MAX seconds, 0 = one sweep: "
+        "a quarter of keyframes 1-5 sweeps, a quarter MAX, the rest log-uniform between "
+        "(datagen.WindowRange); instead of --window",
+    )
     p.add_argument("-o", "--out", type=Path, required=True, help="cache directory")
     p.add_argument(
         "--jobs", type=int, default=1, help="scenes simulated at once, one process each (default 1)"
@@ -78,16 +93,38 @@ def _size(text: str) -> tuple[int, int]:
     return int(w), int(h)
 
 
+def _window_range(args: argparse.Namespace) -> WindowRange | None:
+    """The --window-range, UserError naming a bad one or one given with --window."""
+    from autolabel.datagen import WindowRange
+
+    if args.window_range is None:
+        return None
+    if args.window is not None:
+        raise UserError("give --window S or --window-range MIN MAX, not both")
+    lo, hi = args.window_range
+    try:
+        return WindowRange(lo, hi)
+    except ValueError as exc:
+        raise UserError(f"--window-range: {exc}") from None
+
+
 def run(args: argparse.Namespace) -> int:
     from autolabel.datagen import DatagenConfig, build_cache
     from autolabel.maps import load_world
 
     if args.jobs < 1:
         raise UserError(f"--jobs must be >= 1, got {args.jobs}")
+    window_range = _window_range(args)
+    bev = bev_config(args)
+    if window_range is not None:
+        if args.cameras:
+            raise UserError("--window-range is for LiDAR caches, not with --cameras")
+        bev = replace(bev, window_s=window_range.max_s)  # the sweeps buffered
     specs = [s for spec in args.maps for s in _expand(spec)]
     worlds = [(spec, load_world(spec)) for spec in specs]
     cfg = DatagenConfig(
-        bev=bev_config(args),
+        bev=bev,
+        window_range=window_range,
         seconds=args.seconds,
         lidar=args.lidar,
         boundary_mode=args.boundary_mode,

@@ -105,9 +105,10 @@ def test_train_resume_is_exact(cache, schedule, ema):
     assert a.meta["schedule"] == schedule and a.meta["ema"] == ema
     assert a.meta["weights"] == ("raw" if ema is None else "ema")
     # the learning rate logged each step is the schedule's
-    lrs = [json.loads(line)["lr"] for line in (cache / "full" / "log.jsonl").read_text().splitlines()]
-    want = [2e-3 * lr_factor(s, warmup_steps=2, total_steps=6, schedule=schedule) for s in range(1, 7)]
-    assert lrs == pytest.approx(want)
+    rows = (cache / "full" / "log.jsonl").read_text().splitlines()
+    lrs = [json.loads(line)["lr"] for line in rows]
+    f = [lr_factor(s, warmup_steps=2, total_steps=6, schedule=schedule) for s in range(1, 7)]
+    assert lrs == pytest.approx([2e-3 * x for x in f])
     assert (cache / "full" / "epoch-000.pt").is_file() and (
         cache / "full" / "epoch-001.pt"
     ).is_file()
@@ -371,3 +372,41 @@ def test_boundary_mode_is_recorded_and_checked(cache):
     with pytest.raises(ValueError, match="boundary masks but no GT vectors"):
         train(_cfg(cache, cache / "poly", boundary_mode="polyline", max_steps=1))
     assert not (cache / "poly" / "model.pt").exists()
+
+
+def test_the_window_range_and_sweep_counts_of_the_samples_are_recorded(tmp_path):
+    """A cache whose windows were drawn per keyframe: the checkpoint names the range and how
+    many sweeps its samples held; the counts survive the shard and the channel selection."""
+    from dataclasses import replace
+
+    from autolabel.dataset import load_shard, select_channels
+    from autolabel.model_input import INPUT_CHANNELS
+
+    counts = [1, 3, 41, 5, 121]
+    samples = [replace(s, num_sweeps=n) for s, n in zip(_samples(5, 0), counts, strict=True)]
+    save_shard(tmp_path / "train" / "a", samples)
+    manifest = {
+        "channels": list(INPUT_CHANNELS["lidar"]),
+        "window_s": 6.0,
+        "drop_moving": True,
+        "window_range_s": [0.0, 6.0],
+    }
+    (tmp_path / "train" / "channels.json").write_text(json.dumps(manifest))
+    loaded = load_shard(tmp_path / "train" / "a.npz")
+    assert [s.num_sweeps for s in loaded] == counts
+    assert [s.num_sweeps for s in select_channels(loaded, [0, 7])] == counts
+    res = train(_cfg(tmp_path, tmp_path / "run", max_steps=1))
+    meta = load_checkpoint(res.model_path).meta
+    assert meta["window_s"] == 6.0 and meta["window_range_s"] == [0.0, 6.0]
+    assert meta["num_sweeps"] == {
+        "samples": 5,
+        "min": 1,
+        "median": 5.0,
+        "max": 121,
+        "share_1_to_5": 0.6,
+    }
+    # samples that record no count (written before it was): none recorded, no range
+    save_shard(tmp_path / "plain" / "a", _samples(5, 0))
+    old = train(_cfg(tmp_path, tmp_path / "old", data=tmp_path / "plain", max_steps=1))
+    old_meta = load_checkpoint(old.model_path).meta
+    assert old_meta["num_sweeps"] is None and old_meta["window_range_s"] is None
