@@ -9,7 +9,7 @@ With `cameras`, each scene is simulated into a scene log with the 6-camera rig
 with SceneLogReader and turned into fused input (8 LiDAR + 5 camera channels) by
 `model_input.stream_keyframe_inputs`, the function `autolabel label` calls on a log: same
 keyframes (`keyframe_times`), same JPEG decoding, same camera BEV, same window. Without
-cameras the LiDAR-only path below is unchanged (its shards are byte for byte those of before).
+cameras the drive is streamed straight into `stream_keyframe_features` (scene_samples).
 
 A cache directory records the channel names of its samples and how their LiDAR input was
 built (the window, whether moving objects were dropped) in `channels.json` (`cache_channels`,
