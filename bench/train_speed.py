@@ -2,6 +2,7 @@
 losses on all 7 predictions + backward + AdamW step.
 
     .venv/bin/python bench/train_speed.py [--threads 1] [--batch 4] [--steps 5] [--data CACHE]
+        [--ema DECAY]
 
 Without --data the targets are synthetic (8 instances per tile: 5 thin dividers, 1 crossing,
 2 boundary regions, like the simulated cache's average of 8.4). Prints wall and process-CPU
@@ -40,11 +41,18 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=4)
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--data", help="a training-sample cache to draw real batches from")
+    ap.add_argument(
+        "--ema",
+        type=float,
+        metavar="DECAY",
+        help="also update a weight EMA each step (train --ema)",
+    )
     args = ap.parse_args()
 
     from autolabel.dataset import Augmentation, SampleDataset, collate
     from autolabel.model.criterion import build_criterion
     from autolabel.model.polymap import ModelConfig, build_model
+    from autolabel.train import WeightEma
 
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -53,6 +61,7 @@ def main() -> None:
     model = build_model(ModelConfig(in_channels=ds.in_channels if ds else 8)).train()
     criterion = build_criterion(num_classes=3)
     opt = torch.optim.AdamW(model.parameters(), lr=1e-4)
+    ema = WeightEma(model, args.ema) if args.ema is not None else None
     wall, cpu = [], []
     for step in range(args.steps + 1):
         if ds is not None:
@@ -65,11 +74,14 @@ def main() -> None:
         opt.zero_grad()
         loss.backward()
         opt.step()
+        if ema is not None:
+            ema.update(model)
         if step > 0:  # the first step pays for allocator warm-up
             wall.append(time.perf_counter() - t)
             cpu.append(time.process_time() - c)
     print(
         f"threads {args.threads}, batch {args.batch}, {args.steps} steps, "
+        f"{'no EMA' if ema is None else f'EMA {args.ema}'}, "
         f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
     )
     print(
