@@ -8,10 +8,10 @@ Everything a run writes lives in its RUN_DIR:
                   rename: a killed run resumes from it)
   epoch-NNN.pt    the model after epoch NNN (no optimizer state), every epoch_checkpoint_every
   model.pt        the final model, what `--model` takes
+  log.jsonl       one line per `log_every` steps and per validation pass
 With `ema` (a decay, e.g. 0.999) the run keeps an exponential moving average of its weights
 (WeightEma): epoch-NNN.pt and model.pt hold the averaged weights and validation scores them;
 last.pt holds the raw weights and the average, so a resumed run continues both exactly.
-  log.jsonl       one line per `log_every` steps and per validation pass
 The batch order of epoch e is a permutation seeded by (seed, e), and each sample's
 augmentation by (seed, e, index), so a resumed run sees exactly the batches of an
 uninterrupted one.
