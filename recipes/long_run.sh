@@ -86,7 +86,7 @@ part_map() {
   echo "$kind:$lo-$(( lo + (hi - lo + 1) / PART - 1 ))"
 }
 # the shards a cache holds (a drive with no usable keyframe leaves NAME.empty: done, no shard)
-held() { (find "$1" -maxdepth 1 \( -name '*.npz' -o -name '*.empty' \) 2>/dev/null || true) | wc -l; }
+held() { (find -L "$1" -maxdepth 1 \( -name '*.npz' -o -name '*.empty' \) 2>/dev/null || true) | wc -l; }
 
 data_stage() {
   local line name repeat map scenes seed opts want dir
