@@ -53,6 +53,11 @@ SIDEWALK_M = 3.0
 # ... or reaches the next boundary behind it when that is nearer than this (a median, an
 # island between two curbs, raised whole rather than as two 3 m bands with a gap between).
 MEDIAN_M = 10.0
+# ... or is a strip this wide where a parking area lies behind it: Karlsruhe's parking bays lie
+# between a low curbstone to the road and a high one to the walkway, both GT boundaries, and
+# with one curb height only a strip keeps both steps (the bay stays at road level, the walkway
+# raised); 0.7 m, the narrowest raised strip of the generated worlds (`RAISED_SPLIT_M`).
+STRIP_M = 0.7
 NEIGHBOUR_M = 25.0  # how far along a way's normal the next boundary or lane line is looked for
 PROBE_M = 0.75  # beside the line, where a lanelet or a parking area says which side is road
 STATION_M = 1.0  # along the line, between the points each side is probed at
@@ -481,11 +486,14 @@ def kerb_bands(
         return shapely.points(st.xy + sign * PROBE_M * st.normal)
 
     sides = np.zeros(n_ways, int)
+    on_parking = {sign: np.zeros(n_ways) for sign in (1, -1)}
     for area in (road, parking):
         if area.is_empty:
             continue
         shapely.prepare(area)
         on = {sign: share(shapely.contains(area, probes(sign))) for sign in (1, -1)}
+        if area is parking:
+            on_parking = on
         undecided = sides == 0
         sides[undecided & (on[-1] - on[1] >= 0.25)] = 1
         sides[undecided & (on[1] - on[-1] >= 0.25)] = -1
@@ -508,13 +516,14 @@ def kerb_bands(
             if np.isfinite(across).any()
             else SIDEWALK_M
         )
-        behind = nearest[s][st.way == k]
         # up to the next boundary behind it when that is near (a median, an island), else a
-        # sidewalk's width
-        far = float(np.median(behind))
-        raised_band[k] = _band(
-            geoms, tree, k, s * (far if SIDEWALK_M < far <= MEDIAN_M else SIDEWALK_M)
-        )
+        # sidewalk's width; a kerb stone's strip where a parking area lies behind the line
+        far = float(np.median(nearest[s][st.way == k]))
+        if on_parking[s][k] >= 0.5:
+            width = STRIP_M
+        else:
+            width = far if SIDEWALK_M < far <= MEDIAN_M else SIDEWALK_M
+        raised_band[k] = _band(geoms, tree, k, s * width)
         level_band[k] = _band(geoms, tree, k, -s * reach)
 
     def propagate() -> None:

@@ -166,9 +166,11 @@ def _write_map(
     nodes: dict[int, tuple[float, float]],
     ways: dict[int, tuple[list[int], str]],
     lanelets: dict[int, tuple[int, int]] = {},  # noqa: B006 - read only
+    areas: dict[int, tuple[list[int], str]] = {},  # noqa: B006 - read only
 ) -> Path:
     """An OSM file of `nodes` (id -> x, y in metres east / north of 49.0, 8.4), `ways` (id ->
-    node ids, type) and road `lanelets` (id -> left way, right way)."""
+    node ids, type), road `lanelets` (id -> left way, right way) and multipolygon `areas`
+    (id -> outer ways, subtype)."""
     dy = 1 / 111_200  # ~1 m of latitude in degrees
     dx = 1 / (111_200 * np.cos(np.radians(49)))
     xml = "".join(
@@ -183,6 +185,10 @@ def _write_map(
             f"<member type='way' ref='{rw}' role='right'/><tag k='type' v='lanelet'/>"
             "<tag k='subtype' v='road'/></relation>"
         )
+    for rid, (outer, sub) in areas.items():
+        xml += f"<relation id='{rid}'>"
+        xml += "".join(f"<member type='way' ref='{w}' role='outer'/>" for w in outer)
+        xml += f"<tag k='type' v='multipolygon'/><tag k='subtype' v='{sub}'/></relation>"
     path.write_text(_osm(xml))
     return path
 
@@ -212,6 +218,32 @@ def test_kerb_on_the_curbstone_beside_a_lanelet(tmp_path: Path) -> None:
     from shapely.geometry import LineString
 
     assert w.surface.raised.intersection(LineString([(0, 0), (0, 40)]).buffer(2.0)).area == 0
+
+
+def test_kerbs_around_a_parking_bay(tmp_path: Path) -> None:
+    """A parking bay between a (low) curbstone to the road and a (high) one to the walkway:
+    both are GT boundaries and both are steps; the bay stays at road level between a kerb
+    stone's strip and the walkway (raising the bay from the road curb put no step at the
+    walkway's)."""
+    from shapely.geometry import Point
+
+    nodes = {1: (0, 0), 2: (0, 40), 3: (3.5, 0), 4: (3.5, 40), 5: (6, 0), 6: (6, 40)}
+    ways = {
+        10: ([1, 2], "line_thin"),
+        11: ([3, 4], "curbstone"),
+        12: ([5, 6], "curbstone"),
+        13: ([4, 6], "road_border"),  # the bay's two ends close its outline
+        14: ([5, 3], "road_border"),
+    }
+    f = _write_map(
+        tmp_path / "bay.osm", nodes, ways, {20: (10, 11)}, {30: ([11, 13, 12, 14], "parking")}
+    )
+    w = load_lanelet2(f, origin=KARLSRUHE)
+    for y in (10.0, 20.0, 30.0):
+        assert not _raised_at(w, 3.3, y) and _raised_at(w, 3.7, y)  # the road's kerb
+        assert not _raised_at(w, 4.8, y) and w.surface.drivable.contains(Point(4.8, y))  # the bay
+        assert not _raised_at(w, 5.8, y) and _raised_at(w, 6.2, y)  # the walkway's kerb
+        assert _raised_at(w, 8.5, y)
 
 
 def test_kerbs_of_a_street_without_lanelets(tmp_path: Path) -> None:
