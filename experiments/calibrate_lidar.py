@@ -24,11 +24,12 @@ from autolabel.elements import Pose
 from autolabel.grid import DIVIDER, PED_CROSSING
 from autolabel.maps.av2 import load_av2
 from autolabel.scene import POINT_DTYPE
-from autolabel.sim.clutter import moving_traffic, scatter_clutter
+from autolabel.sim.clutter import scatter_clutter
 from autolabel.sim.drive import follow_trajectory
 from autolabel.sim.lidar import AV2_AXLE_HEIGHT_M, av2_dual_vlp32c
-from autolabel.sim.scene_sim import SweepSimulator
+from autolabel.sim.scene_sim import SweepSimulator, ego_body
 from autolabel.sim.surface_raster import ROAD, SurfaceRaster
+from autolabel.sim.traffic import place_traffic
 
 LOG = (
     Path(__file__).resolve().parents[2]
@@ -104,12 +105,14 @@ def simulate(
         poses.append(pose)
     region = shapely.MultiPoint([p.translation[:2] for p in poses]).buffer(lidar.max_range_m)
     clutter = scatter_clutter(world, seed=seed, region=region)
-    traffic = moving_traffic(world, count=8, seed=seed)
+    bodies = [ego_body(_on_ground(world, p)) for p in poses]
+    traffic = place_traffic(world, ego_path=bodies, seconds=10.0, seed=seed)
+    clutter = clutter + traffic.static
     sim = SweepSimulator(world, lidar, intensity=intensity)
     out = []
     for k, pose in enumerate(poses):
         ground_pose = _on_ground(world, pose)
-        moving = traffic.obstacles_at(5.0 + 0.1 * k, exclude_near=pose.translation[:2])
+        moving = traffic.obstacles_at(5.0 + 0.1 * k, ego=bodies[k].buffer(0.5))
         sweep = sim.sweep(ground_pose, obstacles=clutter + moving, rng=rng)
         out.append((stamps[k], sweep.points, ground_pose))
     return out

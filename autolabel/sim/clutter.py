@@ -3,23 +3,18 @@
 Real urban sweeps are mostly buildings, trees, poles and other vehicles (in the real 7fab2350
 sweeps 80 % of the ~99k points lie more than 0.3 m above the ground, docs/SIMULATOR.md): without
 them a simulated sweep has the wrong point count, no occlusion and no shadows. `scatter_clutter`
-lines the road with building facades set back behind the sidewalk, street trees and poles;
-`moving_traffic` drives vehicles along the lane graph.
+lines the road with building facades set back behind the sidewalk, street trees and poles.
+Road users (parked, queued and moving vehicles, pedestrians) are autolabel.sim.traffic's.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 import shapely
 from shapely.geometry import Point, Polygon
 from shapely.prepared import prep
 
-from autolabel.sim.drive import lane_route, resample_by_step
 from autolabel.world import Obstacle, World
-
-_CAR_L, _CAR_W, _CAR_H = 4.6, 1.9, 1.6
 
 
 def oriented_box(center_xy: np.ndarray, yaw_rad: float, length_m: float, width_m: float) -> Polygon:
@@ -51,10 +46,8 @@ def scatter_clutter(
     seed: int,
     region: shapely.Geometry | None = None,
     building_setback_m: tuple[float, float] = (0.5, 4.0),
-    parked_fraction: float = 0.5,
 ) -> tuple[Obstacle, ...]:
-    """Buildings, street trees and poles off the road surface, and cars parked at the kerb
-    where no lane runs (within `region` when given)."""
+    """Buildings, street trees and poles off the road surface (within `region` when given)."""
     rng = np.random.default_rng(seed)
     surface = shapely.union_all([world.surface.drivable, world.surface.raised])
     if region is not None:
@@ -81,22 +74,6 @@ def scatter_clutter(
             height = float(rng.uniform(5, 9) if pole else rng.uniform(4, 9))
             out.append(Obstacle(footprint, height, "pole" if pole else "tree"))
             break
-    # parked cars along the kerb, only where no lane runs (a parking strip, not a travel lane)
-    if world.lanes:
-        lane_lines = shapely.union_all(
-            [shapely.LineString(np.asarray(ln)[:, :2]) for ln in world.lanes]
-        )
-        lanes_near = prep(lane_lines.buffer(2.2))
-        for p, heading in _edge_samples(road, 6.5, rng):
-            if rng.random() > parked_fraction:
-                continue
-            normal = np.array([np.sin(heading), -np.cos(heading)])
-            for side in (1.0, -1.0):
-                q = p - side * normal * (_CAR_W / 2 + 0.3)
-                car = oriented_box(q, heading, _CAR_L, _CAR_W)
-                if shapely.contains_xy(road, q[0], q[1]) and not lanes_near.intersects(car):
-                    out.append(Obstacle(car, float(rng.uniform(1.4, 1.9)), "car"))
-                    break
     # building facades behind the sidewalks
     taken: list[Polygon] = []
     for p, heading in _edge_samples(surface, 14.0, rng):
@@ -114,43 +91,3 @@ def scatter_clutter(
             out.append(Obstacle(box, float(rng.uniform(4, 20)), "building"))
             break
     return tuple(out)
-
-
-@dataclass(frozen=True, eq=False)
-class Traffic:
-    """Vehicles moving along routes: `routes[i]` [N, 2] at 0.25 m steps, `speeds_mps[i]`."""
-
-    routes: tuple[np.ndarray, ...]
-    speeds_mps: tuple[float, ...]
-    offsets_m: tuple[float, ...]
-
-    def obstacles_at(
-        self, t_s: float, *, exclude_near: np.ndarray | None = None, clearance_m: float = 6.0
-    ) -> tuple[Obstacle, ...]:
-        """Vehicle boxes at time `t_s`; vehicles within `clearance_m` of `exclude_near` (the
-        ego) are left out, as a planner would never drive through them."""
-        out = []
-        for route, v, s0 in zip(self.routes, self.speeds_mps, self.offsets_m, strict=True):
-            s = s0 + v * t_s
-            i = int(np.clip(s / 0.25, 0, len(route) - 2))
-            p, q = route[i], route[i + 1]
-            if exclude_near is not None and np.hypot(*(p - exclude_near[:2])) < clearance_m:
-                continue
-            yaw = float(np.arctan2(q[1] - p[1], q[0] - p[0]))
-            out.append(Obstacle(oriented_box(p, yaw, _CAR_L, _CAR_W), _CAR_H, "car"))
-        return tuple(out)
-
-
-def moving_traffic(world: World, *, count: int, seed: int, seconds: float = 60.0) -> Traffic:
-    """`count` vehicles on random lane routes at 4-12 m/s (none when the World has no lanes)."""
-    if count <= 0 or not world.lanes:
-        return Traffic((), (), ())
-    rng = np.random.default_rng(seed)
-    routes, speeds, offsets = [], [], []
-    for _ in range(count):
-        v = float(rng.uniform(4.0, 12.0))
-        route = resample_by_step(lane_route(world, length_m=v * seconds + 10.0, rng=rng), 0.25)
-        routes.append(route)
-        speeds.append(v)
-        offsets.append(0.0)
-    return Traffic(tuple(routes), tuple(speeds), tuple(offsets))

@@ -16,12 +16,13 @@ import shapely
 
 from autolabel.elements import Pose
 from autolabel.scene import POINT_DTYPE, LidarSweep
-from autolabel.sim.clutter import moving_traffic, scatter_clutter
+from autolabel.sim.clutter import oriented_box, scatter_clutter
 from autolabel.sim.drive import plan_drive
 from autolabel.sim.intensity import IntensityModel
 from autolabel.sim.lidar import LidarSpec
 from autolabel.sim.raycast import PrismCache, cast_sweep
 from autolabel.sim.surface_raster import SurfaceRaster
+from autolabel.sim.traffic import Traffic, TrafficConfig, place_traffic
 from autolabel.world import Obstacle, World
 
 # The ego vehicle's own body (base_link frame, rear axle at x = 0): returns inside are dropped.
@@ -34,7 +35,8 @@ class SimConfig:
 
     intensity: IntensityModel = IntensityModel()
     clutter: bool = True  # buildings, trees, poles beside the road (when the World has none)
-    traffic: int = 6  # moving vehicles along the lanes
+    # parked, queued and moving vehicles and pedestrians (autolabel.sim.traffic); None: none
+    traffic: TrafficConfig | None = TrafficConfig()
     sweep_hz: float = 10.0
     # the ego drive on maps without a recorded trajectory (autolabel.sim.drive.plan_drive)
     speed_mps: tuple[float, float] = (5.0, 15.0)  # target speed range
@@ -154,10 +156,25 @@ def iter_scene(
     region = path.buffer(lidar.max_range_m)
     clutter_seed = int(rng.integers(2**31))
     static = scatter_clutter(world, seed=clutter_seed, region=region) if cfg.clutter else ()
-    traffic = moving_traffic(world, count=cfg.traffic, seed=int(rng.integers(2**31)))
+    traffic_seed = int(rng.integers(2**31))
+    bodies = [ego_body(p) for p in drive.poses]
+    traffic = (
+        place_traffic(world, ego_path=bodies, seconds=seconds, seed=traffic_seed, cfg=cfg.traffic)
+        if cfg.traffic is not None
+        else Traffic()
+    )
+    static = static + traffic.static
     sim = SweepSimulator(world, lidar, intensity=cfg.intensity)
     t0 = drive.poses[0].timestamp_ns
-    for pose in drive.poses:
+    for pose, body in zip(drive.poses, bodies, strict=True):
         t_s = (pose.timestamp_ns - t0) * 1e-9
-        moving = traffic.obstacles_at(t_s, exclude_near=pose.translation[:2])
+        moving = traffic.obstacles_at(t_s, ego=body.buffer(0.5))
         yield pose, sim.sweep(pose, obstacles=static + moving, rng=rng), static + moving
+
+
+def ego_body(pose: Pose) -> shapely.Polygon:
+    """The ego's footprint (_EGO_BOX_M) at `pose`, map frame."""
+    x0, x1, y0, y1 = _EGO_BOX_M
+    c, s = pose.rotation[0, 0], pose.rotation[1, 0]
+    center = pose.apply(np.array([[(x0 + x1) / 2, (y0 + y1) / 2]]))[0]
+    return oriented_box(center, float(np.arctan2(s, c)), x1 - x0, y1 - y0)

@@ -10,9 +10,10 @@ import shapely
 from sim_worlds import straight_road
 
 from autolabel.scene import POINT_DTYPE, LidarSweep
-from autolabel.sim.clutter import moving_traffic, scatter_clutter
+from autolabel.sim.clutter import scatter_clutter
 from autolabel.sim.lidar import vlp32c
 from autolabel.sim.scene_sim import SimConfig, simulate_scene
+from autolabel.sim.traffic import TrafficConfig, place_traffic
 
 
 def _first(world, n, seed, config=None):
@@ -56,10 +57,13 @@ def test_clutter_stays_off_the_road_and_traffic_moves():
             assert not ob.footprint.intersects(world.surface.drivable)
         if ob.kind == "building":
             assert not ob.footprint.intersects(world.surface.raised)
-    traffic = moving_traffic(world, count=3, seed=2)
+    cfg = TrafficConfig(parked_fill=0.0, queue_share=0.0, moving_per_100m=2.0)
+    ego = shapely.box(-2.0, -2.0, 2.0, 0.0)
+    traffic = place_traffic(world, ego_path=ego, seconds=10.0, seed=2, cfg=cfg)
+    assert traffic.movers and not [o for o in traffic.static if o.kind == "car"]
     a = traffic.obstacles_at(0.0)
     b = traffic.obstacles_at(1.0)
-    assert len(a) == len(b) == 3
+    assert len(a) == len(b) > 0
     moved = [
         shapely.distance(x.footprint.centroid, y.footprint.centroid)
         for x, y in zip(a, b, strict=True)
@@ -71,8 +75,8 @@ def test_points_move_with_the_traffic():
     """With traffic and no clutter the car returns differ between two sweeps, and config off
     gives the bare road (fewer points above the ground)."""
     world = straight_road(length_m=200.0, parked_car_x_m=None)
-    bare = _first(world, 1, seed=3, config=SimConfig(clutter=False, traffic=0))[0][1].points
-    busy = _first(world, 1, seed=3, config=SimConfig(clutter=True, traffic=6))[0][1].points
+    bare = _first(world, 1, seed=3, config=SimConfig(clutter=False, traffic=None))[0][1].points
+    busy = _first(world, 1, seed=3, config=SimConfig(clutter=True, traffic=TrafficConfig()))[0][1].points
     ext_z = vlp32c().mount_xyz_m[2]
     above = lambda p: int(np.sum(p["z"] + ext_z > 0.3))  # noqa: E731
     assert above(bare) < 0.2 * above(busy)
