@@ -41,6 +41,7 @@ _HYDRANT_RADIUS_M, _HYDRANT_H_M = 0.2, 0.8
 # a car's profile: (share of its length, width inset m, top: m above the ground, or <= 0 for
 # m below its roof); the tiers shift rearward with their shortening (the cabin sits back)
 _CAR_TIERS = ((1.0, 0.0, 0.75), (0.9, 0.05, 0.95), (0.65, 0.15, -0.25), (0.45, 0.25, 0.0))
+_LANE_FREE_M = 0.6  # a parked car keeps this far from every lane centreline
 _KERB_GAP_M = 0.25  # a parked car's side stands this far in from the kerb
 _STRAIGHT_DEG = 10.0  # a kerb stretch is straight where its heading turns less over one car
 
@@ -199,7 +200,14 @@ def _parked(
     """Cars parked along the kerbs in `region` and the hydrants between them."""
     road = shapely.make_valid(world.surface.drivable)
     road_in = prep(road.buffer(-0.05))
-    no_park = prep(shapely.union_all([keep_clear, crossings.buffer(cfg.crossing_clear_m)]))
+    # a parked car leaves the travel lanes' centres free: a kerb lane wide enough to park in
+    # (AV2's run 2.8-2.9 m from the kerb in 7fab2350) takes cars, a narrow one (1.75 m) none
+    lanes = shapely.union_all([shapely.LineString(np.asarray(ln)[:, :2]) for ln in world.lanes])
+    no_park = prep(
+        shapely.union_all(
+            [keep_clear, crossings.buffer(cfg.crossing_clear_m), lanes.buffer(_LANE_FREE_M)]
+        )
+    )
     region_p = prep(region)
     slot = CAR_L_M + 1.0
     out: list[Obstacle] = []
@@ -283,27 +291,17 @@ def _lane_vehicles(
     seconds: float,
     rng: np.random.Generator,
 ) -> tuple[list[Obstacle], list[Mover]]:
-    """Vehicles queued at junction entries and moving along the lane graph, in `region`.
-    A lane that runs through a parked car is a parking lane: nobody drives or queues in it,
-    and routes end before it."""
+    """Vehicles queued at junction entries and moving along the lane graph, in `region`;
+    queued ones keep clear of the parked cars."""
     static: list[Obstacle] = []
     movers: list[Mover] = []
     cars = [o.footprint for o in parked if o.kind == "car"]
     parked_fp = shapely.union_all(cars) if cars else Polygon()
     no_stand = prep(shapely.union_all([keep_clear, crossings.buffer(1.0), parked_fp.buffer(0.3)]))
     region_p = prep(region)
-    parked_p = prep(parked_fp)
     paths = [_resample(np.asarray(ln)[:, :2], _STEP_M) for ln in world.lanes]
-    blocked = {
-        i
-        for i, path in enumerate(paths)
-        if region_p.intersects(shapely.LineString(path))
-        and parked_p.intersects(shapely.LineString(path))
-    }
     lengths = [len(p) * _STEP_M for p in paths]
     for i, path in enumerate(paths):
-        if i in blocked:
-            continue
         inside = shapely.contains_xy(region, path[:, 0], path[:, 1])
         for s0 in np.sort(
             rng.uniform(
@@ -311,7 +309,7 @@ def _lane_vehicles(
             )
         ):
             v = float(rng.uniform(*cfg.speed_mps))
-            route = _route_from(world, paths, blocked, i, s0, v * seconds + 10.0, rng)
+            route = _route_from(world, paths, i, s0, v * seconds + 10.0, rng)
             movers.append(
                 Mover(route, v, 0.0, CAR_L_M, CAR_W_M, float(rng.uniform(1.4, 2.4)), "car")
             )
@@ -325,7 +323,7 @@ def _lane_vehicles(
     near_crossing = prep(crossings.buffer(8.0))
     taken: list[Polygon] = []
     for i, path in enumerate(paths):
-        if i in blocked or not region_p.contains(Point(path[-1])):
+        if not region_p.contains(Point(path[-1])):
             continue
         entry = len(world.successors.get(i, ())) > 1 or near_crossing.contains(Point(path[-1]))
         if not entry or rng.random() >= cfg.queue_share:
@@ -337,7 +335,7 @@ def _lane_vehicles(
             if placed >= count:
                 break
             if s < 0:
-                back = [j for j in preds.get(lane, ()) if j not in blocked]
+                back = preds.get(lane, [])
                 if not back:
                     break
                 lane = int(rng.choice(back))
@@ -363,18 +361,16 @@ def _lane_vehicles(
 def _route_from(
     world: World,
     paths: Sequence[np.ndarray],
-    blocked: set[int],
     lane: int,
     s0: float,
     length_m: float,
     rng: np.random.Generator,
 ) -> np.ndarray:
-    """Lane `lane`'s path from `s0` on, continued through random successors (never a
-    `blocked` one) for `length_m`."""
+    """Lane `lane`'s path from `s0` on, continued through random successors for `length_m`."""
     parts = [paths[lane][int(s0 / _STEP_M) :]]
     total = len(parts[0]) * _STEP_M
     while total < length_m:
-        nxt = [j for j in world.successors.get(lane, ()) if j not in blocked]
+        nxt = world.successors.get(lane, ())
         if not nxt:
             break
         lane = int(rng.choice(nxt))
@@ -406,8 +402,8 @@ def _pedestrians(
         for _ in range(int(rng.poisson(cfg.pedestrians_per_crossing))):
             height = float(rng.uniform(1.5, 1.9))
             walk = rng.random() < cfg.walking_share
-            if walk and crosses_ego:
-                continue  # nobody walks out in front of the ego where it drives over a crossing
+            if crosses_ego:
+                continue  # the ego has the way where it drives over a crossing: nobody on it
             if walk:
                 a, b = _long_axis(poly)
                 if rng.random() < 0.5:

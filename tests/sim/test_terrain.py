@@ -7,7 +7,7 @@ import pytest
 
 from autolabel.bev import points_xyzi
 from autolabel.sim.lidar import build_lidar
-from autolabel.sim.scene_sim import simulate_scene
+from autolabel.sim.scene_sim import SimConfig, simulate_scene
 from autolabel.sim.terrain import TerrainConfig, with_terrain
 from tests.sim.sim_worlds import straight_road
 
@@ -54,16 +54,19 @@ def test_lidar_returns_off_the_road_lie_on_the_terrain():
     world = with_terrain(straight_road(parked_car_x_m=None), seed=2, cfg=CFG)
     lidar = build_lidar("vlp32")
     ext = lidar.extrinsic()
-    pose, sweep = next(iter(simulate_scene(world, seconds=0.1, lidar=lidar, seed=0)))
+    # nothing standing beside the road (clutter, road users): every return out there is ground
+    quiet = SimConfig(clutter=False, traffic=None)
+    pose, sweep = next(iter(simulate_scene(world, seconds=0.1, lidar=lidar, seed=0, config=quiet)))
     pts = points_xyzi(sweep.points)[:, :3].astype(np.float64)
     xyz = pose.apply(ext.apply(pts))
     far = np.abs(xyz[:, 1]) > 8.0  # past the 2 m shoulder beyond the road: on the slope
     assert far.sum() > 100
     ground = world.ground_height(xyz[far, :2])
-    assert np.median(ground) > 1.0  # the embankment is there ...
-    # ... and the returns lie on it; the rest hit the simulator's clutter (walls, trees, poles)
+    # the embankment is there: 2.5 m or more up a slope of 0.2 or steeper (flat ground: 0) ...
+    assert np.median(ground) > 0.5
+    # ... and the returns lie on it
     on_terrain = np.abs(xyz[far, 2] - ground) < 0.05
-    assert on_terrain.mean() > 0.5
+    assert on_terrain.mean() > 0.95
     assert np.mean(np.abs(xyz[far, 2]) < 0.05) < 0.1  # hardly any at the flat ground's z = 0
 
 
