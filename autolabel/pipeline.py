@@ -124,7 +124,9 @@ class SceneResult:
     model_version: str
 
 
-Instances = tuple[np.ndarray, np.ndarray, np.ndarray]  # masks bool [K, H, W], class ids, scores
+# masks bool [K, H, W], class ids, scores, and per instance what its query knows besides the
+# score (TileInstances.query_attrs; None for oracle instances)
+Instances = tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, str]] | None]
 
 
 @dataclass(frozen=True, eq=False)
@@ -145,7 +147,7 @@ class ModelInstances:
             batch_size=self.config.batch_size,
             flip_tta=self.config.flip_tta,
         )
-        return [(t.masks, t.class_ids, t.scores) for t in inst]
+        return [(t.masks, t.class_ids, t.scores, t.query_attrs()) for t in inst]
 
 
 @dataclass(frozen=True, eq=False)
@@ -164,7 +166,7 @@ class OracleInstances:
         for i in indices:
             patch = clip_to_patch(self.gt_map, self.keyframes[i][1], self.grid)
             inst = rasterize_instances(patch, self.grid)
-            out.append((inst.masks, inst.class_ids, np.ones(len(inst.class_ids))))
+            out.append((inst.masks, inst.class_ids, np.ones(len(inst.class_ids)), None))
         return out
 
 
@@ -180,7 +182,7 @@ def label_keyframes(
     """Keyframe inputs (index into `keyframes`, model input [C, H, W]) -> labeled keyframes, in
     input order: `config.batch_size` inputs at a time go through `instances` together, then
     each keyframe's instances are vectorized (ego frame)."""
-    from autolabel.confidence.features import with_paint_contrast
+    from autolabel.confidence.features import with_bev_evidence
     from autolabel.tracing.vectorize import vectorize_instances
 
     for batch in _batches(inputs, config.batch_size):
@@ -188,7 +190,7 @@ def label_keyframes(
         bevs = np.stack([b for _, b in batch])
         with watch.stage(instances.stage):
             predicted = instances(indices, bevs)
-        for i, bev, (masks, class_ids, scores) in zip(indices, bevs, predicted, strict=True):
+        for i, bev, (masks, class_ids, scores, attrs) in zip(indices, bevs, predicted, strict=True):
             with watch.stage("vectorize"):
                 elements = vectorize_instances(
                     masks,
@@ -198,9 +200,10 @@ def label_keyframes(
                     backend=config.backend,
                     score_threshold=config.score_threshold,
                     options=options,
+                    instance_attrs=attrs,
                 )
             with watch.stage("confidence"):
-                elements = with_paint_contrast(elements, bev, config.grid)  # a confidence feature
+                elements = with_bev_evidence(elements, bev, config.grid)  # confidence features
             t_ns, pose = keyframes[i]
             yield LabeledKeyframe(i, t_ns, pose, bev, masks, class_ids, scores, elements)
 

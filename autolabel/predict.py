@@ -21,6 +21,9 @@ from autolabel.model.checkpoint import LoadedModel, load_checkpoint, save_checkp
 from autolabel.model.polymap import PolyMapModel
 
 __all__ = [
+    "CLASS_PROB",
+    "MASK_AREA",
+    "MASK_PROB",
     "TileInstances",
     "load_checkpoint",
     "postprocess",
@@ -31,24 +34,55 @@ __all__ = [
 ]
 
 
+# attrs keys of what a query knows besides its score (TileInstances.query_attrs): the two
+# factors of the score and the binarised mask's area. Calibration features
+# (autolabel/confidence/features.py) read them apart: a confident class with a vague mask and a
+# vague class with a crisp mask have one product.
+CLASS_PROB, MASK_PROB, MASK_AREA = "class_prob", "mask_prob", "mask_area_px"
+
+
 @dataclass(frozen=True)
 class TileInstances:
-    """The instances found in one tile, sorted by descending score."""
+    """The instances found in one tile, sorted by descending score (class_probs x mask_probs)."""
 
     masks: np.ndarray  # bool [K, H, W]
     class_ids: np.ndarray  # int64 [K]
     scores: np.ndarray  # float32 [K]
+    class_probs: np.ndarray  # float32 [K], the query's class probability
+    mask_probs: np.ndarray  # float32 [K], its mean mask probability over the binarised mask
 
     def __post_init__(self) -> None:
         k = len(self.class_ids)
-        if self.masks.ndim != 3 or len(self.masks) != k or len(self.scores) != k:
+        sizes = {len(self.masks), len(self.scores), len(self.class_probs), len(self.mask_probs)}
+        if self.masks.ndim != 3 or sizes != {k}:
             raise ValueError(
-                f"masks {self.masks.shape}, class_ids {self.class_ids.shape} and scores "
-                f"{self.scores.shape} disagree"
+                f"masks {self.masks.shape}, class_ids {self.class_ids.shape}, scores "
+                f"{self.scores.shape}, class_probs {self.class_probs.shape} and mask_probs "
+                f"{self.mask_probs.shape} disagree"
             )
 
     def __len__(self) -> int:
         return len(self.class_ids)
+
+    def subset(self, keep: np.ndarray) -> TileInstances:
+        """The instances at the indices `keep`, in that order."""
+        k = np.asarray(keep, np.int64)
+        return TileInstances(
+            self.masks[k],
+            self.class_ids[k],
+            self.scores[k],
+            self.class_probs[k],
+            self.mask_probs[k],
+        )
+
+    def query_attrs(self) -> list[dict[str, str]]:
+        """Per instance, what its query knows besides the score, as element attrs
+        (vectorize_instances(instance_attrs=)): CLASS_PROB, MASK_PROB, MASK_AREA."""
+        area = self.masks.reshape(len(self), -1).sum(axis=1) if len(self) else np.zeros(0)
+        return [
+            {CLASS_PROB: f"{c:.4f}", MASK_PROB: f"{m:.4f}", MASK_AREA: str(int(a))}
+            for c, m, a in zip(self.class_probs, self.mask_probs, area, strict=True)
+        ]
 
 
 def postprocess(
@@ -122,6 +156,8 @@ def _scored(
         masks=binary[ok][order].numpy(),
         class_ids=q.class_ids[ok][order].numpy().astype(np.int64),
         scores=score[ok][order].numpy().astype(np.float32),
+        class_probs=q.class_prob[ok][order].numpy().astype(np.float32),
+        mask_probs=mask_score[ok][order].numpy().astype(np.float32),
     )
 
 

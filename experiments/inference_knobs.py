@@ -47,22 +47,18 @@ VECTORIZE = [
 
 def _nms(tile, tau: float):
     """Vectorize's mask_nms within each class of a tile (the instances keep their order)."""
-    from autolabel.predict import TileInstances
     from autolabel.tracing.vectorize import mask_nms
 
     keep: list[int] = []
     for c in np.unique(tile.class_ids):
         idx = np.nonzero(tile.class_ids == c)[0]
         keep += [int(idx[i]) for i in mask_nms(tile.masks[idx], tile.scores[idx], tau)]
-    k = np.array(sorted(keep), int)
-    return TileInstances(tile.masks[k], tile.class_ids[k], tile.scores[k])
+    return tile.subset(np.array(sorted(keep), int))
 
 
 def _above(tile, thr: tuple[float, float, float]):
-    from autolabel.predict import TileInstances
-
     k = np.array([i for i in range(len(tile)) if tile.scores[i] > thr[int(tile.class_ids[i])]], int)
-    return TileInstances(tile.masks[k], tile.class_ids[k], tile.scores[k])
+    return tile.subset(k)
 
 
 def val_arguments(description: str) -> argparse.ArgumentParser:

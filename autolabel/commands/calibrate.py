@@ -40,8 +40,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-# the cache key's version: 2 = per-frame elements carry their paint contrast
-_CACHE_VERSION = "2"
+# the cache key's version: 2 = per-frame elements carry their paint contrast; 3 = and their
+# paint support, height step, query attrs (class and mask probability, mask area) and pieces
+_CACHE_VERSION = "3"
 
 
 def _key(log_path: Path, model_version: str) -> str:

@@ -9,23 +9,34 @@ at the precision target (`threshold_for`); the curve it is read from is stored, 
 may set another target without a refit.
 
 Saved as JSON beside the checkpoint (`<checkpoint stem>.calibrator.json`) with the model
-version it was fitted for; `load_calibrator` refuses one fitted for another model.
+version it was fitted for; `load_calibrator` refuses one fitted for another model. Each
+(level, class) model names the features it reads (format 2), and reads them by name from the
+rows features.py computes (FRAME_FEATURES / FUSED_FEATURES), so a file stays readable while
+the feature list grows; a format-1 file (one feature list per level, every model weighing all
+of it) is read as such a model; a file naming a feature this version does not compute is
+refused.
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from autolabel.confidence.features import FRAME_FEATURES, FUSED_FEATURES
 from autolabel.grid import CLASSES
 
 LEVELS = ("frame", "fused")
-FORMAT = "autolabel-calibrator/1"
+FORMAT = "autolabel-calibrator/2"
+# format 1: the features of a level listed once ("features": {level: [...]}), every class
+# model weighing all of them (zeros where its subset left one out)
+FORMAT_1 = "autolabel-calibrator/1"
+# the feature columns of the rows each level's calibrator reads (features.py)
+COLUMNS: dict[str, tuple[str, ...]] = {"frame": FRAME_FEATURES, "fused": FUSED_FEATURES}
 # The L2 penalty of the regression (per sample): small, only to keep separable data finite.
 L2 = 1e-2
 # A threshold must leave at least this many calibration elements above it: a precision read
@@ -35,8 +46,10 @@ MIN_ACCEPTED = 20
 
 @dataclass(frozen=True)
 class ClassModel:
-    """One (level, class) calibrator: logistic regression, then an isotonic map."""
+    """One (level, class) calibrator: logistic regression on the features it names, then an
+    isotonic map."""
 
+    features: tuple[str, ...]  # [F] the columns it reads (names of features.py)
     mean: np.ndarray  # [F] feature standardisation
     std: np.ndarray  # [F]
     weights: np.ndarray  # [F]
@@ -52,17 +65,23 @@ class ClassModel:
         return 1.0 / (1.0 + np.exp(-np.clip(z, -30, 30)))
 
     def predict(self, x: np.ndarray) -> np.ndarray:
-        """float [N, F] -> P(right) [N]."""
+        """float [N, F] (its features' columns) -> P(right) [N]."""
         x = np.asarray(x, np.float64).reshape(-1, len(self.mean))
         if not len(x):
             return np.zeros(0)
         return np.clip(np.interp(self.regress(x), self.iso_x, self.iso_y), 0.0, 1.0)
+
+    def predict_rows(self, rows: np.ndarray, columns: Sequence[str]) -> np.ndarray:
+        """Rows [N, len(columns)] whose columns are named `columns` -> P(right) [N]."""
+        idx = [list(columns).index(f) for f in self.features]
+        return self.predict(np.asarray(rows, np.float64).reshape(-1, len(columns))[:, idx])
 
     def threshold_for(self, precision: float) -> float | None:
         return threshold_from_curve(self.curve, precision)
 
     def to_json(self) -> dict[str, Any]:
         return {
+            "features": list(self.features),
             "mean": self.mean.tolist(),
             "std": self.std.tolist(),
             "weights": self.weights.tolist(),
@@ -73,11 +92,16 @@ class ClassModel:
         }
 
     @staticmethod
-    def from_json(obj: Mapping[str, Any]) -> ClassModel:
+    def from_json(obj: Mapping[str, Any], features: Sequence[str] | None = None) -> ClassModel:
+        """`features`: the level's list of a format-1 file (its models name none)."""
         arr = {
             k: np.asarray(obj[k], np.float64) for k in ("mean", "std", "weights", "iso_x", "iso_y")
         }
+        names = tuple(obj["features"] if features is None else features)
+        if not all(len(arr[k]) == len(names) for k in ("mean", "std", "weights")):
+            raise ValueError(f"{len(arr['weights'])} weights for {len(names)} features")
         return ClassModel(
+            features=tuple(str(n) for n in names),
             bias=float(obj["bias"]),
             curve=np.asarray(obj["curve"], np.float64).reshape(-1, 3),
             **arr,
@@ -87,15 +111,15 @@ class ClassModel:
 @dataclass(frozen=True)
 class Calibrator:
     model_version: str
-    features: dict[str, tuple[str, ...]]  # level -> feature names
     models: dict[str, dict[str, ClassModel | None]]  # level -> class name -> model (None: no data)
     fitted_on: tuple[str, ...] = ()
     notes: dict[str, Any] = field(default_factory=dict)
 
     def predict(self, level: str, class_id: int, x: np.ndarray) -> np.ndarray | None:
-        """P(right) of elements of one class, or None when the class had no calibration data."""
+        """P(right) of elements of one class from their rows x [N, len(COLUMNS[level])] (what
+        features.py computes), or None when the class had no calibration data."""
         m = self.models[level].get(CLASSES[class_id])
-        return None if m is None else m.predict(x)
+        return None if m is None else m.predict_rows(x, COLUMNS[level])
 
     def thresholds(self, level: str, precision: float) -> dict[str, float | None]:
         """Per class, the lowest confidence auto-accepted at `precision` (None: none is)."""
@@ -108,7 +132,6 @@ class Calibrator:
         obj = {
             "format": FORMAT,
             "model_version": self.model_version,
-            "features": {k: list(v) for k, v in self.features.items()},
             "fitted_on": list(self.fitted_on),
             "notes": self.notes,
             "models": {
@@ -132,34 +155,34 @@ def load_calibrator(path: Path, *, model_version: str | None = None) -> Calibrat
         obj = json.loads(Path(path).read_text())
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: not valid JSON ({exc})") from None
-    if not isinstance(obj, dict) or obj.get("format") != FORMAT:
-        raise ValueError(f"{path}: not a calibrator file (format {FORMAT!r} expected)")
+    if not isinstance(obj, dict) or obj.get("format") not in (FORMAT, FORMAT_1):
+        raise ValueError(
+            f"{path}: not a calibrator file (format {FORMAT!r} or {FORMAT_1!r} expected, "
+            f"got {obj.get('format') if isinstance(obj, dict) else type(obj).__name__!r})"
+        )
     if model_version is not None and obj["model_version"] != model_version:
         raise ValueError(
             f"{path} was fitted for model {obj['model_version']}, not {model_version}: refit it "
             "with `autolabel calibrate` (or remove it to label with the raw scores)"
         )
-    try:
-        models = {
-            level: {
-                c: (ClassModel.from_json(m) if m is not None else None)
-                for c, m in obj["models"][level].items()
-            }
-            for level in LEVELS
-        }
-        features = {level: tuple(obj["features"][level]) for level in LEVELS}
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ValueError(f"{path}: malformed calibrator ({exc!r})") from None
+    models: dict[str, dict[str, ClassModel | None]] = {}
     for level in LEVELS:
+        models[level] = {}
+        try:
+            listed = obj["features"][level] if obj["format"] == FORMAT_1 else None
+            for c, m in obj["models"][level].items():
+                models[level][c] = ClassModel.from_json(m, listed) if m is not None else None
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"{path}: malformed calibrator at {level} ({exc!r})") from None
         for c, m in models[level].items():
-            if m is not None and len(m.mean) != len(features[level]):
+            unknown = [f for f in (m.features if m is not None else ()) if f not in COLUMNS[level]]
+            if unknown:
                 raise ValueError(
-                    f"{path}: {level}/{c} has {len(m.mean)} weights for "
-                    f"{len(features[level])} features"
+                    f"{path}: the {level} {c} model reads features this version does not "
+                    f"compute ({', '.join(unknown)}): refit it with `autolabel calibrate`"
                 )
     return Calibrator(
         model_version=str(obj["model_version"]),
-        features=features,
         models=models,
         fitted_on=tuple(obj.get("fitted_on", ())),
         notes=dict(obj.get("notes", {})),
@@ -259,10 +282,10 @@ def threshold_from_curve(
 
 
 def fit_class_model(
-    x: np.ndarray, y: np.ndarray, groups: np.ndarray
+    x: np.ndarray, y: np.ndarray, groups: np.ndarray, features: Sequence[str] | None = None
 ) -> tuple[ClassModel, np.ndarray]:
-    """A (level, class) model on features x [N, F], labels y [N] and each row's drive
-    `groups` [N]. Returns the model and the leave-one-drive-out confidences [N] (each row's
+    """A (level, class) model on features x [N, F] (named `features`, default f0, f1, ...),
+    labels y [N] and each row's drive `groups` [N]. Returns the model and the leave-one-drive-out confidences [N] (each row's
     from a regression and isotonic map fitted without its drive)."""
     x = np.asarray(x, np.float64)
     y = np.asarray(y, np.float64)
@@ -294,7 +317,10 @@ def fit_class_model(
             bx, by = iso_x, iso_y
         conf[hold] = np.interp(oof[hold], bx, by)
     w, b = fit_logistic(z, y)
-    model = ClassModel(mean, std, w, b, iso_x, iso_y, precision_curve(conf, y > 0.5))
+    names = tuple(features) if features is not None else tuple(f"f{k}" for k in range(x.shape[1]))
+    if len(names) != x.shape[1]:
+        raise ValueError(f"{len(names)} feature names for {x.shape[1]} columns")
+    model = ClassModel(names, mean, std, w, b, iso_x, iso_y, precision_curve(conf, y > 0.5))
     return model, conf
 
 
@@ -359,13 +385,6 @@ def log_loss(conf: np.ndarray, right: np.ndarray) -> float:
     return float(-np.mean(np.where(r, np.log(p), np.log(1 - p))))
 
 
-def _widen(model: ClassModel, cols: list[int], num: int) -> ClassModel:
-    """A model fitted on columns `cols` as one over all `num` features (the others weigh 0)."""
-    mean, std, w = np.zeros(num), np.ones(num), np.zeros(num)
-    mean[cols], std[cols], w[cols] = model.mean, model.std, model.weights
-    return replace(model, mean=mean, std=std, weights=w)
-
-
 def fit_calibrator(
     model_version: str,
     features: Mapping[str, Sequence[str]],
@@ -395,16 +414,15 @@ def fit_calibrator(
             best = None
             for sname, cols in options.items():
                 idx = [names.index(f) for f in cols]
-                model, conf = fit_class_model(x[m][:, idx], right[m], groups[m])
+                model, conf = fit_class_model(x[m][:, idx], right[m], groups[m], cols)
                 loss = log_loss(conf, right[m])
                 if best is None or loss < best[0]:
-                    best = (loss, sname, _widen(model, idx, len(names)), conf)
+                    best = (loss, sname, model, conf)
             assert best is not None
             models[level][name], oof[level][name] = best[2], best[3]
             chosen[level][name] = {"features": best[1], "log_loss": round(best[0], 4)}
     cal = Calibrator(
         model_version=model_version,
-        features={k: tuple(v) for k, v in features.items()},
         models=models,
         fitted_on=tuple(fitted_on),
         notes={**dict(notes or {}), "chosen": chosen},

@@ -14,8 +14,9 @@ Output: MapElement in ego-frame metres (via BevGrid), carrying the instance scor
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import cv2
@@ -46,6 +47,9 @@ CrossingFit = Literal["trace", "rectangle", "auto"]
 BoundaryRule = Literal["region", "line", "auto"]
 
 _PAD_PX = 3
+# attrs key (vectorize_instances(instance_attrs=)): how many elements an element's instance was
+# traced into (a divider mask that breaks into pieces is less likely one painted line)
+PIECES = "pieces"
 # The OpenCV contour runs through edge-pixel centres, half a pixel inside the region.
 _BACKEND_INSET_PX = {"potrace": 0.0, "opencv": 0.5}
 
@@ -347,6 +351,7 @@ def vectorize_instances(
     backend: Backend = "potrace",
     score_threshold: float = 0.5,
     options: VectorizeOptions = VectorizeOptions(),
+    instance_attrs: Sequence[Mapping[str, str]] | None = None,
 ) -> list[MapElement]:
     """Vectorize instance masks (Algorithm 2).
 
@@ -355,6 +360,10 @@ def vectorize_instances(
     skipped. Returns MapElements in ego-frame metres with the instance's score (a boundary
     instance may give several polylines, a degenerate mask none): dividers and crossings in
     instance order, then the boundaries.
+
+    instance_attrs: per instance, attrs its elements carry (TileInstances.query_attrs), with
+    `PIECES` added: how many elements its instance was traced into (pinched boundary pieces
+    joined into one instance carry the first piece's attrs).
     """
     masks = np.asarray(masks)
     class_ids = np.asarray(class_ids).reshape(-1)
@@ -367,6 +376,10 @@ def vectorize_instances(
         raise ValueError(
             f"masks, class_ids and scores disagree on K: {len(masks)}, {len(class_ids)}, {len(scores)}"
         )
+    if instance_attrs is not None and len(instance_attrs) != len(masks):
+        raise ValueError(
+            f"instance_attrs has {len(instance_attrs)} entries for {len(masks)} instances"
+        )
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; expected one of {BACKENDS}")
     bad = [int(c) for c in class_ids if int(c) not in range(NUM_CLASSES)]
@@ -375,6 +388,7 @@ def vectorize_instances(
     masks = masks.astype(bool, copy=False)
 
     elements: list[MapElement] = []
+    source: list[int] = []  # each element's instance
     boundaries: list[tuple[int, float, np.ndarray]] = []
     active = [int(k) for k in np.nonzero(scores > score_threshold)[0]]
     # boundary instances after re-joining pinched pieces: k -> (mask, score)
@@ -423,10 +437,12 @@ def vectorize_instances(
             ):
                 line = without_self_crossings(line)
                 elements.append(MapElement(DIVIDER, grid.to_m(line), score=score))
+                source.append(k)
         elif cls == PED_CROSSING:
             ring = crossing_polygon_px(mask, backend=backend, options=options)
             if ring is not None and len(ring) >= 3:
                 elements.append(MapElement(PED_CROSSING, grid.to_m(ring), score=score))
+                source.append(k)
         else:
             assert cls == BOUNDARY
             if k not in regions:
@@ -446,9 +462,16 @@ def vectorize_instances(
     if options.dedup_boundary_px > 0 and len(boundaries) > 1:
         kept_ids = {id(p) for _, _, p in _dedup(boundaries, options.dedup_boundary_px)}
         boundaries = [b for b in boundaries if id(b[2]) in kept_ids]
-    for _, score, p in boundaries:
+    for k, score, p in boundaries:
         points = grid.to_m(p)
         if options.boundary_full_score_m > 0:
             score *= min(1.0, polyline_length_m(points) / options.boundary_full_score_m)
         elements.append(MapElement(BOUNDARY, points, score=score))
-    return elements
+        source.append(k)
+    if instance_attrs is None:
+        return elements
+    pieces = Counter(source)
+    return [
+        replace(e, attrs={**e.attrs, **instance_attrs[k], PIECES: str(pieces[k])})
+        for e, k in zip(elements, source, strict=True)
+    ]

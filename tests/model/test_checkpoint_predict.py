@@ -8,7 +8,7 @@ import torch
 
 from autolabel.model.checkpoint import load_checkpoint, model_version, save_checkpoint
 from autolabel.model.polymap import build_model, tiny_config
-from autolabel.predict import postprocess, predict_instances
+from autolabel.predict import CLASS_PROB, MASK_AREA, MASK_PROB, postprocess, predict_instances
 
 torch.set_num_threads(1)
 
@@ -86,11 +86,23 @@ def test_postprocess_scores_and_order():
     for m, (_, _, on) in zip(out.masks, want, strict=True):
         np.testing.assert_array_equal(m, on)
     assert out.masks.dtype == bool and out.masks.shape == (2, h, w)
+    # the score's two factors are kept apart, with the mask's area (query_attrs)
+    for k, (_, c, on) in enumerate(want):
+        i = [0, 1][[0, 2].index(c)]
+        assert out.class_probs[k] == pytest.approx(float(prob[i, c]), rel=1e-5)
+        assert out.mask_probs[k] == pytest.approx(float(up[i].sigmoid()[on].mean()), rel=1e-5)
+    np.testing.assert_allclose(out.class_probs * out.mask_probs, out.scores, rtol=1e-5)
+    attrs = out.query_attrs()
+    assert [int(a[MASK_AREA]) for a in attrs] == [int(on.sum()) for _, _, on in want]
+    assert [float(a[CLASS_PROB]) for a in attrs] == pytest.approx(out.class_probs, abs=1e-4)
+    assert [float(a[MASK_PROB]) for a in attrs] == pytest.approx(out.mask_probs, abs=1e-4)
+    sub = out.subset(np.array([1]))
+    assert sub.class_ids.tolist() == [want[1][1]] and sub.mask_probs[0] == out.mask_probs[1]
     # a threshold above both scores leaves nothing, with consistent empty shapes
     none = postprocess(
         {"pred_logits": logits[None], "pred_masks": masks[None]}, (h, w), score_threshold=0.99
     )[0]
-    assert len(none) == 0 and none.masks.shape == (0, h, w)
+    assert len(none) == 0 and none.masks.shape == (0, h, w) and none.query_attrs() == []
 
 
 def test_mask_threshold_moves_the_cut():

@@ -16,6 +16,7 @@ from autolabel.tracing.centerline import mask_centerline_px, mask_centerlines_px
 from autolabel.tracing.curb import curb_runs_px, densify_ring
 from autolabel.tracing.pinch import merge_pinched
 from autolabel.tracing.vectorize import (
+    PIECES,
     VectorizeOptions,
     boundary_polylines_px,
     crossing_polygon_px,
@@ -128,6 +129,25 @@ def test_divider_pieces_far_apart_are_separate_lines():
     assert len(mask_centerline_px(mask)) > 2
     out = vectorize_instances(mask[None], [DIVIDER], [0.8], GRID)  # default: 9 m = 30 px
     assert len(out) == 2 and all(e.score == pytest.approx(0.8) for e in out)
+    assert all(PIECES not in e.attrs for e in out)  # no instance attrs asked for
+
+
+def test_instance_attrs_follow_each_instance_into_its_elements():
+    """Each element carries its instance's attrs and how many elements that instance gave."""
+    a = np.array([[30.0, 10.0], [30.0, 60.0]])
+    b = np.array([[60.0, 100.0], [60.0, 190.0]])
+    two = _line_mask(a, 2) | _line_mask(b, 2)  # one divider instance in two pieces
+    one = _line_mask(np.array([[85.0, 20.0], [85.0, 180.0]]), 2)
+    attrs = [{"class_prob": "0.9"}, {"class_prob": "0.7"}]
+    out = vectorize_instances(
+        np.stack([two, one]), [DIVIDER] * 2, [0.8, 0.6], GRID, instance_attrs=attrs
+    )
+    got = sorted((e.attrs["class_prob"], e.attrs[PIECES], round(e.score, 2)) for e in out)
+    assert got == [("0.7", "1", 0.6), ("0.9", "2", 0.8), ("0.9", "2", 0.8)]
+    with pytest.raises(ValueError, match="instance_attrs has 1 entries for 2 instances"):
+        vectorize_instances(
+            np.stack([two, one]), [DIVIDER] * 2, [0.8, 0.6], GRID, instance_attrs=attrs[:1]
+        )
 
 
 def test_divider_through_a_crossing_is_cut_there_when_asked():
