@@ -4,7 +4,8 @@ For each level (per frame: every keyframe's elements against its GT; fused: the 
 each keyframe's patch, protocol 2) and class: ECE and AUROC of the calibrated confidence and of
 the raw score, and the auto-accepted elements (confidence at or above the class's threshold for
 the precision target, read off the calibration drives): their precision and the share of the GT
-elements they find (the review effort saved). With --plots DIR, reliability diagrams (PNG, one
+elements they find (the review effort saved), against the share that any right element finds
+(what accepting every right element and no wrong one would cover: the bound on coverage). With --plots DIR, reliability diagrams (PNG, one
 per level and class, calibrated against raw), drawn with OpenCV.
 
     nice -n 10 .venv/bin/python bench/auto_accept.py DRIVE_DIR... [--model CKPT] [--plots DIR]
@@ -75,6 +76,9 @@ def measure(cal, drives: list[DriveRows], precision: float) -> dict:  # type: ig
                 "accepted": int(acc.sum()),
                 "accepted_precision": round(float(right[acc].mean()), 4) if acc.any() else None,
                 "coverage": round(float((acc & right).sum() / max(num_gt[c], 1)), 4),
+                # the share of the GT elements some right element finds (the matching is one to
+                # one): what auto-accept could cover at most, accepting every right element
+                "recall": round(float((m & right).sum() / max(num_gt[c], 1)), 4),
                 "_conf": conf[m],
                 "_raw": raw[m],
                 "_right": right[m],
@@ -88,6 +92,12 @@ def measure(cal, drives: list[DriveRows], precision: float) -> dict:  # type: ig
             "accepted": int(allacc.sum()),
             "accepted_precision": round(float(right[allacc].mean()), 4) if allacc.any() else None,
             "coverage": round(float((allacc & right).sum() / max(num_gt.sum(), 1)), 4),
+            "recall": round(float(right.sum() / max(num_gt.sum(), 1)), 4),
+            # the bound with no divider accepted (none reaches the target on the calibration
+            # drives, docs/CONFIDENCE.md)
+            "recall_without_dividers": round(
+                float((right & (cls != CLASSES.index("divider"))).sum() / max(num_gt.sum(), 1)), 4
+            ),
         }
     return out
 
@@ -206,7 +216,7 @@ def main() -> int:
     if args.json:
         args.json.write_text(text)
     print(
-        f"{'level':6} {'class':13} {'n':>5} {'right':>6} {'ECE':>6} {'raw':>6} {'AUROC':>6} {'raw':>6} {'thr':>6} {'acc':>5} {'prec':>6} {'cover':>6}"
+        f"{'level':6} {'class':13} {'n':>5} {'right':>6} {'ECE':>6} {'raw':>6} {'AUROC':>6} {'raw':>6} {'thr':>6} {'acc':>5} {'prec':>6} {'cover':>6} {'recall':>6}"
     )
     for level in LEVELS:
         for name in CLASSES:
@@ -214,11 +224,11 @@ def main() -> int:
             thr = f"{r['threshold']:.3f}" if r["threshold"] is not None else "-"
             prec = f"{r['accepted_precision']:.3f}" if r["accepted_precision"] is not None else "-"
             print(
-                f"{level:6} {name:13} {r['elements']:5d} {r['right'] or 0:6.3f} {r['ece']:6.3f} {r['ece_raw']:6.3f} {r['auroc']:6.3f} {r['auroc_raw']:6.3f} {thr:>6} {r['accepted']:5d} {prec:>6} {r['coverage']:6.3f}"
+                f"{level:6} {name:13} {r['elements']:5d} {r['right'] or 0:6.3f} {r['ece']:6.3f} {r['ece_raw']:6.3f} {r['auroc']:6.3f} {r['auroc_raw']:6.3f} {thr:>6} {r['accepted']:5d} {prec:>6} {r['coverage']:6.3f} {r['recall']:6.3f}"
             )
         a = clean[level]["all"]
         print(
-            f"{level:6} {'all':13} accepted {a['accepted']}, precision {a['accepted_precision']}, coverage {a['coverage']}"
+            f"{level:6} {'all':13} accepted {a['accepted']}, precision {a['accepted_precision']}, coverage {a['coverage']} (at most {a['recall']}; {a['recall_without_dividers']} without dividers)"
         )
     return 0
 

@@ -65,9 +65,13 @@ def test_threshold_is_the_lowest_confidence_meeting_the_target_above_it():
     curve = precision_curve(conf, right)
     assert curve[:, 0].tolist() == [0.5, 0.9, 0.99]
     assert curve[:, 1].tolist() == pytest.approx([246 / 300, 196 / 200, 0.99])
-    assert threshold_from_curve(curve, 0.98) == 0.9
+    # 0.9 and up are right at 98 %, but an accepted element's own confidence must reach 0.98
+    assert threshold_from_curve(curve, 0.98) == 0.98
+    assert threshold_from_curve(curve, 0.9) == 0.9  # 196 of 200 at 0.9 and up
     assert threshold_from_curve(curve, 0.985) == 0.99
     assert threshold_from_curve(curve, 0.995) is None
+    # all right at 0.9, but no element's confidence reaches 0.95: none is accepted
+    assert threshold_from_curve(precision_curve(np.full(50, 0.9), np.ones(50, bool)), 0.95) is None
     # too few elements above a confidence: no threshold there
     assert threshold_from_curve(precision_curve(conf[:10], right[:10]), 0.9) is None
     with pytest.raises(ValueError, match="precision target"):

@@ -192,7 +192,7 @@ def _v1_file(path, names: tuple[str, ...]) -> None:
         "bias": -0.5,
         "iso_x": [0.0, 1.0],
         "iso_y": [0.0, 1.0],
-        "curve": [[0.5, 0.99, 30.0]],
+        "curve": [[0.985, 0.99, 30.0]],
     }
     obj = {
         "format": FORMAT_1,
@@ -218,7 +218,7 @@ def test_a_format_1_calibrator_is_read_by_feature_name(tmp_path):
     z = 2.0 * (x[:, FRAME_FEATURES.index("score")] - 0.5) / 0.25 - 0.5
     np.testing.assert_allclose(got, 1 / (1 + np.exp(-z)), atol=1e-12)
     assert cal.predict("fused", DIVIDER, x) is None
-    assert cal.thresholds("frame", 0.98)["divider"] == 0.5
+    assert cal.thresholds("frame", 0.98)["divider"] == 0.985
     # a feature this version does not compute: refused, named
     obj = json.loads(path.read_text())
     obj["features"]["frame"][3] = "moon_phase"
@@ -256,3 +256,32 @@ def test_a_format_2_model_names_its_own_features(tmp_path):
     assert back.models["frame"]["boundary"].features == cols
     with pytest.raises(ValueError, match="1 feature names for 2 columns"):
         fit_class_model(x, y, np.arange(400) % 4, ("score",))
+
+
+def test_the_feature_set_with_the_lowest_drive_loss_is_chosen_without_the_excluded():
+    from autolabel.confidence.calibrator import fit_calibrator
+
+    rng = np.random.default_rng(3)
+    n = 2400
+    names = ("score", "dominated_distance", "paint_contrast")
+    x = rng.normal(size=(n, 3))
+    # rightness follows the first two features; the third is noise
+    y = rng.random(n) < 1 / (1 + np.exp(-(1.5 * x[:, 0] - 1.5 * x[:, 1])))
+    cls = np.where(np.arange(n) % 2, BOUNDARY, DIVIDER)
+    groups = np.arange(n) % 8
+    subsets = {"one": ("score",), "two": ("score", "dominated_distance"), "three": names}
+    data = {lv: (x, cls, y, groups) for lv in ("frame", "fused")}
+    cal, _ = fit_calibrator(
+        "v",
+        {"frame": names, "fused": names},
+        data,
+        subsets={"frame": subsets},
+        excluded={"boundary": ("paint_contrast",)},
+    )
+    chosen = cal.notes["chosen"]["frame"]
+    # the informative pair beats the score alone
+    assert chosen["divider"]["features"] in ("two", "three")
+    assert chosen["divider"]["drive_log_loss"] < 0.6
+    # a curb's model never reads the excluded feature: "three" is "two"'s twin without it
+    assert chosen["boundary"]["features"] == "two"
+    assert cal.models["frame"]["boundary"].features == ("score", "dominated_distance")

@@ -111,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
     from autolabel.confidence.calibrator import calibrator_path, fit_calibrator
     from autolabel.confidence.drives import drive_rows
     from autolabel.confidence.features import (
+        EXCLUDED,
         FRAME_FEATURES,
         FRAME_SUBSETS,
         FUSED_FEATURES,
@@ -141,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
         {"frame": FRAME_FEATURES, "fused": FUSED_FEATURES},
         data,
         subsets={"frame": FRAME_SUBSETS, "fused": FUSED_SUBSETS},
+        excluded=EXCLUDED,
         fitted_on=[d.name for d in drives],
     )
     out = args.out or calibrator_path(args.model)

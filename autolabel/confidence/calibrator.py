@@ -66,7 +66,8 @@ class ClassModel:
 
     def predict(self, x: np.ndarray) -> np.ndarray:
         """float [N, F] (its features' columns) -> P(right) [N]."""
-        x = np.asarray(x, np.float64).reshape(-1, len(self.mean))
+        x = np.asarray(x, np.float64)
+        x = x.reshape(len(x) if x.ndim == 2 else -1, len(self.mean))  # [N, 0]: the base rate
         if not len(x):
             return np.zeros(0)
         return np.clip(np.interp(self.regress(x), self.iso_x, self.iso_y), 0.0, 1.0)
@@ -264,8 +265,14 @@ def threshold_from_curve(
     curve: np.ndarray, precision: float, *, min_accepted: int = MIN_ACCEPTED
 ) -> float | None:
     """The lowest confidence t such that the elements at or above every confidence >= t
-    (among those leaving at least `min_accepted` above them) are right at >= `precision`;
-    None when no confidence qualifies."""
+    (among those leaving at least `min_accepted` above them) are right at >= `precision`, and
+    t >= `precision` itself (each accepted element's own confidence reaches the target); None
+    when no confidence qualifies or fewer than `min_accepted` elements reach it.
+
+    The second condition keeps the precision when an unseen drive holds more low-confidence
+    elements than the calibration drives: 98 % of the calibration drives' curbs are right, so
+    their precision stays >= 98 % down to a confidence of 0.04, and on the AV2 drives (59 % of
+    the curbs right) a cut there was 91 % precise (docs/CONFIDENCE.md)."""
     if not 0 < precision <= 1:
         raise ValueError(f"precision target must be in (0, 1], got {precision}")
     ok = curve[:, 2] >= min_accepted
@@ -278,7 +285,9 @@ def threshold_from_curve(
     start = bad[-1] + 1 if len(bad) else 0
     if start >= len(rows):
         return None
-    return float(rows[start, 0])
+    t = max(float(rows[start, 0]), precision)
+    above = rows[rows[:, 0] >= t]
+    return t if len(above) else None
 
 
 def fit_class_model(
@@ -385,19 +394,27 @@ def log_loss(conf: np.ndarray, right: np.ndarray) -> float:
     return float(-np.mean(np.where(r, np.log(p), np.log(1 - p))))
 
 
+def drive_losses(conf: np.ndarray, right: np.ndarray, groups: np.ndarray) -> np.ndarray:
+    """The log loss of each drive's rows [number of drives], in drive order."""
+    return np.array([log_loss(conf[groups == g], right[groups == g]) for g in np.unique(groups)])
+
+
 def fit_calibrator(
     model_version: str,
     features: Mapping[str, Sequence[str]],
     data: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
     *,
     subsets: Mapping[str, Mapping[str, Sequence[str]]] | None = None,
+    excluded: Mapping[str, Sequence[str]] | None = None,
     fitted_on: Sequence[str] = (),
     notes: Mapping[str, Any] | None = None,
 ) -> tuple[Calibrator, dict[str, dict[str, np.ndarray]]]:
     """`data[level]` = (x [N, F], class_ids [N], right [N], drive index [N]) -> the calibrator
     and, per level and class, the leave-one-drive-out confidences of the rows of that class.
     `subsets[level]` (name -> feature names): each class's model uses the one whose
-    leave-one-drive-out log loss is lowest (default: all features)."""
+    leave-one-drive-out log loss, averaged over the drives (each drive weighs the same), is
+    lowest (default: all features). `excluded[class name]`: features left out of every set of
+    that class (a set that is then another's twin is dropped)."""
     models: dict[str, dict[str, ClassModel | None]] = {}
     oof: dict[str, dict[str, np.ndarray]] = {}
     chosen: dict[str, dict[str, Any]] = {}
@@ -411,16 +428,22 @@ def fit_calibrator(
             if m.sum() < 2 or len(np.unique(right[m])) < 2:
                 models[level][name] = None
                 continue
-            best = None
+            drop = set((excluded or {}).get(name, ()))
+            sets: dict[tuple[str, ...], str] = {}
             for sname, cols in options.items():
+                sets.setdefault(tuple(f for f in cols if f not in drop), sname)
+            fits = []
+            for cols, sname in sets.items():
                 idx = [names.index(f) for f in cols]
                 model, conf = fit_class_model(x[m][:, idx], right[m], groups[m], cols)
-                loss = log_loss(conf, right[m])
-                if best is None or loss < best[0]:
-                    best = (loss, sname, model, conf)
-            assert best is not None
-            models[level][name], oof[level][name] = best[2], best[3]
-            chosen[level][name] = {"features": best[1], "log_loss": round(best[0], 4)}
+                fits.append((sname, model, conf, drive_losses(conf, right[m], groups[m])))
+            sname, model, conf, losses = min(fits, key=lambda f: float(f[3].mean()))
+            models[level][name], oof[level][name] = model, conf
+            chosen[level][name] = {
+                "features": sname,
+                "log_loss": round(log_loss(conf, right[m]), 4),
+                "drive_log_loss": round(float(losses.mean()), 4),
+            }
     cal = Calibrator(
         model_version=model_version,
         models=models,

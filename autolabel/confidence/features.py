@@ -127,6 +127,13 @@ FRAME_SUBSETS: dict[str, tuple[str, ...]] = {
     "score+fused+query+evidence+layout": (*_FRAME_FUSED, *_QUERY, *_EVIDENCE, *_LAYOUT),
     "all": FRAME_FEATURES,
 }
+# Features a class's model never reads, whatever the subset: a curb is a height step, not
+# paint. On the calibration worlds a curb's line shows the paint of the edge line beside it, so
+# the paint features rank their curbs; on the AV2 drive 3bffdcff the model traced a painted line
+# 1.1-1.8 m from the curb as one (paint contrast 3.5, height step 0.12 m against 0.26 m for its
+# right curbs), and the fused calibrator that read paint accepted it at 1.0 (94 % precise).
+_PAINT = ("paint_contrast", "paint_seen", "paint_support", "frame_paint_support")
+EXCLUDED: dict[str, tuple[str, ...]] = {"boundary": _PAINT}
 _KEYFRAMES = ("score", "score_sq", "agreement", "log_frames")
 _HOLDING = ("frame_score_mean", "frame_score_spread", "frame_class_prob", "frame_mask_prob")
 FUSED_SUBSETS: dict[str, tuple[str, ...]] = {
