@@ -66,12 +66,17 @@ def test_threshold_is_the_lowest_confidence_meeting_the_target_above_it():
     assert curve[:, 0].tolist() == [0.5, 0.9, 0.99]
     assert curve[:, 1].tolist() == pytest.approx([246 / 300, 196 / 200, 0.99])
     # 0.9 and up are right at 98 %, but an accepted element's own confidence must reach 0.98
-    assert threshold_from_curve(curve, 0.98) == 0.98
+    assert threshold_from_curve(curve, 0.98) == 0.99
     assert threshold_from_curve(curve, 0.9) == 0.9  # 196 of 200 at 0.9 and up
     assert threshold_from_curve(curve, 0.985) == 0.99
     assert threshold_from_curve(curve, 0.995) is None
     # all right at 0.9, but no element's confidence reaches 0.95: none is accepted
     assert threshold_from_curve(precision_curve(np.full(50, 0.9), np.ones(50, bool)), 0.95) is None
+    # the cut is judged on all it accepts: a top block right at 93 % with 100 right below it
+    top = precision_curve(
+        np.r_[np.full(30, 1.0), np.full(100, 0.99)], np.r_[np.arange(30) > 1, np.ones(100)]
+    )
+    assert top[-1, 1] == pytest.approx(28 / 30) and threshold_from_curve(top, 0.98) == 0.99
     # too few elements above a confidence: no threshold there
     assert threshold_from_curve(precision_curve(conf[:10], right[:10]), 0.9) is None
     with pytest.raises(ValueError, match="precision target"):

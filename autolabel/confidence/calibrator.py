@@ -264,30 +264,22 @@ def precision_curve(conf: np.ndarray, right: np.ndarray) -> np.ndarray:
 def threshold_from_curve(
     curve: np.ndarray, precision: float, *, min_accepted: int = MIN_ACCEPTED
 ) -> float | None:
-    """The lowest confidence t such that the elements at or above every confidence >= t
-    (among those leaving at least `min_accepted` above them) are right at >= `precision`, and
-    t >= `precision` itself (each accepted element's own confidence reaches the target); None
-    when no confidence qualifies or fewer than `min_accepted` elements reach it.
+    """The lowest confidence t >= `precision` such that the elements at or above t are right
+    at >= `precision` and number at least `min_accepted`; None when no confidence qualifies.
 
-    The second condition keeps the precision when an unseen drive holds more low-confidence
-    elements than the calibration drives: 98 % of the calibration drives' curbs are right, so
-    their precision stays >= 98 % down to a confidence of 0.04, and on the AV2 drives (59 % of
-    the curbs right) a cut there was 91 % precise (docs/CONFIDENCE.md)."""
+    t >= `precision` (each accepted element's own confidence reaches the target) keeps the
+    precision when an unseen drive holds more low-confidence elements than the calibration
+    drives: 98 % of the calibration drives' curbs are right, so their precision stays >= 98 %
+    down to a confidence of 0.04, and on the AV2 drives (59 % of the curbs right) a cut there
+    was 91 % precise (docs/CONFIDENCE.md)."""
     if not 0 < precision <= 1:
         raise ValueError(f"precision target must be in (0, 1], got {precision}")
-    ok = curve[:, 2] >= min_accepted
-    rows = curve[ok]
-    if not len(rows):
-        return None
-    good = rows[:, 1] >= precision - 1e-12
-    # from the top down, the run of confidences that all meet the target
-    bad = np.flatnonzero(~good)
-    start = bad[-1] + 1 if len(bad) else 0
-    if start >= len(rows):
-        return None
-    t = max(float(rows[start, 0]), precision)
-    above = rows[rows[:, 0] >= t]
-    return t if len(above) else None
+    ok = (
+        (curve[:, 2] >= min_accepted)
+        & (curve[:, 0] >= precision)
+        & (curve[:, 1] >= precision - 1e-12)
+    )
+    return float(curve[ok, 0].min()) if ok.any() else None
 
 
 def fit_class_model(
