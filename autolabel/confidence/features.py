@@ -358,7 +358,9 @@ def _peers(
         return dup, cross, dominated, neighbour
     tree = shapely.STRtree(lines)
     for i, line in enumerate(lines):
-        near = [int(j) for j in tree.query(line.buffer(NEAR_M)) if int(j) != i]
+        near = [
+            int(j) for j in tree.query(line, predicate="dwithin", distance=NEAR_M) if int(j) != i
+        ]
         for j in near:
             far = _capped_mean_distance(samples[i], lines[j], NEAR_M)
             neighbour[i] = min(neighbour[i], far)
@@ -374,14 +376,19 @@ def _peers(
 
 
 def _to_boundaries(
-    samples: np.ndarray, boundaries: list[shapely.Geometry], tree: shapely.STRtree | None
+    samples: np.ndarray,
+    boundaries: list[shapely.Geometry],
+    tree: shapely.STRtree | None,
+    own: int = -1,
 ) -> tuple[float, float]:
     """(mean distance of an element's samples [P, 2] to the nearest boundary line, capped at
     NEAR_M; the mean |cos| of the angle between the element's direction and that boundary's at
-    the samples (1 parallel; 0 with no boundary near)). Its own line is never in `boundaries`."""
+    the samples (1 parallel; 0 with no boundary near)). `own`: the element's own index in
+    `boundaries` (a boundary), never its nearest."""
     if tree is None or not boundaries:
         return NEAR_M, 0.0
-    cand = [int(j) for j in tree.query(shapely.MultiPoint(samples).buffer(NEAR_M))]
+    near = tree.query(shapely.MultiPoint(samples), predicate="dwithin", distance=NEAR_M)
+    cand = [int(j) for j in near if int(j) != own]
     if not cand:
         return NEAR_M, 0.0
     dists = [_capped_mean_distance(samples, boundaries[j], NEAR_M) for j in cand]
@@ -389,14 +396,14 @@ def _to_boundaries(
     if dists[k] >= NEAR_M:
         return NEAR_M, 0.0
     b = boundaries[cand[k]]
-    own = np.gradient(samples, axis=0)
+    mine = np.gradient(samples, axis=0)
     at = shapely.line_locate_point(b, shapely.points(samples))
     ahead = shapely.get_coordinates(shapely.line_interpolate_point(b, at + 0.5))
     behind = shapely.get_coordinates(shapely.line_interpolate_point(b, at - 0.5))
     theirs = ahead - behind
-    norm = np.hypot(*own.T) * np.hypot(*theirs.T)
+    norm = np.hypot(*mine.T) * np.hypot(*theirs.T)
     ok = norm > 1e-9
-    cos = np.abs((own * theirs).sum(axis=1)[ok] / norm[ok])
+    cos = np.abs((mine * theirs).sum(axis=1)[ok] / norm[ok])
     return dists[k], float(cos.mean()) if len(cos) else 0.0
 
 
@@ -418,12 +425,12 @@ def _layout(
                 [lines[i] for i in idx], samples[idx], scores[idx]
             )
     b_idx = [i for i, e in enumerate(els) if e.class_id == BOUNDARY]
+    geoms = [lines[j] for j in b_idx]
+    tree = shapely.STRtree(geoms) if geoms else None
     b_dist, b_par = np.full(n, NEAR_M), np.zeros(n)
     for i in range(n):
-        others = [j for j in b_idx if j != i]
-        geoms = [lines[j] for j in others]
-        tree = shapely.STRtree(geoms) if geoms else None
-        b_dist[i], b_par[i] = _to_boundaries(samples[i], geoms, tree)
+        own = b_idx.index(i) if els[i].class_id == BOUNDARY else -1
+        b_dist[i], b_par[i] = _to_boundaries(samples[i], geoms, tree, own)
     straight = np.array([straightness(e) for e in els])
     return dup, cross, dominated, neighbour, straight, b_dist, b_par
 
