@@ -2,12 +2,16 @@
 
 Per-frame elements (ego frame, one keyframe): the model's score, the element's length, its
 distance from the ego and from the patch edge, near-duplicates and crossings among the frame's
-elements of its class, and how well the fused scene map agrees with it (offline labeling sees
+elements of its class, how well the fused scene map agrees with it (offline labeling sees
 every stretch of road from many keyframes: a per-frame line the fused map also holds is likely
-real). Fused elements (map frame): the fused score, the keyframes that voted for it, its length,
-the share of the keyframes whose patch it crosses that hold a per-frame element of its class on
-it, their number, near-duplicates and crossings among the fused elements, and its distance from
-the trajectory.
+real), what its query knows besides the score (class and mask probability, mask area, the
+pieces its mask was traced into), what the keyframe's BEV says (paint contrast and support,
+the height step across it) and its layout (a higher-scored element of its class on it,
+straightness, the nearest curb's distance and direction, the lane spacing). Fused elements
+(map frame): the fused score, the keyframes that voted for it, its length, the share of the
+keyframes whose patch it crosses that hold a per-frame element of its class on it, their
+number and what those elements say (scores, query, BEV), near-duplicates and crossings among
+the fused elements, its layout, and its distance from the trajectory.
 """
 
 from __future__ import annotations
