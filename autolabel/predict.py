@@ -21,9 +21,6 @@ from autolabel.model.checkpoint import LoadedModel, load_checkpoint, save_checkp
 from autolabel.model.polymap import PolyMapModel
 
 __all__ = [
-    "CLASS_PROB",
-    "MASK_AREA",
-    "MASK_PROB",
     "TileInstances",
     "load_checkpoint",
     "postprocess",
@@ -32,13 +29,6 @@ __all__ = [
     "save_checkpoint",
     "LoadedModel",
 ]
-
-
-# attrs keys of what a query knows besides its score (TileInstances.query_attrs): the two
-# factors of the score and the binarised mask's area. Calibration features
-# (autolabel/confidence/features.py) read them apart: a confident class with a vague mask and a
-# vague class with a crisp mask have one product.
-CLASS_PROB, MASK_PROB, MASK_AREA = "class_prob", "mask_prob", "mask_area_px"
 
 
 @dataclass(frozen=True)
@@ -78,6 +68,8 @@ class TileInstances:
     def query_attrs(self) -> list[dict[str, str]]:
         """Per instance, what its query knows besides the score, as element attrs
         (vectorize_instances(instance_attrs=)): CLASS_PROB, MASK_PROB, MASK_AREA."""
+        from autolabel.tracing.vectorize import CLASS_PROB, MASK_AREA, MASK_PROB
+
         area = self.masks.reshape(len(self), -1).sum(axis=1) if len(self) else np.zeros(0)
         return [
             {CLASS_PROB: f"{c:.4f}", MASK_PROB: f"{m:.4f}", MASK_AREA: str(int(a))}

@@ -35,8 +35,7 @@ from autolabel.confidence.features import (
 )
 from autolabel.elements import MapElement, Pose, VectorMap
 from autolabel.grid import BOUNDARY, CLASSES, DIVIDER, PED_CROSSING, BevGrid
-from autolabel.predict import CLASS_PROB, MASK_AREA, MASK_PROB
-from autolabel.tracing.vectorize import PIECES
+from autolabel.tracing.vectorize import CLASS_PROB, MASK_AREA, MASK_PROB, PIECES
 
 GRID = BevGrid()  # 60 m x 30 m at 0.3 m/px, rows along x
 

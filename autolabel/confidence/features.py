@@ -290,8 +290,7 @@ def _attr(e: MapElement, key: str) -> float:
 def _query(e: MapElement) -> tuple[float, float, float, float, float]:
     """(class prob, mask prob, log mask area, log pieces, 1) from the query attrs; zeros when
     the element has none (oracle labels, an element of the fused canvas)."""
-    from autolabel.predict import CLASS_PROB, MASK_AREA, MASK_PROB
-    from autolabel.tracing.vectorize import PIECES
+    from autolabel.tracing.vectorize import CLASS_PROB, MASK_AREA, MASK_PROB, PIECES
 
     c, m = _attr(e, CLASS_PROB), _attr(e, MASK_PROB)
     if not (np.isfinite(c) and np.isfinite(m)):

@@ -50,6 +50,11 @@ _PAD_PX = 3
 # attrs key (vectorize_instances(instance_attrs=)): how many elements an element's instance was
 # traced into (a divider mask that breaks into pieces is less likely one painted line)
 PIECES = "pieces"
+# attrs keys of what a query knows besides its score (autolabel.predict.TileInstances
+# .query_attrs, handed to vectorize_instances(instance_attrs=)): the score's two factors and the
+# binarised mask's area. The confidence features read them apart: a confident class with a
+# vague mask and a vague class with a crisp mask have one product.
+CLASS_PROB, MASK_PROB, MASK_AREA = "class_prob", "mask_prob", "mask_area_px"
 # The OpenCV contour runs through edge-pixel centres, half a pixel inside the region.
 _BACKEND_INSET_PX = {"potrace": 0.0, "opencv": 0.5}
 

@@ -8,7 +8,8 @@ import torch
 
 from autolabel.model.checkpoint import load_checkpoint, model_version, save_checkpoint
 from autolabel.model.polymap import build_model, tiny_config
-from autolabel.predict import CLASS_PROB, MASK_AREA, MASK_PROB, postprocess, predict_instances
+from autolabel.predict import postprocess, predict_instances
+from autolabel.tracing.vectorize import CLASS_PROB, MASK_AREA, MASK_PROB
 
 torch.set_num_threads(1)
 
