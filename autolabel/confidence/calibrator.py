@@ -4,9 +4,9 @@ Each (level, class) model is a logistic regression on standardised features (num
 Newton steps) followed by an isotonic map of its output (pool adjacent violators), the
 isotonic map fitted on leave-one-drive-out outputs so that it corrects what the regression
 gets wrong on a drive it has not seen. The auto-accept threshold of a class is the lowest
-confidence above which the leave-one-drive-out confidences of the calibration drives are right
-at the precision target (`threshold_for`); the curve it is read from is stored, so a deployment
-may set another target without a refit.
+confidence, at least the precision target itself, above which the leave-one-drive-out
+confidences of the calibration drives are right at the target (`threshold_for`); the curve it
+is read from is stored, so a deployment may set another target without a refit.
 
 Saved as JSON beside the checkpoint (`<checkpoint stem>.calibrator.json`) with the model
 version it was fitted for; `load_calibrator` refuses one fitted for another model. Each
@@ -286,8 +286,9 @@ def fit_class_model(
     x: np.ndarray, y: np.ndarray, groups: np.ndarray, features: Sequence[str] | None = None
 ) -> tuple[ClassModel, np.ndarray]:
     """A (level, class) model on features x [N, F] (named `features`, default f0, f1, ...),
-    labels y [N] and each row's drive `groups` [N]. Returns the model and the leave-one-drive-out confidences [N] (each row's
-    from a regression and isotonic map fitted without its drive)."""
+    labels y [N] and each row's drive `groups` [N]. Returns the model and the
+    leave-one-drive-out confidences [N] (each row's from a regression and isotonic map fitted
+    without its drive)."""
     x = np.asarray(x, np.float64)
     y = np.asarray(y, np.float64)
     mean, std = x.mean(axis=0), x.std(axis=0)
