@@ -40,8 +40,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-# the cache key's version: 2 = per-frame elements carry their paint contrast
-_CACHE_VERSION = "2"
+# the cache key's version: 2 = per-frame elements carry their paint contrast; 3 = and their
+# paint support, height step, query attrs (class and mask probability, mask area) and pieces
+_CACHE_VERSION = "3"
 
 
 def _key(log_path: Path, model_version: str) -> str:
@@ -110,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
     from autolabel.confidence.calibrator import calibrator_path, fit_calibrator
     from autolabel.confidence.drives import drive_rows
     from autolabel.confidence.features import (
+        EXCLUDED,
         FRAME_FEATURES,
         FRAME_SUBSETS,
         FUSED_FEATURES,
@@ -140,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
         {"frame": FRAME_FEATURES, "fused": FUSED_FEATURES},
         data,
         subsets={"frame": FRAME_SUBSETS, "fused": FUSED_SUBSETS},
+        excluded=EXCLUDED,
         fitted_on=[d.name for d in drives],
     )
     out = args.out or calibrator_path(args.model)
