@@ -159,7 +159,14 @@ def iter_scene(
     traffic_seed = int(rng.integers(2**31))
     bodies = [ego_body(p) for p in drive.poses]
     traffic = (
-        place_traffic(world, ego_path=bodies, seconds=seconds, seed=traffic_seed, cfg=cfg.traffic)
+        place_traffic(
+            world,
+            ego_path=bodies,
+            seconds=seconds,
+            seed=traffic_seed,
+            cfg=cfg.traffic,
+            ego_poses=drive.poses,
+        )
         if cfg.traffic is not None
         else Traffic()
     )

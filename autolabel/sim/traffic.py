@@ -30,6 +30,7 @@ import shapely
 from shapely.geometry import Point, Polygon
 from shapely.prepared import prep
 
+from autolabel.elements import Pose
 from autolabel.grid import PED_CROSSING
 from autolabel.sim.clutter import oriented_box
 from autolabel.world import Obstacle, World
@@ -41,9 +42,10 @@ _HYDRANT_RADIUS_M, _HYDRANT_H_M = 0.2, 0.8
 # a car's profile: (share of its length, width inset m, top: m above the ground, or <= 0 for
 # m below its roof); the tiers shift rearward with their shortening (the cabin sits back)
 _CAR_TIERS = ((1.0, 0.0, 0.75), (0.9, 0.05, 0.95), (0.65, 0.15, -0.25), (0.45, 0.25, 0.0))
+_EGO_JUNCTION_M = 30.0  # a junction entry this close to the ego's track has its lights
 _LANE_FREE_M = 0.6  # a parked car keeps this far from every lane centreline
 _KERB_GAP_M = 0.25  # a parked car's side stands this far in from the kerb
-_STRAIGHT_DEG = 10.0  # a kerb stretch is straight where its heading turns less over one car
+_STRAIGHT_DEG = 10.0  # a kerb is straight where its heading turns less than this
 
 
 @dataclass(frozen=True)
@@ -65,7 +67,10 @@ class TrafficConfig:
     driveway_width_m: tuple[float, float] = (3.0, 6.0)
     hydrant_every_m: float = 80.0  # mean kerb length between hydrants
     hydrant_clear_m: float = 3.0  # no parking this close to a hydrant, either side
-    crossing_clear_m: float = 3.0  # no parked or queued car this close to a crossing
+    # no parking within 20 ft (6.1 m) of a crosswalk or an intersection, the usual US rule (the
+    # AV2 logs are US cities); queued cars stop 1 m short of a crossing
+    crossing_clear_m: float = 6.0
+    corner_clear_m: float = 6.0  # the kerb must run straight this far beyond a parked car
     # vehicles moving along the lane graph, per 100 m of lane centreline
     moving_per_100m: float = 1.5
     # queues standing at junction entries: the share of entries with one, and its mean length
@@ -87,7 +92,7 @@ class TrafficConfig:
             v = getattr(self, name)
             if not v > 0:
                 raise ValueError(f"TrafficConfig.{name} must be positive, got {v}")
-        for name in ("hydrant_clear_m", "crossing_clear_m"):
+        for name in ("hydrant_clear_m", "crossing_clear_m", "corner_clear_m"):
             v = getattr(self, name)
             if not v >= 0:
                 raise ValueError(f"TrafficConfig.{name} must be >= 0, got {v}")
@@ -245,11 +250,13 @@ def _parked(
             p, heading = _along(ring, s)
             if not region_p.contains(Point(p)):
                 continue
-            _, h0 = _along(ring, s - half)
-            _, h1 = _along(ring, s + half)
-            turn = abs((h1 - h0 + np.pi) % (2 * np.pi) - np.pi)
-            if np.degrees(turn) > _STRAIGHT_DEG:
-                continue  # a corner or a junction mouth
+            reach = half + cfg.corner_clear_m
+            turns = [
+                abs((_along(ring, s + d)[1] - heading + np.pi) % (2 * np.pi) - np.pi)
+                for d in (-reach, -half, half, reach)
+            ]
+            if np.degrees(max(turns)) > _STRAIGHT_DEG:
+                continue  # at or near a corner: a junction mouth
             outward = _outward(road, p, heading)
             if outward is None:
                 continue
@@ -290,6 +297,7 @@ def _lane_vehicles(
     cfg: TrafficConfig,
     seconds: float,
     rng: np.random.Generator,
+    ego_poses: Sequence[Pose] = (),
 ) -> tuple[list[Obstacle], list[Mover]]:
     """Vehicles queued at junction entries and moving along the lane graph, in `region`;
     queued ones keep clear of the parked cars."""
@@ -321,12 +329,15 @@ def _lane_vehicles(
         for j in nxt:
             preds.setdefault(j, []).append(i)
     near_crossing = prep(crossings.buffer(8.0))
+    ego = _ego_track(ego_poses)
     taken: list[Polygon] = []
     for i, path in enumerate(paths):
         if not region_p.contains(Point(path[-1])):
             continue
         entry = len(world.successors.get(i, ())) > 1 or near_crossing.contains(Point(path[-1]))
         if not entry or rng.random() >= cfg.queue_share:
+            continue
+        if not _queues_here(path[-1], path[-1] - path[max(len(path) - 9, 0)], ego):
             continue
         count = 1 + int(rng.poisson(max(cfg.queue_mean - 1.0, 0.0)))
         lane, s = i, lengths[i] - CAR_L_M / 2 - 1.0
@@ -356,6 +367,39 @@ def _lane_vehicles(
             placed += 1
             s -= CAR_L_M + float(rng.uniform(1.0, 3.0))
     return static, movers
+
+
+def _ego_track(poses: Sequence[Pose]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ego's positions [N, 2], unit headings [N, 2] and speeds [N] (m/s) along its drive."""
+    if len(poses) < 2:
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)
+    xy = np.array([p.translation[:2] for p in poses])
+    t = np.array([p.timestamp_ns for p in poses], dtype=np.float64) * 1e-9
+    heading = np.array([p.rotation[:2, 0] for p in poses])
+    heading /= np.maximum(np.linalg.norm(heading, axis=1, keepdims=True), 1e-9)
+    step = np.hypot(*np.diff(xy, axis=0).T) / np.maximum(np.diff(t), 1e-6)
+    return xy, heading, np.concatenate([step, step[-1:]])
+
+
+def _queues_here(
+    end_xy: np.ndarray, direction: np.ndarray, ego: tuple[np.ndarray, np.ndarray, np.ndarray]
+) -> bool:
+    """Whether a junction entry ending at `end_xy` (heading `direction`) has red: at a junction
+    the ego passes (within _EGO_JUNCTION_M of its track) the ego's own direction has green
+    while it drives through, and red while it stands there; the crossing direction the
+    opposite. Away from the ego nobody knows the lights: red."""
+    xy, heading, speed = ego
+    if not len(xy):
+        return True
+    d = np.hypot(*(xy - end_xy).T)
+    near = d < _EGO_JUNCTION_M
+    if not near.any():
+        return True
+    k = int(np.argmin(d))
+    u = direction / max(float(np.hypot(*direction)), 1e-9)
+    parallel = abs(float(u @ heading[k])) > np.cos(np.radians(45.0))
+    ego_waits = bool((speed[near] < 0.5).any())
+    return parallel == ego_waits
 
 
 def _route_from(
@@ -444,10 +488,12 @@ def place_traffic(
     seconds: float,
     seed: int,
     cfg: TrafficConfig | None = None,
+    ego_poses: Sequence[Pose] = (),
 ) -> Traffic:
     """The road users of a scene around the ego's drive: `ego_path` is the area the ego's body
     sweeps (map frame), which standing road users keep clear of and within `cfg.range_m` of
-    which they are placed; movers get routes for `seconds`."""
+    which they are placed; movers get routes for `seconds`. With the ego's `ego_poses` the
+    junctions it passes get their lights from it (`_queues_here`)."""
     cfg = cfg or TrafficConfig()
     rng = np.random.default_rng(seed)
     swept = (
@@ -460,7 +506,7 @@ def place_traffic(
     r_park, r_lane, r_ped = (np.random.default_rng(int(x)) for x in rng.integers(2**31, size=3))
     parked = _parked(world, region, keep_clear, crossings, cfg, r_park)
     queued, vehicles = _lane_vehicles(
-        world, region, keep_clear, crossings, parked, cfg, seconds, r_lane
+        world, region, keep_clear, crossings, parked, cfg, seconds, r_lane, ego_poses
     )
     standing, walking = _pedestrians(world, region, keep_clear, cfg, r_ped)
     return Traffic(static=tuple(parked + queued + standing), movers=tuple(vehicles + walking))

@@ -185,3 +185,33 @@ def test_traffic_is_deterministic_per_seed_and_never_in_the_gt():
 def test_bad_traffic_config_is_refused_by_name(field, value):
     with pytest.raises(ValueError, match=f"TrafficConfig.{field}"):
         TrafficConfig(**{field: value})
+
+
+def _poses(xs):
+    from autolabel.elements import Pose
+
+    return [Pose(np.eye(3), np.array([x, -1.75, 0.0]), int(k * 1e8)) for k, x in enumerate(xs)]
+
+
+def test_the_ego_sets_the_lights_of_the_junction_it_passes():
+    """Driving through, the ego has green: the lanes along it do not queue at that entry;
+    standing before the crossing it has red, and they do."""
+    cfg = TrafficConfig(
+        parked_fill=0.0, queue_share=1.0, moving_per_100m=0.0, pedestrians_per_crossing=0.0
+    )
+
+    def queued(poses):
+        from autolabel.sim.scene_sim import ego_body
+
+        bodies = [ego_body(p) for p in poses]
+        t = place_traffic(
+            _street(), ego_path=bodies, seconds=10.0, seed=3, cfg=cfg, ego_poses=poses
+        )
+        return _cars(t)
+
+    driving = queued(_poses(np.linspace(-40.0, 10.0, 101)))  # 5 m/s, through to the crossing
+    waiting = queued(_poses(np.full(101, 10.0)))  # at rest 6 m short of the crossing
+    assert not driving
+    assert waiting and all(
+        c.footprint.centroid.x < 20.0 for c in waiting if c.footprint.centroid.y < 0
+    )
