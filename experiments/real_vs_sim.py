@@ -71,7 +71,24 @@ def keyframe_row(
     gt = list(clip_to_patch(gt_map, pose, grid))
     if draw is not None:
         _draw(draw, bev, els, gt, grid)
-    return t, n_sweeps, pose, chamfer_ap({"k": els}, {"k": gt}).to_dict()
+    res = chamfer_ap({"k": els}, {"k": gt}).to_dict()
+    res["false_curb_m"] = false_curb_m(els, gt)
+    return t, n_sweeps, pose, res
+
+
+def false_curb_m(els, gt, tol_m: float = 1.5) -> float:
+    """Metres of predicted boundary farther than `tol_m` from every GT boundary: curbs drawn
+    where there are none (around cars, across the carriageway)."""
+    import shapely
+
+    from autolabel.grid import BOUNDARY
+
+    truth = [e.geometry() for e in gt if e.class_id == BOUNDARY]
+    if not truth:
+        return float("nan")
+    near = shapely.union_all(truth).buffer(tol_m)
+    pred = [shapely.LineString(e.closed_points()) for e in els if e.class_id == BOUNDARY]
+    return float(sum(shapely.difference(p, near).length for p in pred))
 
 
 def _draw(path: Path, bev: np.ndarray, els, gt, grid, scale: int = 3) -> None:
@@ -148,7 +165,7 @@ def main() -> int:
         f"moving objects {args.moving}; model {loaded.version}; mAP {{{SETS[0]}}} / {{{SETS[1]}}}, AP divider / crossing / boundary {{{SETS[0]}}}"
     )
     print(
-        f"{'log':<34}{'window':>7}{'sweeps':>7}{'offset m':>9}{'mAP A':>8}{'mAP B':>8}   div / ped / bnd   GT / pred per class"
+        f"{'log':<34}{'window':>7}{'sweeps':>7}{'offset m':>9}{'mAP A':>8}{'mAP B':>8}   div / ped / bnd   GT / pred per class   false curb m"
     )
     t_real = None
     real_pose = None
@@ -174,7 +191,7 @@ def main() -> int:
             print(
                 f"{str(log)[-34:]:<34}{w:>7.2f}{n:>7}{off:>9.2f}{res['mAP'][SETS[0]]:>8.3f}{res['mAP'][SETS[1]]:>8.3f}   "
                 + " / ".join(f"{v:.3f}" for v in cls.values())
-                + f"   {counts}"
+                + f"   {counts}   {res['false_curb_m']:.1f}"
             )
     return 0
 

@@ -64,8 +64,8 @@ def drivable_cells(world, pose, grid) -> np.ndarray:
 def band_shares(
     standing: np.ndarray, drivable: np.ndarray, grid, side: str = "all"
 ) -> list[tuple[float, int]]:
-    """(share of drivable cells standing, drivable cells) per BANDS_M band; `side` "ahead" or
-    "behind" keeps only the cells in front of / behind the ego."""
+    """(share of drivable cells standing, drivable cells) per BANDS_M band and, last, over the
+    whole patch; `side` "ahead" or "behind" keeps only the cells in front of / behind the ego."""
     xy = np.moveaxis(cell_centres(grid), -1, 0)
     d = np.hypot(*xy)
     keep = {"all": np.ones(grid.shape, bool), "ahead": xy[0] > 0, "behind": xy[0] <= 0}[side]
@@ -73,6 +73,8 @@ def band_shares(
     for lo, hi in zip(BANDS_M[:-1], BANDS_M[1:], strict=True):
         m = drivable & keep & (d >= lo) & (d < hi)
         out.append((float(standing[m].mean()) if m.any() else float("nan"), int(m.sum())))
+    m = drivable & keep  # the whole patch
+    out.append((float(standing[m].mean()) if m.any() else float("nan"), int(m.sum())))
     return out
 
 
@@ -197,7 +199,7 @@ def main() -> int:
     bands = [
         f"{lo:g}-{hi:g}" if np.isfinite(hi) else f"{lo:g}+"
         for lo, hi in zip(BANDS_M[:-1], BANDS_M[1:], strict=True)
-    ]
+    ] + ["patch"]
     print(f"share of drivable cells with a point {LOW_M}-{HIGH_M} m above the road, per band (m)")
     print(f"simulated traffic: {sim.traffic}")
     most = max(counts)

@@ -52,12 +52,13 @@ _STRAIGHT_DEG = 10.0  # a kerb is straight where its heading turns less than thi
 class TrafficConfig:
     """How much traffic a simulated street holds, near the ego's drive (within `range_m`).
 
-    The defaults make the simulated sweeps at the pose of the real 7fab2350 keyframe cover as
-    many drivable cells with points 0.3-2.5 m above the road as the real ones do, within a
-    factor of 1.5 in each 10 m band from the ego (`experiments/traffic_bands.py`,
-    docs/experiments/2026-12-24-real-traffic.md): real 0.09 / 0.02 / 0.10 at 0-10 / 10-20 /
-    20-30 m with one or two sweeps, against 0.00 / 0.01 / 0.02-0.03 with the moving vehicles
-    alone that the simulator had before.
+    Measured against the real 7fab2350 keyframe (`experiments/traffic_bands.py`,
+    docs/experiments/2026-12-24-real-traffic.md): the share of drivable cells with a point
+    0.3-2.5 m above the road, one sweep, at 0-10 / 10-20 / 20-30 m from the ego, is real
+    0.087 / 0.016 / 0.090, with these defaults 0.065 / 0.045 / 0.040 (mean of 8 seeds), and
+    0.000 / 0.006 / 0.021 with the six moving vehicles the simulator had before. The
+    densities are a busy US street's (the AV2 logs' cities): most kerb space taken, a queue
+    at half the red lights, a pedestrian or so per crossing.
     """
 
     # share of the kerb's parking slots (one car length plus 1 m each) with a car in them,
