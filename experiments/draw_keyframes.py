@@ -1,10 +1,11 @@
-"""Draw cached keyframes as PNGs: the BEV's `intensity_mean` on the left, the same with the GT
-(thick: divider green, crossing magenta, boundary blue) and the model's vectorized pieces (thin:
-divider red, crossing yellow, boundary cyan) on the right. Unobserved cells are dark grey; x
-(forward) points up. For looking at what `experiments/pieces.py` counts.
+"""Draw cached keyframes as PNGs: a BEV channel (`intensity_mean` unless `--channel` names
+another, e.g. `height_min` to see the kerbs) on the left, the same with the GT (thick: divider
+green, crossing magenta, boundary blue) and the model's vectorized pieces (thin: divider red,
+crossing yellow, boundary cyan) on the right. Unobserved cells are dark grey; x (forward) points
+up. For looking at what `experiments/pieces.py` counts.
 
     .venv/bin/python experiments/draw_keyframes.py --val data/cache/val_av2_r_w2s [--token 7fab2350]
-        [--model CKPT] [--class divider ...] [--every 8] [--scale 4] [--out runs/draw]
+        [--model CKPT] [--class divider ...] [--every 8] [--scale 4] [--channel NAME] [--out runs/draw]
 """
 
 from __future__ import annotations
@@ -24,12 +25,14 @@ GT_COLOURS = ((0, 255, 0), (255, 0, 255), (255, 128, 0))
 PRED_COLOURS = ((0, 0, 255), (0, 255, 255), (255, 255, 0))
 
 
-def intensity_image(bev: np.ndarray, channels: list[str], scale: int) -> np.ndarray:
-    """`intensity_mean` stretched between the observed cells' 2nd and 99.5th percentiles, as a
+def intensity_image(
+    bev: np.ndarray, channels: list[str], scale: int, channel: str = "intensity_mean"
+) -> np.ndarray:
+    """`channel` stretched between the observed cells' 2nd and 99.5th percentiles, as a
     BGR image `scale` times the BEV's size."""
     import cv2
 
-    inten = bev[channels.index("intensity_mean")]
+    inten = bev[channels.index(channel)]
     observed = bev[channels.index("observed")] > 0.5
     lo, hi = np.percentile(inten[observed], [2, 99.5]) if observed.any() else (0.0, 1.0)
     grey = np.clip((inten - lo) / max(hi - lo, 1e-6), 0, 1) * 255
@@ -64,6 +67,7 @@ def main() -> int:
     )
     ap.add_argument("--every", type=int, default=8, help="draw every Nth keyframe")
     ap.add_argument("--scale", type=int, default=4, help="output pixels per BEV cell")
+    ap.add_argument("--channel", default="intensity_mean", help="the BEV channel drawn")
     ap.add_argument("--out", type=Path, default=Path("runs/draw"))
     args = ap.parse_args()
     if args.every < 1 or args.scale < 1:
@@ -72,11 +76,13 @@ def main() -> int:
 
     loaded, options, grid, samples, tiles = predict_val(args)
     channels = json.loads((args.val[0] / "channels.json").read_text())["channels"]
+    if args.channel not in channels:
+        ap.error(f"--channel {args.channel}: the cache has {', '.join(channels)}")
     args.out.mkdir(parents=True, exist_ok=True)
     for i, (s, t) in enumerate(zip(samples, tiles, strict=True)):
         if i % args.every:
             continue
-        left = intensity_image(s.bev, channels, args.scale)
+        left = intensity_image(s.bev, channels, args.scale, args.channel)
         right = left.copy()
         gt = [e for e in s.elements if e.class_id in keep]
         pred = vectorize_instances(t.masks, t.class_ids, t.scores, grid, options=options)
