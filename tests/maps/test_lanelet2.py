@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import shapely
+from shapely.geometry import LineString, Point
 
 from autolabel.elements import GeoOrigin
 from autolabel.geodesy import to_wgs84
@@ -194,8 +196,6 @@ def _write_map(
 
 
 def _raised_at(world, x: float, y: float) -> bool:
-    from shapely.geometry import Point
-
     return bool(world.surface.raised.contains(Point(x, y)))
 
 
@@ -215,8 +215,6 @@ def test_kerb_on_the_curbstone_beside_a_lanelet(tmp_path: Path) -> None:
     # the raised area's road-side edge is the GT line (within 1 cm)
     assert w.surface.raised.bounds[0] == pytest.approx(x, abs=0.01)
     # the lane line (x = 0) is no kerb: nothing raised within 2 m of it
-    from shapely.geometry import LineString
-
     assert w.surface.raised.intersection(LineString([(0, 0), (0, 40)]).buffer(2.0)).area == 0
 
 
@@ -225,8 +223,6 @@ def test_kerbs_around_a_parking_bay(tmp_path: Path) -> None:
     both are GT boundaries and both are steps; the bay stays at road level between a kerb
     stone's strip and the walkway (raising the bay from the road curb put no step at the
     walkway's)."""
-    from shapely.geometry import Point
-
     nodes = {1: (0, 0), 2: (0, 40), 3: (3.5, 0), 4: (3.5, 40), 5: (6, 0), 6: (6, 40)}
     ways = {
         10: ([1, 2], "line_thin"),
@@ -263,8 +259,6 @@ def test_kerbs_of_a_street_without_lanelets(tmp_path: Path) -> None:
         14: ([7, 8], "road_border"),
         15: ([9, 10], "line_thin"),
     }
-    from shapely.geometry import Point
-
     w = load_lanelet2(_write_map(tmp_path / "street.osm", nodes, ways), origin=KARLSRUHE)
     assert len(w.gt.of_class(BOUNDARY)) == 4
     for y in (10.0, 30.0, 50.0):
@@ -284,9 +278,6 @@ def test_karlsruhe_curbs_are_kerbs(world) -> None:
     """Every GT boundary of the Karlsruhe map is a height step in the simulated world: 0.5 m
     either side of its line one side is raised and the other is not (a 3 m band on both sides
     of each curbstone had 16 % of the GT boundary within 0.5 m of a raised edge)."""
-    import shapely
-    from shapely.geometry import LineString
-
     one_side, n = 0, 0
     raised = world.surface.raised
     shapely.prepare(raised)
