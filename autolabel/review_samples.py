@@ -8,6 +8,16 @@ LiDAR window), and its GT masks are Algorithm 1 (`raster.rasterize_instances`) o
 map clipped to the keyframe's ego patch, as datagen rasterizes a simulated world's map:
 accepted, edited and added elements are GT, rejected ones are not.
 
+A reviewed map is not a simulated world's: its curbs are pieces. A reviewer draws a curb up to
+where the drive saw it (the edge of the observed area, often a little short of a keyframe's
+patch border), and accepted labels leave small gaps between two pieces of one curb. Algorithm 1
+splits a patch into road and off-road regions along the curb lines, so one such gap joins the
+off-road region to the road and the region is dropped with it: measured on an `unmarked` drive
+(experiments/review_loop_diagnosis.py), the GT cut to the observed area as the simulated
+reviewer adds it kept a boundary IoU of 0.68 against datagen's masks of the same keyframes
+(31 keyframes; 0.0 on the worst). So before rasterizing, `close_boundary_ends` joins each curb
+end that stops within SNAP_M of another curb or of the patch border to it.
+
 A reviewer only vouches for what the drive showed: the cells of a patch that no keyframe of the
 drive observed (the BEV inputs' `observed` / `cam_observed` channels, pooled in the map frame)
 form the sample's ignore mask, which the losses and the matching leave out
@@ -24,19 +34,22 @@ import hashlib
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
+import shapely
+import shapely.ops
 from pydantic import ValidationError
+from shapely.ops import substring
 
 from autolabel.datagen import claim_channels
 from autolabel.dataset import SCENES_FILE, TrainSample, save_shard
 from autolabel.elements import MapElement, Pose, VectorMap, clip_to_patch
 from autolabel.geojson_export import geometry_to_points
-from autolabel.grid import BevGrid
+from autolabel.grid import BOUNDARY, BevGrid
 from autolabel.io.mcap_reader import SceneLogReader
 from autolabel.model_input import (
     INPUT_CHANNELS,
@@ -51,6 +64,10 @@ from autolabel.raster import BoundaryMode, rasterize_instances
 from schemas.review_export import ReviewExport
 
 OBSERVED_CHANNELS = ("observed", "cam_observed")
+# a reviewed curb end this close to another curb or to the patch border is joined to it: 5 BEV
+# cells, above the simulated reviewer's 0.5 m cut inside the observed area and the gaps its
+# accepted pieces leave (bench/review_loop.py), below a lane (3 m), so no road is closed off
+SNAP_M = 1.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -169,6 +186,51 @@ class ObservedArea:
         return self.seen[ix, iy].astype(bool).reshape(self.grid.shape)
 
 
+def close_boundary_ends(gt: VectorMap, grid: BevGrid, *, snap_m: float = SNAP_M) -> VectorMap:
+    """An ego-frame map whose boundary lines' dangling ends are joined to what they nearly
+    reach: an end off the patch border whose nearest point on another boundary line, on its
+    own line (beyond 2 x snap_m along it: a ring left open) or on the patch border lies within
+    `snap_m` gets that point appended. Other elements are unchanged."""
+    border = shapely.box(*grid.bounds_m).exterior
+    out = list(gt)
+    lines = {
+        i: shapely.LineString(e.points)
+        for i, e in enumerate(out)
+        if e.class_id == BOUNDARY and not e.is_polygon
+    }
+    for i, line in lines.items():
+        pts = np.asarray(out[i].points, dtype=np.float64)
+        ends: list[np.ndarray | None] = []
+        for at_start in (True, False):
+            end = shapely.Point(pts[0] if at_start else pts[-1])
+            if border.distance(end) <= 1e-6:
+                ends.append(None)
+                continue
+            length = line.length
+            rest = (
+                substring(line, 2 * snap_m, length)
+                if at_start
+                else substring(line, 0.0, length - 2 * snap_m)
+            )
+            targets = [border] + [g for j, g in lines.items() if j != i]
+            if length > 4 * snap_m and not rest.is_empty:
+                targets.append(rest)
+            best, best_d = None, snap_m
+            for target in targets:
+                d = target.distance(end)
+                if 1e-9 < d <= best_d:
+                    best, best_d = shapely.ops.nearest_points(end, target)[1], d
+            ends.append(None if best is None else np.array(best.coords[0][:2]))
+        if ends[0] is None and ends[1] is None:
+            continue
+        if ends[0] is not None:
+            pts = np.vstack([ends[0], pts])
+        if ends[1] is not None:
+            pts = np.vstack([pts, ends[1]])
+        out[i] = replace(out[i], points=pts)
+    return VectorMap(tuple(out), frame=gt.frame, origin=gt.origin)
+
+
 def observed_cells(bev: np.ndarray, kind: InputKind) -> np.ndarray:
     """bool [H, W]: the cells a keyframe's input observed (any of its observed channels)."""
     names = INPUT_CHANNELS[kind]
@@ -219,7 +281,7 @@ def reviewed_samples(
     samples = []
     for t_ns, pose, bev in inputs:
         gt = clip_to_patch(scene.gt_map, pose, grid)
-        inst = rasterize_instances(gt, grid, boundary_mode=mode)
+        inst = rasterize_instances(close_boundary_ends(gt, grid), grid, boundary_mode=mode)
         samples.append(
             TrainSample(
                 token=f"{scene.scene_version}/{t_ns}",

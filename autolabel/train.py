@@ -90,6 +90,10 @@ class TrainConfig:
     # start from these weights (fine-tuning; a --resume from out/last.pt takes precedence):
     # a checkpoint of the same model config and input channels
     init: Path | None = None
+    # BatchNorm layers keep the running statistics they start with (--init's) and normalise
+    # with them in training too: a fine-tune on a few drives at batch 2 would otherwise replace
+    # them with those drives' (set_train_mode)
+    freeze_norm_stats: bool = False
     grid: BevGrid = field(default_factory=BevGrid)
 
     def __post_init__(self) -> None:
@@ -143,6 +147,44 @@ class TrainResult:
     seconds: float
     last_loss: float | None
     val: dict[str, Any] | None
+
+
+def finetune_config(
+    base: Path, *, data: Path, out: Path, max_steps: int, batch_size: int, lr: float
+) -> TrainConfig:
+    """The recipe of a fine-tune from checkpoint `base` (the service's fine-tune job and
+    `bench/review_loop.py`): the targets and matching the base model was trained with (its
+    checkpoint's meta: dilation, divider width, boundary mode), `max_steps` optimizer steps
+    with a warm-up of a tenth of them (at most 100) and checkpoints every quarter."""
+    meta = read_checkpoint(base).get("meta", {})
+    return TrainConfig(
+        dilation_px=int(meta.get("dilation_px", 3)),
+        divider_width_px=int(meta.get("divider_width_px", 3)),
+        # reviewed samples are drawn in polygon mode; a polyline model's are drawn again
+        boundary_mode=None
+        if meta.get("boundary_mode", "polygon") == "polygon"
+        else meta["boundary_mode"],
+        data=data,
+        out=out,
+        init=base,
+        epochs=max_steps,  # max_steps bounds it
+        max_steps=max_steps,
+        batch_size=batch_size,
+        lr=lr,
+        warmup_steps=max(1, min(100, max_steps // 10)),
+        checkpoint_every=max(1, min(50, max_steps // 4)),
+        log_every=max(1, min(10, max_steps)),
+    )
+
+
+def set_train_mode(model: torch.nn.Module, *, freeze_norm_stats: bool) -> None:
+    """Training mode; with `freeze_norm_stats` the BatchNorm layers stay in eval mode (their
+    running statistics are used and not updated; their affine weights still train)."""
+    model.train()
+    if freeze_norm_stats:
+        for m in model.modules():
+            if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+                m.eval()
 
 
 def lr_factor(step: int, *, warmup_steps: int, total_steps: int) -> float:
@@ -291,7 +333,7 @@ def train(
     last_loss: float | None = None
     val_metrics: dict[str, Any] | None = None
     try:
-        model.train()
+        set_train_mode(model, freeze_norm_stats=cfg.freeze_norm_stats)
         while step < total_steps:
             epoch, in_epoch = divmod(step, steps_per_epoch)
             dataset.set_epoch(epoch)
@@ -336,7 +378,7 @@ def train(
                         score_threshold=cfg.val_score_threshold,
                         options=options_for_boundary_mode(cfg.boundary_mode),
                     )
-                    model.train()
+                    set_train_mode(model, freeze_norm_stats=cfg.freeze_norm_stats)
                     log_file.write(
                         json.dumps({"step": step, "epoch": epoch, "val": val_metrics}) + "\n"
                     )

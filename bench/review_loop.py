@@ -25,6 +25,7 @@ import math
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -112,49 +113,76 @@ def _geojson(class_id: int, g: shapely.Geometry) -> dict[str, Any]:
     return {"type": "LineString", "coordinates": [list(c[:2]) for c in g.coords]}
 
 
-def review(
-    client: Any, scene_id: int, log: Path, *, accept_m: float, edit_m: float
-) -> dict[str, int]:
-    """The simulated reviewer: decide every element by how far it strays from the GT of its
-    class (accept / edit to the GT piece near it / reject), add the GT pieces no kept element
-    covers, complete."""
-    from autolabel.grid import CLASSES
+@dataclass(frozen=True)
+class Decision:
+    """The simulated reviewer's verdict on one labeled element: "accept", "edit" (to
+    `geometry`) or "reject"; `kept` is what the reviewed map holds of it (None: rejected)."""
 
-    area = observed_area(log)
-    gts = gt_pieces(log, area)
-    counts = {"accept": 0, "edit": 0, "reject": 0, "add": 0}
-    elements = client.get(f"/scenes/{scene_id}/map").json()["elements"]
+    decision: str
+    kept: shapely.Geometry | None
+
+
+def decide(
+    elements: list[tuple[int, shapely.Geometry]],
+    gts: list[tuple[int, shapely.Geometry]],
+    *,
+    accept_m: float,
+    edit_m: float,
+) -> tuple[list[Decision], list[tuple[int, shapely.Geometry]]]:
+    """The simulated reviewer on labeled elements (class id, map-frame geometry): accept /
+    edit to the GT piece near it / reject each by how far it strays from the GT of its class;
+    then the GT pieces no kept element covers, to add."""
+    decisions = []
     kept: list[tuple[int, shapely.Geometry]] = []
-    for el in elements:
-        geom = shapely.geometry.shape(el["geometry"])
-        same = [g for c, g in gts if c == el["class_id"]]
+    for class_id, geom in elements:
+        same = [g for c, g in gts if c == class_id]
         truth = shapely.union_all(same) if same else None
         dist = strays_m(geom, truth) if truth is not None else math.inf
-        body: dict[str, Any] = {"decision": "reject"}
-        kept_as = None
+        d = Decision("reject", None)
         if dist <= accept_m:
-            body, kept_as = {"decision": "accept"}, geom
+            d = Decision("accept", geom)
         elif dist <= edit_m and truth is not None:
             near = _longest(truth.intersection(geom.buffer(edit_m + 1.0)))
             if near is not None and near.length >= 2.0:
-                body = {
-                    "decision": "edit",
-                    "crs": "local",
-                    "geometry": _geojson(el["class_id"], near),
-                }
-                kept_as = near
-        r = client.post(f"/elements/{el['id']}/review", json=body)
-        if r.status_code != 201 and body["decision"] == "edit":  # an edit the API refuses
-            body, kept_as = {"decision": "reject"}, None
-            r = client.post(f"/elements/{el['id']}/review", json=body)
-        r.raise_for_status()
-        counts[body["decision"]] += 1
-        if kept_as is not None:
-            kept.append((el["class_id"], kept_as))
+                d = Decision("edit", near)
+        decisions.append(d)
+        if d.kept is not None:
+            kept.append((class_id, d.kept))
+    adds = []
     for c, g in gts:
         mine = [k for kc, k in kept if kc == c]
         if mine and strays_m(g, shapely.union_all(mine)) <= accept_m:
             continue
+        adds.append((c, g))
+    return decisions, adds
+
+
+def review(
+    client: Any, scene_id: int, log: Path, *, accept_m: float, edit_m: float
+) -> dict[str, int]:
+    """The simulated reviewer through the API (`decide`), then complete."""
+    from autolabel.grid import CLASSES
+
+    gts = gt_pieces(log, observed_area(log))
+    elements = client.get(f"/scenes/{scene_id}/map").json()["elements"]
+    decisions, adds = decide(
+        [(el["class_id"], shapely.geometry.shape(el["geometry"])) for el in elements],
+        gts,
+        accept_m=accept_m,
+        edit_m=edit_m,
+    )
+    counts = {"accept": 0, "edit": 0, "reject": 0, "add": 0}
+    for el, d in zip(elements, decisions, strict=True):
+        body: dict[str, Any] = {"decision": d.decision}
+        if d.decision == "edit":
+            body |= {"crs": "local", "geometry": _geojson(el["class_id"], d.kept)}
+        r = client.post(f"/elements/{el['id']}/review", json=body)
+        if r.status_code != 201 and d.decision == "edit":  # an edit the API refuses
+            body = {"decision": "reject"}
+            r = client.post(f"/elements/{el['id']}/review", json=body)
+        r.raise_for_status()
+        counts[body["decision"]] += 1
+    for c, g in adds:
         r = client.post(
             f"/scenes/{scene_id}/elements",
             json={"class_name": CLASSES[c], "crs": "local", "geometry": _geojson(c, g)},

@@ -28,6 +28,8 @@ from autolabel.model_input import INPUT_CHANNELS
 from autolabel.pipeline import LabelConfig, label_scene
 from autolabel.raster import rasterize_instances
 from autolabel.review_samples import (
+    SNAP_M,
+    close_boundary_ends,
     load_export,
     observed_cells,
     reviewed_samples,
@@ -45,8 +47,10 @@ def log(tmp_path_factory) -> Path:  # type: ignore[no-untyped-def]
     return fx.write_scene(tmp_path_factory.mktemp("logs") / "drive.mcap", seconds=3.0, points=800)
 
 
-def _export(log: Path, *, sha256: str | None = None) -> ReviewExport:
-    """The straight road's GT reviewed: the left curb rejected, a centre line added."""
+def _export(
+    log: Path, *, sha256: str | None = None, gt: list[MapElement] | None = None
+) -> ReviewExport:
+    """The straight road's GT (or `gt`) reviewed: the left curb rejected, a centre line added."""
 
     def el(i: int, e: MapElement, status: str) -> ExportElement:
         return ExportElement(
@@ -55,7 +59,7 @@ def _export(log: Path, *, sha256: str | None = None) -> ReviewExport:
             geometry=element_geometry(e.points, class_id=e.class_id, origin=None, crs="local"),
         )  # fmt: skip
 
-    gt = list(fx.straight_road_gt())
+    gt = gt if gt is not None else list(fx.straight_road_gt())
     kept = [e for e in gt if e.element_id != "curb-left"]
     rejected = [e for e in gt if e.element_id == "curb-left"]
     return ReviewExport(
@@ -125,6 +129,54 @@ def test_samples_take_the_labeling_input_and_the_reviewed_gt(log) -> None:  # ty
     )
     assert all(s.ignore.any() for s in samples)  # type: ignore[union-attr]
     assert any((~o & ~s.ignore).any() for s, o in zip(samples, own, strict=True))  # type: ignore[operator]
+
+
+def _boundary(masks: np.ndarray, class_ids: np.ndarray) -> np.ndarray:
+    sel = masks[class_ids == CLASSES.index("boundary")]
+    return sel.any(axis=0) if len(sel) else np.zeros(masks.shape[1:], bool)
+
+
+def test_curb_pieces_of_a_review_still_split_road_from_off_road(log) -> None:  # type: ignore[no-untyped-def]
+    # the kept right curb (y = -5.25) as a reviewer may leave it: two pieces 1 m apart. Drawn
+    # as they are, the gap joins the off-road region to the road and Algorithm 1 drops both
+    gt = list(fx.straight_road_gt())
+    curb = next(e for e in gt if e.element_id == "curb-right")
+    pieces = [
+        MapElement(2, np.array([[-40.0, -5.25], [2.0, -5.25]]), element_id="curb-right/a"),
+        MapElement(2, np.array([[3.0, -5.25], [120.0, -5.25]]), element_id="curb-right/b"),
+    ]
+    samples = reviewed_samples(reviewed_scene(_export(log, gt=[e for e in gt if e is not curb] + pieces)))
+    grid = BevGrid()
+    intact = VectorMap(tuple(e for e in gt if e.element_id != "curb-left") + (ADDED,), frame="map")
+    broken = VectorMap(tuple(e for e in gt if e.element_id not in ("curb-left", "curb-right")) + (ADDED, *pieces), frame="map")  # fmt: skip
+    with SceneLogReader(log) as reader:
+        poses = [reader.pose_at(t) for t in reader.keyframe_times(hz=LabelConfig().keyframe_hz)]
+    for s, pose in zip(samples, poses, strict=True):
+        want = rasterize_instances(clip_to_patch(intact, pose, grid), grid)
+        raw = rasterize_instances(clip_to_patch(broken, pose, grid), grid)
+        off_road = _boundary(want.masks, want.class_ids)
+        assert off_road.sum() > 1000  # the region beyond the right curb
+        assert _boundary(raw.masks, raw.class_ids).sum() < 0.1 * off_road.sum()  # lost as drawn
+        assert np.array_equal(_boundary(s.masks, s.class_ids), off_road)
+        assert sorted(s.class_ids.tolist()) == sorted(want.class_ids.tolist())
+        # the GT vectors are the reviewed pieces, unjoined (what scoring compares against)
+        assert sum(e.class_id == 2 for e in s.elements) == 2
+
+
+def test_close_boundary_ends_joins_only_near_ends() -> None:
+    grid = BevGrid()  # x -30..30, y -15..15
+    short = MapElement(2, np.array([[-10.0, 8.0], [29.5, 8.0]]), element_id="short")  # 0.5 m
+    far = MapElement(2, np.array([[-10.0, -8.0], [25.0, -8.0]]), element_id="far")  # 5 m
+    a = MapElement(2, np.array([[-30.0, 3.0], [-5.0, 3.0]]), element_id="a")
+    b = MapElement(2, np.array([[-4.0, 3.5], [10.0, 3.5]]), element_id="b")  # 1.1 m off a
+    div = MapElement(0, np.array([[-10.0, 0.0], [29.5, 0.0]]), element_id="div")
+    out = {e.element_id: e.points for e in close_boundary_ends(VectorMap((short, far, a, b, div), frame="ego"), grid)}  # fmt: skip
+    assert np.allclose(out["short"][-1], [30.0, 8.0]) and len(out["short"]) == 3  # to the border
+    assert np.array_equal(out["far"], far.points)  # 5 m from everything: a real curb end
+    assert np.allclose(out["a"][-1], [-4.0, 3.5])  # to b's start
+    assert np.allclose(out["b"][0], [-5.0, 3.0]) and len(out["b"]) == 3  # and b's to a's end
+    assert np.array_equal(out["div"], div.points)  # dividers are not joined
+    assert SNAP_M < 3.0  # below a lane's width: no road is closed off
 
 
 def test_a_wrong_or_missing_log_and_a_bad_export_are_refused(log, tmp_path) -> None:  # type: ignore[no-untyped-def]

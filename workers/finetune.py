@@ -132,9 +132,9 @@ class FinetuneRunner(JobRunner):
         """Build the samples, train, score, store the checkpoint; the models row to insert."""
         import torch
 
-        from autolabel.model.checkpoint import load_checkpoint, read_checkpoint
+        from autolabel.model.checkpoint import load_checkpoint
         from autolabel.review_samples import build_review_cache, reviewed_samples, reviewed_scene
-        from autolabel.train import TrainConfig, evaluate, train
+        from autolabel.train import evaluate, finetune_config, train
         from schemas.review_export import ReviewExport
 
         if self.threads:
@@ -153,25 +153,13 @@ class FinetuneRunner(JobRunner):
             data.write_text(json.dumps({"caches": parts}, indent=2) + "\n")
         max_steps = int(params["max_steps"])
         lo, hi = TRAIN_SHARE
-        # the targets and matching the base model was trained with (a checkpoint records them)
-        meta = read_checkpoint(base_path).get("meta", {})
-        cfg = TrainConfig(
-            dilation_px=int(meta.get("dilation_px", 3)),
-            divider_width_px=int(meta.get("divider_width_px", 3)),
-            # reviewed samples are drawn in polygon mode; a polyline model's are drawn again
-            boundary_mode=None
-            if meta.get("boundary_mode", "polygon") == "polygon"
-            else meta["boundary_mode"],
+        cfg = finetune_config(
+            base_path,
             data=data,
             out=run_dir / "train",
-            init=base_path,
-            epochs=max_steps,  # max_steps bounds it
             max_steps=max_steps,
             batch_size=int(params["batch_size"]),
             lr=float(params["lr"]),
-            warmup_steps=max(1, min(100, max_steps // 10)),
-            checkpoint_every=max(1, min(50, max_steps // 4)),
-            log_every=max(1, min(10, max_steps)),
         )
         result = train(
             cfg,
