@@ -275,7 +275,7 @@ def main() -> int:
         env["AUTOLABEL_FINETUNE_SIM_DATA"] = str(args.sim_data.resolve())
     sp = start_serve(
         args.work / "data",
-        args=["--workers", "1", "--token", f"{TOKEN}=admin", "--allowed-root", str(logs_dir.resolve()), "--no-rerun"],
+        args=["--workers", "1", "--finetune-workers", "1", "--token", f"{TOKEN}=admin", "--allowed-root", str(logs_dir.resolve()), "--no-rerun"],
         env=env, stdout=subprocess.DEVNULL, stderr=open(args.work / "serve.log", "wb"), timeout_s=300,  # noqa: SIM115
     )  # fmt: skip
     rows = []

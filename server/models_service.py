@@ -42,12 +42,23 @@ def model_or_404(session: Session, model_id: int) -> ModelVersion:
 
 def promote(session: Session, model_id: int, *, by: str) -> ModelVersion:
     """Make `model_id` the active model and retire the one before; the caller commits.
-    Workers pick it up at their next job."""
+    Workers pick it up at their next job. Conflict for a model of another input setting than
+    the active one's (the deployment's)."""
     row = session.get(ModelVersion, model_id, with_for_update=True)
     if row is None:
         raise NotFound(f"model {model_id} not found")
     if row.status == ModelStatus.active:
         raise Conflict(f"model {model_id} is already active")
+    active = session.scalar(
+        select(ModelVersion).where(ModelVersion.status == ModelStatus.active)
+    )
+    if active is not None and active.input_kind != row.input_kind:
+        # the deployment labels with its active model's input; workers would pass a model of
+        # another setting over on every log that cannot feed it (workers/model_registry.py)
+        raise Conflict(
+            f"model {model_id} reads {row.input_kind} input, the deployment's active model "
+            f"{active.id} reads {active.input_kind}: promote a {active.input_kind} model"
+        )
     session.execute(
         update(ModelVersion)
         .where(ModelVersion.status == ModelStatus.active)

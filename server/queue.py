@@ -41,11 +41,18 @@ class JobCancelled(Exception):
 
 
 LABEL_QUEUE = "label"
+# fine-tunes (workers/finetune.py) have their own queue: the workers of role "finetune" (serve's
+# `--finetune-workers`) take them, so a fine-tune of half an hour never holds a labeling worker
+FINETUNE_QUEUE = "finetune"
 MAINTENANCE_QUEUE = "maintenance"
 LABEL_TASK = "label_scene"
-# a fine-tune (workers/finetune.py) runs on the label queue: any worker takes it, one job at a
-# time, so the others keep labeling
 FINETUNE_TASK = "finetune_model"
+# the queues a worker of each role (settings.worker_role) listens to
+ROLE_QUEUES = {
+    "label": (LABEL_QUEUE, MAINTENANCE_QUEUE),
+    "finetune": (FINETUNE_QUEUE, MAINTENANCE_QUEUE),
+    "all": (LABEL_QUEUE, FINETUNE_QUEUE, MAINTENANCE_QUEUE),
+}
 # the tasks whose jobs the stalled-job sweep hands back
 RECOVERED_TASKS = (LABEL_TASK, FINETUNE_TASK)
 
@@ -103,7 +110,7 @@ def build_queue(conninfo: str, *, settings: Settings, sync: bool = False) -> pro
     def label_scene(context: procrastinate.JobContext, job_id: int) -> str:
         return run_with("runner", context, job_id)
 
-    @app.task(name=FINETUNE_TASK, queue=LABEL_QUEUE, pass_context=True, retry=retry)
+    @app.task(name=FINETUNE_TASK, queue=FINETUNE_QUEUE, pass_context=True, retry=retry)
     def finetune_model(context: procrastinate.JobContext, job_id: int) -> str:
         return run_with("finetuner", context, job_id)
 

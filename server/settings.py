@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -46,8 +47,9 @@ class Settings(BaseSettings):
     # than maintenance rows: they say when and how often a job ran.
     queue_keep_label_hours: int = Field(default=24 * 14, ge=1)
     queue_keep_maintenance_hours: int = Field(default=1, ge=1)
-    # Worker processes the service should have live (`serve --workers N` sets it): /healthz and
-    # /metrics say `degraded` while fewer heartbeat. 0: not checked (external workers).
+    # Worker processes the service should have live (`serve` sets its --workers plus its
+    # --finetune-workers): /healthz and /metrics say `degraded` while fewer heartbeat. 0: not
+    # checked (external workers).
     expected_workers: int = Field(default=0, ge=0)
     # Labeling: a checkpoint for every log; None: the shipped model of each log's input setting
     # (autolabel/model/shipped.py, what `autolabel label` picks).
@@ -60,6 +62,14 @@ class Settings(BaseSettings):
     # only), and the fixed evaluation caches every candidate is scored on.
     finetune_sim_data: Path | None = None
     finetune_eval_sets: list[Path] = Field(default_factory=list)
+    # Fine-tune worker processes `autolabel serve` runs beside its `--workers` labeling ones
+    # (`serve --finetune-workers`): fine-tunes have their own queue (server/queue.py), so with
+    # one or more a fine-tune never holds a labeling worker. 0: serve's workers take both kinds
+    # (a fine-tune then holds one of them while it runs).
+    finetune_workers: int = Field(default=0, ge=0)
+    # Which jobs this worker process takes: "label" (labeling), "finetune" (fine-tunes), or
+    # "all" (both: `autolabel worker`'s default, so a scale-out machine runs every job kind).
+    worker_role: Literal["all", "label", "finetune"] = "all"
     # API processes (`autolabel serve --api-workers`), each with its own pool and GeoJSON cache.
     api_workers: int = Field(default=1, ge=1)
     # Pooled database connections per API process (one per threadpool thread: anyio's 40).

@@ -17,8 +17,7 @@ from procrastinate.exceptions import ConnectorException, JobAborted
 
 from server.db.engine import build_engine, build_sessionmaker
 from server.queue import (
-    LABEL_QUEUE,
-    MAINTENANCE_QUEUE,
+    ROLE_QUEUES,
     JobFailed,
     TransientJobError,
     build_queue,
@@ -71,7 +70,8 @@ def build_worker(
     if not any(isinstance(f, _HandledJobErrors) for f in procrastinate_log.filters):
         procrastinate_log.addFilter(_HandledJobErrors())
     kwargs: dict[str, Any] = {
-        "queues": [LABEL_QUEUE, MAINTENANCE_QUEUE],
+        # labeling, fine-tunes or both (settings.worker_role)
+        "queues": list(ROLE_QUEUES[settings.worker_role]),
         "name": name,
         # Labeling is CPU-bound and synchronous: one job at a time per process.
         "concurrency": 1,
@@ -93,7 +93,7 @@ def build_worker(
         "abort_job_polling_interval": 0.5,
         "install_signal_handlers": install_signal_handlers,
     }
-    log.info("worker %s ready: %s", name, models.describe())
+    log.info("worker %s ready (%s jobs): %s", name, settings.worker_role, models.describe())
     return build_queue(database_url, settings=settings), kwargs, engine
 
 

@@ -11,6 +11,7 @@ sha256), active when no model is.
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -71,8 +72,44 @@ def register_checkpoint(sessions: sessionmaker[Session], path: Path, model: Any,
         return row.id
 
 
+def log_inputs(log_path: Path) -> tuple[bool, bool]:
+    """(has LiDAR sweeps, has camera images) of a scene log."""
+    from autolabel.io.mcap_reader import SceneLogReader
+
+    with SceneLogReader(log_path, require_lidar=False) as reader:
+        return reader.has_lidar, bool(reader.image_topics)
+
+
+def unreadable_by(kind: str, log_path: Path) -> str | None:
+    """Why a model of input setting `kind` cannot label `log_path` (None: it can)."""
+    from autolabel.model_input import choose_input
+
+    has_lidar, has_cameras = log_inputs(log_path)
+    try:
+        choose_input(
+            "auto",
+            model_kind=kind,  # type: ignore[arg-type]
+            has_lidar=has_lidar,
+            has_cameras=has_cameras,
+            where=log_path.name,
+        )
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
+@dataclass(frozen=True)
+class Choice:
+    """The model of one job: its models.id (None: not registered, or oracle), the loaded model
+    (None: oracle labels) and, when the active model could not read the log, why not."""
+
+    model_id: int | None
+    model: Any | None
+    note: str | None = None
+
+
 class ActiveModel:
-    """The model of the next job: (models.id or None, loaded model or None for oracle)."""
+    """The model of the next job (`for_log`)."""
 
     def __init__(
         self,
@@ -86,19 +123,30 @@ class ActiveModel:
         self.configured_id = configured_id  # models.id of models.checkpoint, when registered
         self._loaded: tuple[int, Any] | None = None
 
-    def for_log(self, log_path: Path) -> tuple[int | None, Any | None]:
-        """(models.id, model) that labels `log_path`: the active registered model, else the
-        worker's selection (its id when it is the registered configured checkpoint)."""
+    def for_log(self, log_path: Path) -> Choice:
+        """The model that labels `log_path`: the active registered model when the log feeds its
+        input setting, else the worker's selection (its id when it is the registered
+        configured checkpoint; with a note naming why the active model was passed over)."""
         with self.sessions() as s:
             row = s.execute(
-                select(ModelVersion.id, ModelVersion.checkpoint_path).where(
-                    ModelVersion.status == ModelStatus.active
-                )
+                select(
+                    ModelVersion.id, ModelVersion.checkpoint_path, ModelVersion.input_kind
+                ).where(ModelVersion.status == ModelStatus.active)
             ).first()
-        if row is None or int(row[0]) == self.configured_id:
-            model_id = self.configured_id if self.models.checkpoint is not None else None
-            return model_id, self.models.for_log(log_path)
-        model_id, path = int(row[0]), Path(row[1])
+        note = None
+        if row is not None and int(row[0]) != self.configured_id:
+            why = unreadable_by(str(row[2]), log_path)
+            if why is None:
+                return Choice(*self._active(int(row[0]), Path(row[1])))
+            note = (
+                f"the active model {int(row[0])} reads {row[2]} input and {why}: labeled with "
+                f"{self.models.describe()} instead"
+            )
+            log.warning("%s", note)
+        model_id = self.configured_id if self.models.checkpoint is not None else None
+        return Choice(model_id, self.models.for_log(log_path), note)
+
+    def _active(self, model_id: int, path: Path) -> tuple[int, Any]:
         if self._loaded is None or self._loaded[0] != model_id:
             self._loaded = None  # one model held besides the configured ones
             self._loaded = (

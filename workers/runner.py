@@ -14,6 +14,7 @@ import re
 import shutil
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import psycopg
@@ -24,7 +25,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from server.db.models import Job, JobStatus, LabelVersion, Scene
 from server.queue import JobCancelled, JobFailed, TransientJobError
 from workers import labeling
-from workers.model_registry import ActiveModel
+from workers.model_registry import ActiveModel, Choice
 from workers.results import write_version
 
 log = logging.getLogger(__name__)
@@ -143,14 +144,14 @@ class JobRunner:
         shutil.rmtree(out_dir, ignore_errors=True)  # a dead attempt's partial files
         progress = self._progress_writer(job_id, should_abort)
         try:
-            model_id, model = (
+            choice = (
                 self.active.for_log(log_path)
                 if self.active is not None
-                else (None, self.models.for_log(log_path))
+                else Choice(None, self.models.for_log(log_path))
             )
             outcome = labeling.label_log(
                 log_path,
-                model=model,
+                model=choice.model,
                 out_dir=out_dir,
                 progress=progress,
                 batch_size=self.batch_size,
@@ -161,8 +162,10 @@ class JobRunner:
             )
             if should_abort():
                 raise JobCancelled(f"job {job_id} cancelled")
+            if choice.note is not None:
+                outcome = replace(outcome, summary=outcome.summary | {"model_note": choice.note})
             with self.sessions.begin() as s:
-                write_version(s, job_id=job_id, outcome=outcome, model_id=model_id)
+                write_version(s, job_id=job_id, outcome=outcome, model_id=choice.model_id)
         except JobCancelled:
             shutil.rmtree(out_dir, ignore_errors=True)
             self._finish(job_id, JobStatus.cancelled, error=None, kind=None)

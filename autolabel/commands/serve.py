@@ -44,6 +44,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="worker processes, each restarted when it dies (default 1)",
     )
     parser.add_argument(
+        "--finetune-workers",
+        type=_non_negative_int,
+        help="fine-tune worker processes beside the labeling ones (default: "
+        "AUTOLABEL_FINETUNE_WORKERS or 0): with one or more, fine-tunes never hold a labeling "
+        "worker; 0: the --workers take fine-tunes too",
+    )
+    parser.add_argument(
         "--api-workers",
         type=_positive_int,
         help="API processes sharing the one listening socket (default 1, or AUTOLABEL_API_WORKERS);"
@@ -107,6 +114,16 @@ def add_verbose(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {value}")
+    return value
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -154,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> None:
     from server.settings import Settings
 
-    overrides: dict[str, object] = {"expected_workers": args.workers}
+    overrides: dict[str, object] = {}
     if args.data_dir is not None:
         overrides["data_dir"] = args.data_dir.resolve()
     if args.token:
@@ -167,7 +184,12 @@ def _run(args: argparse.Namespace) -> None:
         overrides["allowed_roots"] = [p.resolve() for p in args.allowed_root]
     if args.api_workers is not None:
         overrides["api_workers"] = args.api_workers
+    if args.finetune_workers is not None:
+        overrides["finetune_workers"] = args.finetune_workers
     settings = Settings(**overrides)  # type: ignore[arg-type]
+    settings = settings.model_copy(
+        update={"expected_workers": args.workers + settings.finetune_workers}
+    )
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     if not settings.tokens:
         log.warning(
@@ -258,20 +280,23 @@ def _serve(args: argparse.Namespace, settings: Settings) -> None:
             env["AUTOLABEL_RERUN_GRPC_URL"] = settings.rerun_grpc_url
         verbose = ["-v"] if getattr(args, "verbose", False) else []
         cli = [sys.executable, "-m", "autolabel.cli", *verbose, "worker", "--name"]
+        roles = worker_roles(args.workers, settings.finetune_workers)
         pool = WorkerPool(
-            [f"worker-{i}" for i in range(args.workers)],
-            command=lambda name: [*cli, name],
+            list(roles),
+            command=lambda name: [*cli, name, "--role", roles[name]],
             env=env,
             state_path=state,
         )
         try:
             pool.start()
             log.info(
-                "API on http://%s:%d (docs at /docs), %d API process(es), %d worker(s)",
+                "API on http://%s:%d (docs at /docs), %d API process(es), %d labeling and %d"
+                " fine-tune worker(s)",
                 args.host,
                 args.port,
                 settings.api_workers,
                 args.workers,
+                settings.finetune_workers,
             )
             # keep-alive longer than uvicorn's 5 s: busy clients otherwise race a closing socket
             common = {
@@ -286,6 +311,16 @@ def _serve(args: argparse.Namespace, settings: Settings) -> None:
                 _run_api_processes(settings, url, common)
         finally:
             pool.stop()
+
+
+def worker_roles(label_workers: int, finetune_workers: int) -> dict[str, str]:
+    """The worker processes `serve` runs, name -> role (settings.worker_role): labeling-only
+    workers and fine-tune workers, or without fine-tune workers workers that take both."""
+    if finetune_workers == 0:
+        return {f"worker-{i}": "all" for i in range(label_workers)}
+    return {f"worker-{i}": "label" for i in range(label_workers)} | {
+        f"finetune-{i}": "finetune" for i in range(finetune_workers)
+    }
 
 
 def _run_api_processes(settings: Settings, url: str, common: dict[str, object]) -> None:

@@ -44,6 +44,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="keyframes per model call (default: AUTOLABEL_BATCH_SIZE or 8)",
     )
     parser.add_argument(
+        "--role",
+        choices=("all", "label", "finetune"),
+        help="which jobs it takes: labeling, fine-tunes or all (default: AUTOLABEL_WORKER_ROLE "
+        "or all)",
+    )
+    parser.add_argument(
         "--processes",
         type=int,
         help="worker processes on this machine (default: AUTOLABEL_WORKER_PROCESSES or 1); "
@@ -105,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
             "device": args.device,
             "batch_size": args.batch_size,
             "worker_processes": args.processes,
+            "worker_role": args.role,
             "oracle": True if args.oracle else None,
         }.items()
         if v is not None
@@ -127,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
             "AUTOLABEL_DEVICE": settings.device,
             "AUTOLABEL_BATCH_SIZE": str(settings.batch_size),
             "AUTOLABEL_ORACLE": "true" if settings.oracle else "false",
+            "AUTOLABEL_WORKER_ROLE": settings.worker_role,
         }
         if settings.checkpoint is not None:
             env["AUTOLABEL_CHECKPOINT"] = str(settings.checkpoint)

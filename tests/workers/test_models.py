@@ -261,3 +261,56 @@ def test_a_checkpoint_registers_with_the_calibrator_beside_it(svc, tmp_path) -> 
     ]
     [base] = [m for m in _models(svc) if m["promoted_by"] == "config"]
     assert base["calibrator_sha256"] is None  # none beside the configured tiny checkpoint
+
+
+def test_a_model_of_another_input_setting_is_not_promoted_nor_fed_a_log_it_cannot_read(
+    svc, scenes, tmp_path
+) -> None:  # type: ignore[no-untyped-def]
+    from autolabel.model.checkpoint import load_checkpoint
+    from server.db.engine import build_engine, build_sessionmaker
+    from workers.model_registry import register_checkpoint
+
+    cfg = tiny_config(in_channels=len(INPUT_CHANNELS["fused"]))
+    ckpt = tmp_path / "fused.pt"
+    save_checkpoint(ckpt, build_model(cfg), cfg, channels=INPUT_CHANNELS["fused"])
+    engine = build_engine(svc.url, pool_size=1)
+    try:
+        fused = register_checkpoint(
+            build_sessionmaker(engine), ckpt, load_checkpoint(ckpt), by="test"
+        )
+    finally:
+        engine.dispose()
+    active = next(m for m in _models(svc) if m["status"] == "active")
+    assert active["input_kind"] == "lidar"
+    r = svc.client.post(f"/models/{fused}/promote", headers=fx.ADMIN)
+    assert r.status_code == 409, r.text
+    assert f"model {fused} reads fused input" in r.json()["message"]
+    assert f"active model {active['id']} reads lidar" in r.json()["message"]
+    assert {m["id"]: m["status"] for m in _models(svc)}[active["id"]] == "active"
+
+    # a fused model active all the same (set in the table, as a deployment could have before
+    # promotions were checked): the LiDAR-only log is labeled with the worker's own model
+    owner = fx.owner_url(svc.url)
+    import psycopg
+
+    def activate(model_id: int) -> None:
+        with psycopg.connect(owner) as conn:
+            conn.execute("UPDATE models SET status = 'retired' WHERE status = 'active'")
+            conn.execute("UPDATE models SET status = 'active' WHERE id = %s", (model_id,))
+
+    activate(fused)
+    try:
+        rl = svc.client.post(f"/scenes/{scenes['open']}/relabel", headers=fx.SUBMIT)
+        job = svc.wait_job(rl.json()["job"]["id"])
+        assert job["status"] == "succeeded", job
+        [(model_id, summary)] = svc.sql(
+            "SELECT model_id, summary FROM label_versions WHERE scene_id = %s "
+            "ORDER BY number DESC LIMIT 1",
+            scenes["open"],
+        )
+        [configured] = [m["id"] for m in _models(svc) if m["promoted_by"] == "config"]
+        assert model_id == configured
+        note = summary["model_note"]
+        assert f"active model {fused} reads fused input" in note and "no camera images" in note
+    finally:
+        activate(active["id"])

@@ -63,7 +63,8 @@ def finetune(
 @router.post("/{model_id}/promote", response_model=ModelPublic, responses=errors(404, 409))
 def promote(model_id: RowId, session: SessionDep, who: AdminDep) -> ModelPublic:
     """Make the model the one workers label new jobs with (no restart); the active one before
-    it is retired."""
+    it is retired. 409 when it is already active or reads another input setting (lidar,
+    camera, fused) than the active model."""
     row = models_service.promote(session, model_id, by=who.name)
     session.commit()
     return ModelPublic.model_validate(row)
