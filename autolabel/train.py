@@ -155,7 +155,8 @@ def finetune_config(
     """The recipe of a fine-tune from checkpoint `base` (the service's fine-tune job and
     `bench/review_loop.py`): the targets and matching the base model was trained with (its
     checkpoint's meta: dilation, divider width, boundary mode), `max_steps` optimizer steps
-    with a warm-up of a tenth of them (at most 100) and checkpoints every quarter."""
+    with a warm-up of a tenth of them (at most 100), checkpoints every quarter, and BatchNorm's
+    running statistics kept (`freeze_norm_stats`)."""
     meta = read_checkpoint(base).get("meta", {})
     return TrainConfig(
         dilation_px=int(meta.get("dilation_px", 3)),
@@ -174,6 +175,10 @@ def finetune_config(
         warmup_steps=max(1, min(100, max_steps // 10)),
         checkpoint_every=max(1, min(50, max_steps // 4)),
         log_every=max(1, min(10, max_steps)),
+        # a few drives at batch 2 would make BatchNorm's statistics those drives' (5 median
+        # drives, 150 steps: unseen drives 0.332 -> 0.387 per frame frozen,
+        # docs/experiments/2026-12-24-review-loop.md)
+        freeze_norm_stats=True,
     )
 
 

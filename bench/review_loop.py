@@ -195,20 +195,34 @@ def review(
     return counts
 
 
+_FRAMES: dict[tuple[str, str], tuple[dict[str, list], dict[str, list]]] = {}
+
+
 def per_frame_map(model_path: Path, logs: list[Path]) -> float:
-    """Per-frame mAP of a checkpoint over the drives, pooled."""
+    """Per-frame mAP of a checkpoint over the drives, pooled (each drive labeled once per
+    checkpoint and kept), from its raw scores."""
     from autolabel.metrics import chamfer_ap
     from autolabel.model.checkpoint import load_checkpoint
     from autolabel.pipeline import LabelConfig, label_scene
 
-    model = load_checkpoint(model_path)
+    model = None
     pred: dict[str, list] = {}
     gt: dict[str, list] = {}
     for log in logs:
-        res = label_scene(log, model=model, config=LabelConfig(write_recording=False), out_dir=None)
-        assert res.gt_frames is not None
-        pred |= {f"{log.stem}/{t}": v for t, v in res.frames.items()}
-        gt |= {f"{log.stem}/{t}": v for t, v in res.gt_frames.items()}
+        key = (str(model_path), str(log))
+        if key not in _FRAMES:
+            model = model or load_checkpoint(model_path)
+            # raw scores for every checkpoint: a candidate has no calibrator, and the shipped
+            # model's moves its per-frame mAP (0.406 raw, 0.418 calibrated on 2 median drives)
+            config = LabelConfig(write_recording=False, calibrated=False)
+            res = label_scene(log, model=model, config=config, out_dir=None)
+            assert res.gt_frames is not None
+            _FRAMES[key] = (
+                {f"{log.stem}/{t}": v for t, v in res.frames.items()},
+                {f"{log.stem}/{t}": v for t, v in res.gt_frames.items()},
+            )
+        pred |= _FRAMES[key][0]
+        gt |= _FRAMES[key][1]
     return float(chamfer_ap(pred, gt, canonical_order=True).to_dict()["mAP"][SET])
 
 

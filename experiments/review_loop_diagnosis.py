@@ -100,6 +100,7 @@ def main() -> int:
         tag += f"-sim{args.repeat}"
     if args.freeze_bn:
         tag += "-fbn"
+    tag += f"-lr{args.lr:g}-b{args.batch}"
     for kind in args.samples.split(","):
         out = args.work / f"{tag}-{kind}-{args.steps}"
         scenes = [

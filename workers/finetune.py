@@ -207,6 +207,7 @@ class FinetuneRunner(JobRunner):
                 "lr": cfg.lr,
                 "dilation_px": cfg.dilation_px,
                 "divider_width_px": cfg.divider_width_px,
+                "freeze_norm_stats": cfg.freeze_norm_stats,
             },
             "figures": figures,
             "job_id": job_id,

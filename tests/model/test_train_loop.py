@@ -272,6 +272,28 @@ def test_init_starts_from_the_given_weights(cache):
     assert tuned.last_loss < fresh.last_loss
 
 
+def test_frozen_norm_statistics_stay_those_of_the_init_model(cache):
+    from autolabel.model.checkpoint import read_checkpoint
+    from autolabel.train import finetune_config
+
+    first = train(_cfg(cache, cache / "a", max_steps=3))
+
+    def stats(path):
+        sd = read_checkpoint(path)["state_dict"]
+        return {k: v for k, v in sd.items() if k.endswith(("running_mean", "running_var"))}
+
+    before = stats(first.model_path)
+    assert before
+    frozen = train(_cfg(cache, cache / "b", max_steps=2, init=first.model_path, freeze_norm_stats=True))
+    moved = train(_cfg(cache, cache / "c", max_steps=2, init=first.model_path))
+    assert all(torch.equal(v, before[k]) for k, v in stats(frozen.model_path).items())
+    assert not all(torch.equal(v, before[k]) for k, v in stats(moved.model_path).items())
+    assert frozen.model_version != first.model_version  # the weights still trained
+    # the service's fine-tune recipe freezes them
+    recipe = finetune_config(first.model_path, data=cache / "train", out=cache / "d", max_steps=4, batch_size=2, lr=3e-5)  # fmt: skip
+    assert recipe.freeze_norm_stats and recipe.init == first.model_path
+
+
 def test_init_must_match_model_and_channels(cache):
     from dataclasses import replace
 
