@@ -10,11 +10,13 @@ The reviewer sees what the drive observed (the union of the keyframes' patches) 
 labeled element, the nearest GT element of its class (symmetric mean distance, 0.5 m samples):
 within `--accept-m` (1 m) it accepts, within `--edit-m` (3 m) it edits the element to that GT
 piece, otherwise it rejects; GT pieces no kept element matches are added. Each fine-tune is a
-`POST /models` from the shipped model on the first N scenes (`--steps` optimizer steps); its
-wall time is the job's (queued -> succeeded). Per-frame mAP (Chamfer AP, thresholds 0.5, 1.0,
-1.5 m, canonical order) pooled over the drives, labeled by `label_scene` as `autolabel label`
-does. The service runs as `autolabel serve --workers 1` in a subprocess on this machine;
-`--sim-data CACHE` has each fine-tune mix simulated samples in (`autolabel datagen`).
+`POST /models` from the shipped model on the first N scenes (`--steps` optimizer steps), all
+queued at once; its time is the job's own run (started -> finished: samples, training, scoring
+on the held-out completed scenes). Per-frame mAP (Chamfer AP, thresholds 0.5, 1.0, 1.5 m,
+canonical order) pooled over the drives, labeled by `label_scene` as `autolabel label` does,
+from raw scores (a candidate has no calibrator). The service runs as `autolabel serve --workers
+1 --finetune-workers 1` in a subprocess on this machine (a fine-tune never holds the labeling
+worker); `--sim-data CACHE` has each fine-tune mix simulated samples in (`autolabel datagen`).
 """
 
 from __future__ import annotations
@@ -280,9 +282,6 @@ def main() -> int:
     ]
     print(f"{len(tune)} tuning + {len(test)} unseen {args.style} drives of {args.seconds:g} s: "
           f"{time.perf_counter() - t0:.0f} s")  # fmt: skip
-    before_test = per_frame_map(base_ckpt, test)
-    before_tune = per_frame_map(base_ckpt, tune)
-    print(f"shipped model per-frame mAP: unseen {before_test:.3f}, tuning drives {before_tune:.3f}")
 
     env = service_env(keep_settings=False) | {"AUTOLABEL_CHECKPOINT": str(base_ckpt)}
     if args.sim_data is not None:
@@ -297,35 +296,49 @@ def main() -> int:
         client = httpx.Client(
             base_url=sp.base_url, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=120
         )
-        scene_ids = []
+        submitted = []
         for log in tune:
             r = client.post("/scenes", json={"uri": str(log.resolve()), "name": log.stem})
             r.raise_for_status()
-            job = wait_job(client, r.json()["job"]["id"], 1800)
+            submitted.append(r.json())
+        # the shipped model's figures while the service labels the drives
+        before_test = per_frame_map(base_ckpt, test)
+        before_tune = per_frame_map(base_ckpt, tune)
+        print(f"shipped model per-frame mAP: unseen {before_test:.3f}, tuning drives "
+              f"{before_tune:.3f}", flush=True)  # fmt: skip
+        for body in submitted:
+            job = wait_job(client, body["job"]["id"], 3600)
             assert job["status"] == "succeeded", job
-            scene_ids.append(r.json()["scene"]["id"])
+        scene_ids = [body["scene"]["id"] for body in submitted]
         t1 = time.perf_counter()
         decided = [review(client, sid, log, accept_m=args.accept_m, edit_m=args.edit_m)
                    for sid, log in zip(scene_ids, tune, strict=True)]  # fmt: skip
         total = {k: sum(d[k] for d in decided) for k in decided[0]}
         print(
-            f"simulated reviews of {len(tune)} scenes: {total} ({time.perf_counter() - t1:.0f} s)"
+            f"simulated reviews of {len(tune)} scenes: {total} ({time.perf_counter() - t1:.0f} s)",
+            flush=True,
         )
         base_id = next(
             m["id"] for m in client.get("/models").json()["models"] if m["status"] == "active"
         )
+        # every fine-tune queued at once: the fine-tune worker runs them one after the other
+        # while this process scores the candidates already made
+        jobs = {}
         for n in curve:
             body = {"base_model": base_id, "scenes": scene_ids[:n], "max_steps": args.steps,
                     "batch_size": args.batch, "lr": args.lr}  # fmt: skip
             r = client.post("/models", json=body)
             r.raise_for_status()
-            job = wait_job(client, r.json()["job"]["id"], 6 * 3600)
-            assert job["status"] == "succeeded", job
-            import datetime as dt
+            jobs[n] = r.json()["job"]["id"]
+        import datetime as dt
 
+        for n in curve:
+            job = wait_job(client, jobs[n], 6 * 3600)
+            assert job["status"] == "succeeded", job
+            # the job's own run time (started -> finished: samples, training, scoring)
             took = (
                 dt.datetime.fromisoformat(job["finished_at"])
-                - dt.datetime.fromisoformat(job["created_at"])
+                - dt.datetime.fromisoformat(job["started_at"])
             ).total_seconds()
             cand = next(
                 m for m in client.get("/models").json()["models"] if m["job_id"] == job["id"]
@@ -335,12 +348,14 @@ def main() -> int:
             after_tune = per_frame_map(ckpt, tune[:n])
             ref_tune = per_frame_map(base_ckpt, tune[:n])
             row = {"n": n, "finetune_s": round(took, 1), "steps": cand["train"]["steps"],
+                   "train_s": cand["train"]["seconds"],
                    "unseen_before": before_test, "unseen_after": after_test,
                    "tuning_before": ref_tune, "tuning_after": after_tune}  # fmt: skip
             rows.append(row)
-            print(f"N={n:>2}: fine-tune {took:7.1f} s ({row['steps']} steps); unseen mAP "
-                  f"{before_test:.3f} -> {after_test:.3f} ({after_test - before_test:+.3f}); tuning "
-                  f"drives {ref_tune:.3f} -> {after_tune:.3f}")  # fmt: skip
+            print(f"N={n:>2}: fine-tune {took:7.1f} s ({row['steps']} steps, training "
+                  f"{row['train_s']} s); unseen mAP {before_test:.3f} -> {after_test:.3f} "
+                  f"({after_test - before_test:+.3f}); tuning drives {ref_tune:.3f} -> "
+                  f"{after_tune:.3f} ({after_tune - ref_tune:+.3f})", flush=True)  # fmt: skip
     finally:
         stop(sp.proc)
     if args.json:
