@@ -13,7 +13,7 @@ where the drive saw it (the edge of the observed area, often a little short of a
 patch border), and accepted labels leave small gaps between two pieces of one curb. Algorithm 1
 splits a patch into road and off-road regions along the curb lines, so one such gap joins the
 off-road region to the road and the region is dropped with it: measured on an `unmarked` drive
-(experiments/review_loop_diagnosis.py), the GT cut to the observed area as the simulated
+(experiments/review_samples_vs_datagen.py), the GT cut to the observed area as the simulated
 reviewer adds it kept a boundary IoU of 0.68 against datagen's masks of the same keyframes
 (31 keyframes; 0.0 on the worst). So before rasterizing, `close_boundary_ends` joins each curb
 end that stops within SNAP_M of another curb or of the patch border to it.
