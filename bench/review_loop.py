@@ -10,11 +10,13 @@ The reviewer sees what the drive observed (the union of the keyframes' patches) 
 labeled element, the nearest GT element of its class (symmetric mean distance, 0.5 m samples):
 within `--accept-m` (1 m) it accepts, within `--edit-m` (3 m) it edits the element to that GT
 piece, otherwise it rejects; GT pieces no kept element matches are added. Each fine-tune is a
-`POST /models` from the shipped model on the first N scenes (`--steps` optimizer steps); its
-wall time is the job's (queued -> succeeded). Per-frame mAP (Chamfer AP, thresholds 0.5, 1.0,
-1.5 m, canonical order) pooled over the drives, labeled by `label_scene` as `autolabel label`
-does. The service runs as `autolabel serve --workers 1` in a subprocess on this machine;
-`--sim-data CACHE` has each fine-tune mix simulated samples in (`autolabel datagen`).
+`POST /models` from the shipped model on the first N scenes (`--steps` optimizer steps), all
+queued at once; its time is the job's own run (started -> finished: samples, training, scoring
+on the held-out completed scenes). Per-frame mAP (Chamfer AP, thresholds 0.5, 1.0, 1.5 m,
+canonical order) pooled over the drives, labeled by `label_scene` as `autolabel label` does,
+from raw scores (a candidate has no calibrator). The service runs as `autolabel serve --workers
+1 --finetune-workers 1` in a subprocess on this machine (a fine-tune never holds the labeling
+worker); `--sim-data CACHE` has each fine-tune mix simulated samples in (`autolabel datagen`).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import math
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -112,49 +115,76 @@ def _geojson(class_id: int, g: shapely.Geometry) -> dict[str, Any]:
     return {"type": "LineString", "coordinates": [list(c[:2]) for c in g.coords]}
 
 
-def review(
-    client: Any, scene_id: int, log: Path, *, accept_m: float, edit_m: float
-) -> dict[str, int]:
-    """The simulated reviewer: decide every element by how far it strays from the GT of its
-    class (accept / edit to the GT piece near it / reject), add the GT pieces no kept element
-    covers, complete."""
-    from autolabel.grid import CLASSES
+@dataclass(frozen=True)
+class Decision:
+    """The simulated reviewer's verdict on one labeled element: "accept", "edit" (to
+    `geometry`) or "reject"; `kept` is what the reviewed map holds of it (None: rejected)."""
 
-    area = observed_area(log)
-    gts = gt_pieces(log, area)
-    counts = {"accept": 0, "edit": 0, "reject": 0, "add": 0}
-    elements = client.get(f"/scenes/{scene_id}/map").json()["elements"]
+    decision: str
+    kept: shapely.Geometry | None
+
+
+def decide(
+    elements: list[tuple[int, shapely.Geometry]],
+    gts: list[tuple[int, shapely.Geometry]],
+    *,
+    accept_m: float,
+    edit_m: float,
+) -> tuple[list[Decision], list[tuple[int, shapely.Geometry]]]:
+    """The simulated reviewer on labeled elements (class id, map-frame geometry): accept /
+    edit to the GT piece near it / reject each by how far it strays from the GT of its class;
+    then the GT pieces no kept element covers, to add."""
+    decisions = []
     kept: list[tuple[int, shapely.Geometry]] = []
-    for el in elements:
-        geom = shapely.geometry.shape(el["geometry"])
-        same = [g for c, g in gts if c == el["class_id"]]
+    for class_id, geom in elements:
+        same = [g for c, g in gts if c == class_id]
         truth = shapely.union_all(same) if same else None
         dist = strays_m(geom, truth) if truth is not None else math.inf
-        body: dict[str, Any] = {"decision": "reject"}
-        kept_as = None
+        d = Decision("reject", None)
         if dist <= accept_m:
-            body, kept_as = {"decision": "accept"}, geom
+            d = Decision("accept", geom)
         elif dist <= edit_m and truth is not None:
             near = _longest(truth.intersection(geom.buffer(edit_m + 1.0)))
             if near is not None and near.length >= 2.0:
-                body = {
-                    "decision": "edit",
-                    "crs": "local",
-                    "geometry": _geojson(el["class_id"], near),
-                }
-                kept_as = near
-        r = client.post(f"/elements/{el['id']}/review", json=body)
-        if r.status_code != 201 and body["decision"] == "edit":  # an edit the API refuses
-            body, kept_as = {"decision": "reject"}, None
-            r = client.post(f"/elements/{el['id']}/review", json=body)
-        r.raise_for_status()
-        counts[body["decision"]] += 1
-        if kept_as is not None:
-            kept.append((el["class_id"], kept_as))
+                d = Decision("edit", near)
+        decisions.append(d)
+        if d.kept is not None:
+            kept.append((class_id, d.kept))
+    adds = []
     for c, g in gts:
         mine = [k for kc, k in kept if kc == c]
         if mine and strays_m(g, shapely.union_all(mine)) <= accept_m:
             continue
+        adds.append((c, g))
+    return decisions, adds
+
+
+def review(
+    client: Any, scene_id: int, log: Path, *, accept_m: float, edit_m: float
+) -> dict[str, int]:
+    """The simulated reviewer through the API (`decide`), then complete."""
+    from autolabel.grid import CLASSES
+
+    gts = gt_pieces(log, observed_area(log))
+    elements = client.get(f"/scenes/{scene_id}/map").json()["elements"]
+    decisions, adds = decide(
+        [(el["class_id"], shapely.geometry.shape(el["geometry"])) for el in elements],
+        gts,
+        accept_m=accept_m,
+        edit_m=edit_m,
+    )
+    counts = {"accept": 0, "edit": 0, "reject": 0, "add": 0}
+    for el, d in zip(elements, decisions, strict=True):
+        body: dict[str, Any] = {"decision": d.decision}
+        if d.decision == "edit":
+            body |= {"crs": "local", "geometry": _geojson(el["class_id"], d.kept)}
+        r = client.post(f"/elements/{el['id']}/review", json=body)
+        if r.status_code != 201 and d.decision == "edit":  # an edit the API refuses
+            body = {"decision": "reject"}
+            r = client.post(f"/elements/{el['id']}/review", json=body)
+        r.raise_for_status()
+        counts[body["decision"]] += 1
+    for c, g in adds:
         r = client.post(
             f"/scenes/{scene_id}/elements",
             json={"class_name": CLASSES[c], "crs": "local", "geometry": _geojson(c, g)},
@@ -167,20 +197,34 @@ def review(
     return counts
 
 
+_FRAMES: dict[tuple[str, str], tuple[dict[str, list], dict[str, list]]] = {}
+
+
 def per_frame_map(model_path: Path, logs: list[Path]) -> float:
-    """Per-frame mAP of a checkpoint over the drives, pooled."""
+    """Per-frame mAP of a checkpoint over the drives, pooled (each drive labeled once per
+    checkpoint and kept), from its raw scores."""
     from autolabel.metrics import chamfer_ap
     from autolabel.model.checkpoint import load_checkpoint
     from autolabel.pipeline import LabelConfig, label_scene
 
-    model = load_checkpoint(model_path)
+    model = None
     pred: dict[str, list] = {}
     gt: dict[str, list] = {}
     for log in logs:
-        res = label_scene(log, model=model, config=LabelConfig(write_recording=False), out_dir=None)
-        assert res.gt_frames is not None
-        pred |= {f"{log.stem}/{t}": v for t, v in res.frames.items()}
-        gt |= {f"{log.stem}/{t}": v for t, v in res.gt_frames.items()}
+        key = (str(model_path), str(log))
+        if key not in _FRAMES:
+            model = model or load_checkpoint(model_path)
+            # raw scores for every checkpoint: a candidate has no calibrator, and the shipped
+            # model's moves its per-frame mAP (0.406 raw, 0.418 calibrated on 2 median drives)
+            config = LabelConfig(write_recording=False, calibrated=False)
+            res = label_scene(log, model=model, config=config, out_dir=None)
+            assert res.gt_frames is not None
+            _FRAMES[key] = (
+                {f"{log.stem}/{t}": v for t, v in res.frames.items()},
+                {f"{log.stem}/{t}": v for t, v in res.gt_frames.items()},
+            )
+        pred |= _FRAMES[key][0]
+        gt |= _FRAMES[key][1]
     return float(chamfer_ap(pred, gt, canonical_order=True).to_dict()["mAP"][SET])
 
 
@@ -238,16 +282,13 @@ def main() -> int:
     ]
     print(f"{len(tune)} tuning + {len(test)} unseen {args.style} drives of {args.seconds:g} s: "
           f"{time.perf_counter() - t0:.0f} s")  # fmt: skip
-    before_test = per_frame_map(base_ckpt, test)
-    before_tune = per_frame_map(base_ckpt, tune)
-    print(f"shipped model per-frame mAP: unseen {before_test:.3f}, tuning drives {before_tune:.3f}")
 
     env = service_env(keep_settings=False) | {"AUTOLABEL_CHECKPOINT": str(base_ckpt)}
     if args.sim_data is not None:
         env["AUTOLABEL_FINETUNE_SIM_DATA"] = str(args.sim_data.resolve())
     sp = start_serve(
         args.work / "data",
-        args=["--workers", "1", "--token", f"{TOKEN}=admin", "--allowed-root", str(logs_dir.resolve()), "--no-rerun"],
+        args=["--workers", "1", "--finetune-workers", "1", "--token", f"{TOKEN}=admin", "--allowed-root", str(logs_dir.resolve()), "--no-rerun"],
         env=env, stdout=subprocess.DEVNULL, stderr=open(args.work / "serve.log", "wb"), timeout_s=300,  # noqa: SIM115
     )  # fmt: skip
     rows = []
@@ -255,35 +296,49 @@ def main() -> int:
         client = httpx.Client(
             base_url=sp.base_url, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=120
         )
-        scene_ids = []
+        submitted = []
         for log in tune:
             r = client.post("/scenes", json={"uri": str(log.resolve()), "name": log.stem})
             r.raise_for_status()
-            job = wait_job(client, r.json()["job"]["id"], 1800)
+            submitted.append(r.json())
+        # the shipped model's figures while the service labels the drives
+        before_test = per_frame_map(base_ckpt, test)
+        before_tune = per_frame_map(base_ckpt, tune)
+        print(f"shipped model per-frame mAP: unseen {before_test:.3f}, tuning drives "
+              f"{before_tune:.3f}", flush=True)  # fmt: skip
+        for body in submitted:
+            job = wait_job(client, body["job"]["id"], 3600)
             assert job["status"] == "succeeded", job
-            scene_ids.append(r.json()["scene"]["id"])
+        scene_ids = [body["scene"]["id"] for body in submitted]
         t1 = time.perf_counter()
         decided = [review(client, sid, log, accept_m=args.accept_m, edit_m=args.edit_m)
                    for sid, log in zip(scene_ids, tune, strict=True)]  # fmt: skip
         total = {k: sum(d[k] for d in decided) for k in decided[0]}
         print(
-            f"simulated reviews of {len(tune)} scenes: {total} ({time.perf_counter() - t1:.0f} s)"
+            f"simulated reviews of {len(tune)} scenes: {total} ({time.perf_counter() - t1:.0f} s)",
+            flush=True,
         )
         base_id = next(
             m["id"] for m in client.get("/models").json()["models"] if m["status"] == "active"
         )
+        # every fine-tune queued at once: the fine-tune worker runs them one after the other
+        # while this process scores the candidates already made
+        jobs = {}
         for n in curve:
             body = {"base_model": base_id, "scenes": scene_ids[:n], "max_steps": args.steps,
                     "batch_size": args.batch, "lr": args.lr}  # fmt: skip
             r = client.post("/models", json=body)
             r.raise_for_status()
-            job = wait_job(client, r.json()["job"]["id"], 6 * 3600)
-            assert job["status"] == "succeeded", job
-            import datetime as dt
+            jobs[n] = r.json()["job"]["id"]
+        import datetime as dt
 
+        for n in curve:
+            job = wait_job(client, jobs[n], 6 * 3600)
+            assert job["status"] == "succeeded", job
+            # the job's own run time (started -> finished: samples, training, scoring)
             took = (
                 dt.datetime.fromisoformat(job["finished_at"])
-                - dt.datetime.fromisoformat(job["created_at"])
+                - dt.datetime.fromisoformat(job["started_at"])
             ).total_seconds()
             cand = next(
                 m for m in client.get("/models").json()["models"] if m["job_id"] == job["id"]
@@ -293,12 +348,14 @@ def main() -> int:
             after_tune = per_frame_map(ckpt, tune[:n])
             ref_tune = per_frame_map(base_ckpt, tune[:n])
             row = {"n": n, "finetune_s": round(took, 1), "steps": cand["train"]["steps"],
+                   "train_s": cand["train"]["seconds"],
                    "unseen_before": before_test, "unseen_after": after_test,
                    "tuning_before": ref_tune, "tuning_after": after_tune}  # fmt: skip
             rows.append(row)
-            print(f"N={n:>2}: fine-tune {took:7.1f} s ({row['steps']} steps); unseen mAP "
-                  f"{before_test:.3f} -> {after_test:.3f} ({after_test - before_test:+.3f}); tuning "
-                  f"drives {ref_tune:.3f} -> {after_tune:.3f}")  # fmt: skip
+            print(f"N={n:>2}: fine-tune {took:7.1f} s ({row['steps']} steps, training "
+                  f"{row['train_s']} s); unseen mAP {before_test:.3f} -> {after_test:.3f} "
+                  f"({after_test - before_test:+.3f}); tuning drives {ref_tune:.3f} -> "
+                  f"{after_tune:.3f} ({after_tune - ref_tune:+.3f})", flush=True)  # fmt: skip
     finally:
         stop(sp.proc)
     if args.json:
