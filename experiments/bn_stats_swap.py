@@ -22,7 +22,9 @@ import review_loop as rl  # noqa: E402
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("finetune", type=Path)
-    ap.add_argument("--base", type=Path, default=ROOT / "autolabel" / "assets" / "polymap_default.pt")
+    ap.add_argument(
+        "--base", type=Path, default=ROOT / "autolabel" / "assets" / "polymap_default.pt"
+    )
     ap.add_argument("--unseen", required=True)
     ap.add_argument("--tuned", required=True)
     args = ap.parse_args()
@@ -35,7 +37,11 @@ def main() -> int:
     torch.set_num_threads(1)
     base, ft = read_checkpoint(args.base), read_checkpoint(args.finetune)
     state = dict(ft["state_dict"])
-    stats = [k for k in base["state_dict"] if k.endswith(("running_mean", "running_var", "num_batches_tracked"))]
+    stats = [
+        k
+        for k in base["state_dict"]
+        if k.endswith(("running_mean", "running_var", "num_batches_tracked"))
+    ]
     state |= {k: base["state_dict"][k] for k in stats}
     model = load_checkpoint(args.finetune)
     model.model.load_state_dict(state)

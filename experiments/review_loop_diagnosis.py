@@ -52,7 +52,9 @@ def reviewed_map(kind: str, log: Path, model_path: Path):
     from autolabel.pipeline import LabelConfig, label_scene
 
     res = label_scene(
-        log, model=load_checkpoint(model_path), config=LabelConfig(write_recording=False),
+        log,
+        model=load_checkpoint(model_path),
+        config=LabelConfig(write_recording=False),
         out_dir=None,
     )
     labeled = [(e.class_id, e.geometry()) for e in res.scene_map]
@@ -93,8 +95,12 @@ def main() -> int:
     logs = args.work / "logs"
     tune = [rl.simulate(args.style, int(s), args.seconds, logs) for s in args.tune.split(",")]
     test = [rl.simulate(args.style, int(s), args.seconds, logs) for s in args.test.split(",")]
-    rows = {"before": {"same": rl.per_frame_map(base, tune), "unseen": rl.per_frame_map(base, test)}}
-    print(f"shipped: same drives {rows['before']['same']:.3f}, unseen {rows['before']['unseen']:.3f}")
+    rows = {
+        "before": {"same": rl.per_frame_map(base, tune), "unseen": rl.per_frame_map(base, test)}
+    }
+    print(
+        f"shipped: same drives {rows['before']['same']:.3f}, unseen {rows['before']['unseen']:.3f}"
+    )
     tag = f"{args.style}-{args.tune.replace(',', '_')}"
     if args.sim_data is not None:
         tag += f"-sim{args.repeat}"
@@ -111,7 +117,10 @@ def main() -> int:
         data = build_review_cache(scenes, out / "cache")
         if args.sim_data is not None:
             data = out / "MIX.json"
-            parts = [{"path": str(args.sim_data.resolve())}, {"path": "cache", "repeat": args.repeat}]
+            parts = [
+                {"path": str(args.sim_data.resolve())},
+                {"path": "cache", "repeat": args.repeat},
+            ]
             data.write_text(json.dumps({"caches": parts}))
         cfg = finetune_config(base, data=data, out=out / "train", max_steps=args.steps,
                               batch_size=args.batch, lr=args.lr)  # fmt: skip

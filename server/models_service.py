@@ -49,9 +49,7 @@ def promote(session: Session, model_id: int, *, by: str) -> ModelVersion:
         raise NotFound(f"model {model_id} not found")
     if row.status == ModelStatus.active:
         raise Conflict(f"model {model_id} is already active")
-    active = session.scalar(
-        select(ModelVersion).where(ModelVersion.status == ModelStatus.active)
-    )
+    active = session.scalar(select(ModelVersion).where(ModelVersion.status == ModelStatus.active))
     if active is not None and active.input_kind != row.input_kind:
         # the deployment labels with its active model's input; workers would pass a model of
         # another setting over on every log that cannot feed it (workers/model_registry.py)

@@ -145,7 +145,9 @@ def test_curb_pieces_of_a_review_still_split_road_from_off_road(log) -> None:  #
         MapElement(2, np.array([[-40.0, -5.25], [2.0, -5.25]]), element_id="curb-right/a"),
         MapElement(2, np.array([[3.0, -5.25], [120.0, -5.25]]), element_id="curb-right/b"),
     ]
-    samples = reviewed_samples(reviewed_scene(_export(log, gt=[e for e in gt if e is not curb] + pieces)))
+    samples = reviewed_samples(
+        reviewed_scene(_export(log, gt=[e for e in gt if e is not curb] + pieces))
+    )
     grid = BevGrid()
     intact = VectorMap(tuple(e for e in gt if e.element_id != "curb-left") + (ADDED,), frame="map")
     broken = VectorMap(tuple(e for e in gt if e.element_id not in ("curb-left", "curb-right")) + (ADDED, *pieces), frame="map")  # fmt: skip

@@ -355,7 +355,9 @@ def test_frozen_norm_statistics_stay_those_of_the_init_model(cache):
 
     before = stats(first.model_path)
     assert before
-    frozen = train(_cfg(cache, cache / "b", max_steps=2, init=first.model_path, freeze_norm_stats=True))
+    frozen = train(
+        _cfg(cache, cache / "b", max_steps=2, init=first.model_path, freeze_norm_stats=True)
+    )
     moved = train(_cfg(cache, cache / "c", max_steps=2, init=first.model_path))
     assert all(torch.equal(v, before[k]) for k, v in stats(frozen.model_path).items())
     assert not all(torch.equal(v, before[k]) for k, v in stats(moved.model_path).items())

@@ -76,7 +76,9 @@ def test_points_move_with_the_traffic():
     gives the bare road (fewer points above the ground)."""
     world = straight_road(length_m=200.0, parked_car_x_m=None)
     bare = _first(world, 1, seed=3, config=SimConfig(clutter=False, traffic=None))[0][1].points
-    busy = _first(world, 1, seed=3, config=SimConfig(clutter=True, traffic=TrafficConfig()))[0][1].points
+    busy = _first(world, 1, seed=3, config=SimConfig(clutter=True, traffic=TrafficConfig()))[0][
+        1
+    ].points
     ext_z = vlp32c().mount_xyz_m[2]
     above = lambda p: int(np.sum(p["z"] + ext_z > 0.3))  # noqa: E731
     assert above(bare) < 0.2 * above(busy)

@@ -79,5 +79,9 @@ def test_labeling_goes_on_while_a_finetune_waits_for_its_own_worker(svc) -> None
 def test_serve_runs_finetune_workers_beside_the_labeling_ones() -> None:
     from autolabel.commands.serve import worker_roles
 
-    assert worker_roles(2, 1) == {"worker-0": "label", "worker-1": "label", "finetune-0": "finetune"}
+    assert worker_roles(2, 1) == {
+        "worker-0": "label",
+        "worker-1": "label",
+        "finetune-0": "finetune",
+    }
     assert worker_roles(1, 0) == {"worker-0": "all"}  # none: the workers take fine-tunes too
