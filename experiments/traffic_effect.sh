@@ -9,6 +9,8 @@
 #          experiments/real_vs_sim.py beside the real sweeps and runs/p2/sim14_7fab2350_*
 #   val    the three AV2 validation drives at seed 900 (val_av2_r_w2s's command)
 #   gen    the unseen drives of v31's training worlds (own_5000's commands)
+#   means  the mean over the three sensor seeds of runs/real_vs_sim_traffic.log's rows (the
+#          real log, then three old and three new simulated logs, each at three windows)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export PYTHONPATH=$PWD OMP_NUM_THREADS=1
@@ -44,6 +46,19 @@ for stage in "$@"; do
       $AL datagen --map urban:100 --scenes 1 --seed 5600 $DRIVE $S -o $C
       $AL datagen --map skewed:220 --scenes 1 --seed 5600 $DRIVE $S -o $C
       $AL datagen --map wide:340 --scenes 1 --seed 5600 $DRIVE $S -o $C ;;
+    means)
+      $PY - <<'PY'
+import numpy as np
+rows = [line.split() for line in open("runs/real_vs_sim_traffic.log") if ".mcap" in line]
+groups = {}
+for i, r in enumerate(rows):
+    who = "real" if i < 3 else "old traffic" if i < 12 else "new traffic"
+    groups.setdefault((who, r[1], r[2]), []).append((float(r[4]), float(r[10]), float(r[-1])))
+for (who, w, n), v in groups.items():
+    a = np.mean(v, axis=0)
+    print(f"{who:<12} window {w:>5} s, {n:>2} sweeps, {len(v)} logs: mAP A {a[0]:.3f}, boundary {a[1]:.3f}, false curb {a[2]:.1f} m")
+PY
+      ;;
     *) echo "unknown stage $stage" >&2; exit 2 ;;
   esac
 done
