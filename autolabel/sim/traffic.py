@@ -33,6 +33,7 @@ from shapely.prepared import prep
 from autolabel.elements import Pose
 from autolabel.grid import PED_CROSSING
 from autolabel.sim.clutter import oriented_box
+from autolabel.sim.drive import resample_by_step
 from autolabel.world import Obstacle, World
 
 CAR_L_M, CAR_W_M = 4.6, 1.9
@@ -121,8 +122,7 @@ class Mover:
     route: np.ndarray
     speed_mps: float
     start_m: float
-    length_m: float
-    width_m: float
+    width_m: float  # a pedestrian's body (a car is `vehicle`'s)
     height_m: float
     kind: str
 
@@ -157,8 +157,9 @@ class Traffic:
 def vehicle(center_xy: np.ndarray, yaw_rad: float, height_m: float) -> tuple[Obstacle, ...]:
     """A car as stacked boxes (_CAR_TIERS): body, hood and boot, the cabin's lower part, the
     roof up to `height_m`. One box shows a roof-height LiDAR its facing wall and a line of its
-    roof; tops at four heights catch the beams a real car's sloped hood, windows and roof do
-    (the real 7fab2350 sweeps' cars at 20-30 m are solid blobs, a single box a ring or two)."""
+    roof; tops at four heights catch the beams a real car's sloped hood, windows and roof do:
+    20.5 m from an av2 sensor a single box fills 22 of its ~97 footprint cells with points
+    0.3-2.5 m up, the stacked car 54 (experiments/car_cells.py)."""
     c = np.asarray(center_xy, dtype=np.float64)[:2]
     fwd = np.array([np.cos(yaw_rad), np.sin(yaw_rad)])
     out = []
@@ -169,12 +170,6 @@ def vehicle(center_xy: np.ndarray, yaw_rad: float, height_m: float) -> tuple[Obs
         )
         out.append(Obstacle(box, h, "car"))
     return tuple(out)
-
-
-def _resample(points_m: np.ndarray, step_m: float) -> np.ndarray:
-    from autolabel.sim.drive import resample_by_step
-
-    return resample_by_step(points_m, step_m)
 
 
 def _crossings(world: World) -> shapely.Geometry:
@@ -308,7 +303,7 @@ def _lane_vehicles(
     parked_fp = shapely.union_all(cars) if cars else Polygon()
     no_stand = prep(shapely.union_all([keep_clear, crossings.buffer(1.0), parked_fp.buffer(0.3)]))
     region_p = prep(region)
-    paths = [_resample(np.asarray(ln)[:, :2], _STEP_M) for ln in world.lanes]
+    paths = [resample_by_step(np.asarray(ln)[:, :2], _STEP_M) for ln in world.lanes]
     lengths = [len(p) * _STEP_M for p in paths]
     for i, path in enumerate(paths):
         inside = shapely.contains_xy(region, path[:, 0], path[:, 1])
@@ -319,9 +314,7 @@ def _lane_vehicles(
         ):
             v = float(rng.uniform(*cfg.speed_mps))
             route = _route_from(world, paths, i, s0, v * seconds + 10.0, rng)
-            movers.append(
-                Mover(route, v, 0.0, CAR_L_M, CAR_W_M, float(rng.uniform(1.4, 2.4)), "car")
-            )
+            movers.append(Mover(route, v, 0.0, CAR_W_M, float(rng.uniform(1.4, 2.4)), "car"))
     # queues: at the lanes entering a junction (more than one way on, or a crossing at the
     # end), back through the lanes before; whoever would stand on a crossing or in the ego's
     # way waits behind it
@@ -453,10 +446,10 @@ def _pedestrians(
                 a, b = _long_axis(poly)
                 if rng.random() < 0.5:
                     a, b = b, a
-                route = _resample(np.stack([a, b]), _STEP_M)
+                route = resample_by_step(np.stack([a, b]), _STEP_M)
                 v = float(rng.uniform(*cfg.walk_mps))
                 start = float(rng.uniform(0.0, 0.8)) * len(route) * _STEP_M
-                movers.append(Mover(route, v, start, 0.0, 2 * _PED_RADIUS_M, height, "pedestrian"))
+                movers.append(Mover(route, v, start, 2 * _PED_RADIUS_M, height, "pedestrian"))
                 continue
             for _try in range(10):
                 x0, y0, x1, y1 = poly.bounds
