@@ -4,14 +4,16 @@
 #
 #   tuning_drives RELIEF [SUFFIX] simulates the four tuning drives (urban, skewed, bikelane and
 #                                 procedural worlds, map seed 5000, drive seeds 700-703) at road
-#                                 relief RELIEF into runs/p2/tune_{proc,urban,skewed,bikelane}SUFFIX/,
-#                                 each unless a log is there
+#                                 relief RELIEF into $DRIVES/tune_{proc,urban,skewed,bikelane}SUFFIX/,
+#                                 each unless a log is there (DRIVES: runs/p2 unless set before
+#                                 sourcing; recipes/report_table.sh sets its versioned folder)
 #   tuning_dirs [SUFFIX]          prints those four directories, in the order the logs are judged
 #   tune_opts RELIEF              the drive options of the tuning drives at that relief
 #                                 (candidate.sh's are at 0.3, the Lanelet2 tuning drives' too)
 #   sim OUT_DIR ARGS...           `autolabel simulate ARGS -o OUT_DIR`, unless a log is there
 #   pair LOG                      "per-frame fused" mAP A of a bench/scene_accuracy.py log
-AL=".venv/bin/autolabel"
+AL="${AL:-.venv/bin/autolabel}"
+DRIVES="${DRIVES:-runs/p2}"
 F="--scenes 1 --seconds 30 --lidar av2"
 
 tune_opts() {
@@ -31,13 +33,13 @@ tuning_drives() {
   for drive in "${TUNING[@]}"; do
     IFS=: read -r name map seed <<< "$drive"
     # shellcheck disable=SC2046  # the options are words
-    sim "runs/p2/tune_$name$suffix" --map "$map:5000" $F --seed "$seed" $(tune_opts "$relief")
+    sim "$DRIVES/tune_$name$suffix" --map "$map:5000" $F --seed "$seed" $(tune_opts "$relief")
   done
 }
 
 tuning_dirs() {
   local drive
-  for drive in "${TUNING[@]}"; do echo "runs/p2/tune_${drive%%:*}${1-}"; done
+  for drive in "${TUNING[@]}"; do echo "$DRIVES/tune_${drive%%:*}${1-}"; done
 }
 
 pair() {
