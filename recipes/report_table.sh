@@ -23,6 +23,7 @@
 #   $E/real/7fab2350.mcap                 the real sweeps of 7fab2350 (autolabel import av2)
 #   $C/val_av2_r_w2s, val_av2_s901_w2s    the AV2 validation caches, seeds 900 and 901
 # Unloaded: ~10 min the drives, ~5 min each cache, ~8 min the figures.
+# shellcheck disable=SC2086,SC2119  # $F, $PY and the drive options are words; no suffix
 set -euo pipefail
 cd "$(dirname "$0")/.."
 MODEL="${1:?usage: bash recipes/report_table.sh MODEL.pt [PREFIX]}"
@@ -57,7 +58,7 @@ sim() {
   local out=$1; shift
   built "$out" && return 0
   rm -rf "$out"
-  $AL simulate "$@" -o "$out" && stamp "$out"
+  $AL simulate "$@" --quiet -o "$out" && stamp "$out"
 }
 
 build() {
@@ -67,10 +68,8 @@ build() {
   sim "$E/tune_l2_5100" --map "$L2" $F --seed 5100 $(tune_opts 0.3)
   # shellcheck disable=SC2046
   sim "$E/tune_l2_5101" --map "$L2" $F --seed 5101 $(tune_opts 0.3)
-  # shellcheck disable=SC2086
   sim "$E/l2_777" --map "$L2" $F --seed 777
   for log in "${LOGS[@]}"; do
-    # shellcheck disable=SC2086
     for seed in 900 901; do sim "$E/sim_${log:0:8}_$seed" --map "av2:$AV2/$log" $F --seed $seed; done
   done
   if ! built "$E/real"; then
@@ -80,7 +79,7 @@ build() {
   for seed in 900 901; do
     cache=${VAL[$([ $seed = 900 ] && echo 0 || echo 1)]}
     built "$cache" && continue
-    # shellcheck disable=SC2046,SC2086
+    # shellcheck disable=SC2046
     $AL datagen $(for log in "${LOGS[@]}"; do echo --map "av2:$AV2/$log"; done) \
       $F --seed $seed --quiet --jobs 2 -o "$cache" && stamp "$cache"
   done
