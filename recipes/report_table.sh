@@ -118,11 +118,13 @@ measure_all() {
     --per-log --threads 2 --real-av2 /nonexistent --json "$E/${PREFIX}_acc_r.json"
   measure acc_pool "${VAL[@]}" -- $PY bench/accuracy.py --model "$MODEL" --val "${VAL[0]}" \
     --val "${VAL[1]}" --per-log --threads 2 --real-av2 /nonexistent --json "$E/${PREFIX}_acc_pool.json"
-  # the real sweeps of 7fab2350 beside the simulated ones at the same pose: one sweep, and the
-  # window that holds both real sweeps (100.2 ms apart; the log has no more to fill +-2 s)
+  # the real sweeps of 7fab2350 beside the simulated ones at the same pose: one sweep (the same
+  # count on both sides), the window that holds both real sweeps (100.2 ms apart) and the
+  # labeling window +-2 s (the real log has no more than those two sweeps to fill it)
   measure real "$REAL" "$E/sim_7fab2350_900" "$E/sim_7fab2350_901" -- \
     $PY experiments/real_vs_sim.py --real "$REAL" --sim "$E"/sim_7fab2350_900/*.mcap \
-    --sim "$E"/sim_7fab2350_901/*.mcap --window 0 --window 0.15 --model "$MODEL" --threads 2
+    --sim "$E"/sim_7fab2350_901/*.mcap --window 0 --window 0.15 --window 2 --model "$MODEL" \
+    --threads 2
   measure infer "${VAL[0]}" -- $PY bench/infer_speed.py --model "$MODEL" --val "${VAL[0]}" \
     --threads 2 --batch 8
 }

@@ -1,4 +1,4 @@
-# Sourced by recipes/candidate.sh and recipes/tune_relief.sh (run from the repository root): the one
+# Sourced by recipes/candidate.sh, tune_relief.sh and report_table.sh (run from the repository root): the one
 # definition of the tuning drives a LiDAR model is chosen on (docs/MODEL.md, "How to reproduce
 # it"; docs/experiments/2026-12-21-whole-mix-moving-dropped.md) and of how their figures are read back.
 #
