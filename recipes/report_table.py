@@ -13,6 +13,7 @@ import argparse
 import json
 import re
 import statistics
+import subprocess
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -166,6 +167,21 @@ def table(folder: Path, prefix: str) -> list[str]:
     return lines
 
 
+def code_commits(stamps: list[str]) -> list[str]:
+    """The last commit that changed autolabel/ (the simulator and the code that labels) at each
+    stamp's commit: inputs built at different commits of the same code name one."""
+    out = {
+        subprocess.run(
+            ["git", "log", "-1", "--format=%h", s, "--", "autolabel"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        for s in stamps
+    }
+    return sorted(out)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("folder", type=Path, help="the evaluation folder (runs/eval_NAME)")
@@ -182,8 +198,9 @@ def main() -> int:
         }
     )
     print(
-        f"model {args.model or args.prefix}; inputs simulated at commit "
-        f"{', '.join(s[:12] for s in stamps) or '(none built)'}\n"
+        f"model {args.model or args.prefix}; inputs built at commit "
+        f"{', '.join(s[:12] for s in stamps) or '(none built)'}"
+        f"{'; autolabel/ as of ' + ', '.join(code_commits(stamps)) if stamps else ''}\n"
     )
     print("\n".join(table(args.folder, args.prefix)))
     return 0
