@@ -143,7 +143,7 @@ def table(folder: Path, prefix: str) -> list[str]:
             sim = statistics.mean(s.m_ap for s in sims)
             sweeps = "/".join(str(s.sweeps) for s in sims)
             lines.append(
-                f"| real sweeps of 7fab2350, +-{w:g} s ({r.sweeps} real sweeps) | one keyframe | "
+                f"| real sweeps of 7fab2350, +-{w:g} s ({r.sweeps} real sweep{'s' if r.sweeps != 1 else ''}) | one keyframe | "
                 f"{_cells(Figures(r.m_ap, r.classes))} |"
             )
             lines.append(

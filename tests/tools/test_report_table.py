@@ -49,7 +49,7 @@ def test_real_rows_and_ratio(tmp_path: Path) -> None:
     (tmp_path / "v_real.log").write_text(REAL_LOG)
     text = "\n".join(rt.table(tmp_path, "v"))
     # one sweep: 0.236 against the mean (0.463 + 0.321) / 2 = 0.392
-    assert "| real sweeps of 7fab2350, +-0 s (1 real sweeps) | one keyframe | 0.236 |" in text
+    assert "| real sweeps of 7fab2350, +-0 s (1 real sweep) | one keyframe | 0.236 |" in text
     assert "(2, 1/1 sweeps), mean; real / simulated | one keyframe | 0.392; ratio 0.60 |" in text
     assert "(2, 3/3 sweeps), mean; real / simulated | one keyframe | 0.487; ratio 0.25 |" in text
 
