@@ -41,7 +41,9 @@
 # 100 steps, 2 threads. The peak rate is 1e-4: the highest of v31's fine-tunes, which lifted
 # `val_av2_r_w2s` to 0.505-0.511 against 0.497 at 3e-5 in 2,500 steps
 # (2026-12-22-decoder-depth.md) and moved the ceiling probe from 0.499 to 0.906 in 1,500
-# without diverging (2026-12-24-where-the-limit-is.md). With data/cache/val_av2_r_w2s present
+# without diverging (2026-12-24-where-the-limit-is.md). With the AV2 validation cache of the
+# current simulator present (data/cache/eval_sim2/val_av2_r_w2s, made by recipes/report_table.sh;
+# VAL=DIR names another)
 # the run validates on it after every epoch and at its end (runs/long/log.jsonl). Its output:
 # runs/long/train.out.
 set -euo pipefail
@@ -131,7 +133,8 @@ write_mix() {
 train_stage() {
   local val=() line name
   mkdir -p "$RUN"
-  [ -d data/cache/val_av2_r_w2s ] && val=(--val data/cache/val_av2_r_w2s --val-every 1)
+  local cache=${VAL:-data/cache/eval_sim2/val_av2_r_w2s}
+  [ -d "$cache" ] && val=(--val "$cache" --val-every 1)
   {
     printf '%s PART=%s' "$(date -u +%FT%TZ)" "$PART"
     for line in "${CACHES[@]}"; do
