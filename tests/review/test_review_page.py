@@ -248,6 +248,11 @@ def test_a_reviewer_clears_a_40_element_queue_with_the_keys(svc, tmp_path: Path)
                 assert current not in decided, f"element {current} came back after its decision"
                 key = _key_for(step, current, skipped)
                 n_before = len(decided)
+                # the viewer takes the focus when it reloads (after a pause in the decisions,
+                # which a loaded machine makes between any two keys); the page takes it back
+                # (review.js), and a key pressed in between would go to the viewer, as a
+                # reviewer's would: press once the page has it again
+                _wait(browser, "document.activeElement !== document.getElementById('viewer')")
                 browser.press(key)
                 if key == "n":
                     skipped.add(current)
