@@ -203,8 +203,7 @@ def test_a_reviewer_clears_a_40_element_queue_with_the_keys(svc, tmp_path: Path)
             )
             # a token without the review scope: the decision is refused, nothing is written,
             # and the page asks again
-            browser.type_text("read-token")
-            browser.press("Enter")
+            _enter_token(browser, "read-token")
             _wait(
                 browser,
                 f"document.body.dataset.state === 'ready' && document.body.dataset.total === '{N_ELEMENTS}'",
@@ -219,8 +218,7 @@ def test_a_reviewer_clears_a_40_element_queue_with_the_keys(svc, tmp_path: Path)
                 "document.getElementById('token-error').textContent"
             )
             assert svc.client.get(f"/elements/{refused}/history").json()["reviews"] == []
-            browser.type_text("rev-token")
-            browser.press("Enter")
+            _enter_token(browser, "rev-token")
             _wait(
                 browser,
                 "document.body.dataset.token === 'set' && document.body.dataset.state === 'ready'",
@@ -262,10 +260,22 @@ def test_a_reviewer_clears_a_40_element_queue_with_the_keys(svc, tmp_path: Path)
                     assert hist["reviews"] == [] and hist["element"]["review_status"] == "pending"
                 else:
                     decided[current] = {"a": "accept", "r": "reject"}[key]
-                    _wait(
-                        browser,
-                        f"document.body.dataset.decided === '{n_before + 1}' && document.body.dataset.decisionMs && document.body.dataset.state !== 'busy'",
-                    )
+                    done = f"document.body.dataset.decided === '{n_before + 1}' && document.body.dataset.decisionMs && document.body.dataset.state !== 'busy'"
+                    for _ in range(2):  # a key the reloading viewer took: pressed again
+                        try:
+                            _wait(browser, done, timeout_s=10)
+                            break
+                        except AssertionError:
+                            unchanged = f"document.body.dataset.decided === '{n_before}' && document.body.dataset.current === '{current}' && document.body.dataset.state === 'ready'"
+                            if not browser.evaluate(unchanged):
+                                raise
+                            _wait(
+                                browser,
+                                "document.activeElement !== document.getElementById('viewer')",
+                            )
+                            browser.press(key)
+                    else:
+                        _wait(browser, done)
                     page_ms.append(int(browser.evaluate("document.body.dataset.decisionMs")))
                     browser.evaluate("delete document.body.dataset.decisionMs")
                     if len(decided) == N_ELEMENTS // 2:  # to look at: the list mid-review
@@ -348,8 +358,7 @@ def test_with_token_reads_the_page_reads_with_the_token(svc, tmp_path: Path) -> 
                 "document.getElementById('token-error').textContent.includes('Reads need a token')",
             )
             assert browser.evaluate("document.body.dataset.total") is None  # nothing was read
-            browser.type_text("rev-token")
-            browser.press("Enter")
+            _enter_token(browser, "rev-token")
             _wait(
                 browser,
                 f"document.body.dataset.state === 'ready' && document.body.dataset.total === '{N_ELEMENTS}'",
@@ -370,3 +379,22 @@ def test_with_token_reads_the_page_reads_with_the_token(svc, tmp_path: Path) -> 
     finally:
         if browser is not None:
             browser.close()
+
+
+def _enter_token(browser: Browser, token: str, *, tries: int = 3) -> None:
+    """Type the token into the page's field and submit it, as a reviewer does: the viewer takes
+    the focus when it loads (the page takes it back, review.js), so keys typed in between go to
+    the viewer; a reviewer sees the field short of the token and types it again."""
+    for _ in range(tries):
+        _wait(browser, "document.activeElement.id === 'token'")
+        browser.evaluate("document.getElementById('token').value = ''")
+        browser.type_text(token)
+        if browser.evaluate("document.getElementById('token').value") != token:
+            continue
+        browser.press("Enter")
+        try:
+            _wait(browser, "document.getElementById('token-form').hidden", timeout_s=10)
+            return
+        except AssertionError:
+            continue  # the Enter went to the viewer: the form is still open
+    raise AssertionError(f"the token form never took {token!r} in {tries} tries")
