@@ -79,13 +79,7 @@ class FinetuneRunner(JobRunner):
                 job.finished_at = func.now()
                 raise JobFailed(f"job {job_id}: base model {params['base_model']} not found")
             base_info = (base.id, Path(base.checkpoint_path), base.input_kind)
-            job.status = JobStatus.running
-            job.attempts = attempt
-            job.worker = self.worker_name
-            job.started_at = func.now()
-            job.heartbeat_at = func.now()
-            job.stage = "starting"
-            job.progress = 0.0
+            self._start(job, attempt)
         run_dir = self.artifact_dir / "finetune" / f"job-{job_id}"
         progress = self._progress_writer(job_id, should_abort)
         try:

@@ -101,6 +101,16 @@ class JobRunner:
             raise JobCancelled(f"job {job_id} was cancelled before it started")
         return job
 
+    def _start(self, job: Job, attempt: int) -> None:
+        """Mark a claimed job row as this worker's running attempt."""
+        job.status = JobStatus.running
+        job.attempts = attempt
+        job.worker = self.worker_name
+        job.started_at = func.now()
+        job.heartbeat_at = func.now()
+        job.stage = "starting"
+        job.progress = 0.0
+
     def run(self, job_id: int, *, attempt: int, should_abort: Callable[[], bool]) -> str:
         """Execute job `job_id` (attempt 1, 2...). Returns the final status it recorded.
 
@@ -126,13 +136,7 @@ class JobRunner:
                 )
                 or 0
             )
-            job.status = JobStatus.running
-            job.attempts = attempt
-            job.worker = self.worker_name
-            job.started_at = func.now()
-            job.heartbeat_at = func.now()
-            job.stage = "starting"
-            job.progress = 0.0
+            self._start(job, attempt)
         log.info(
             "job %s started: scene %s, attempt %d, on %s",
             job_id,
